@@ -1,0 +1,178 @@
+"""`EnvConfig`: every knob of the navigation task, with units, defaults and validation."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from uav_rl.layout import DEFAULT_LAYOUT, Layout
+
+SPLITS = ("train", "test")
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """The paper's task. Defaults reproduce its setup where it states one (actions, reward,
+    9x12 depth image); the rest are documented choices."""
+
+    split: str = "train"
+    """Which start/goal rectangles reset draws from: "train" (red, Fig. 2) or "test" (blue)."""
+    layout: Layout = DEFAULT_LAYOUT
+    """The static world: arena, obstacles, rectangles."""
+
+    physics_dt_s: float = 0.01
+    """MuJoCo timestep (s)."""
+    control_dt_s: float = 0.1
+    """Time between two actions (s); a whole number of physics steps."""
+    max_episode_steps: int = 400
+    """Truncation limit in control steps (40 s at 0.1 s): about three times the longest oracle
+    path at 2 m/s."""
+    flight_altitude_m: float = 1.5
+    """Altitude the controller holds (m); starts and goals lie at this height."""
+
+    forward_speeds_m_s: tuple[float, ...] = (0.0, 1.0, 2.0)
+    """Forward speed commands (m/s), Table 2 of the paper."""
+    yaw_rates_rad_s: tuple[float, ...] = (-math.pi / 2, -math.pi / 4, 0.0, math.pi / 4, math.pi / 2)
+    """Yaw rate commands (rad/s), Table 2. Action index = forward_index * len(yaw) + yaw_index."""
+
+    goal_radius_m: float = 1.0
+    """The goal is reached when the quad's centre is closer than this to it (m)."""
+    quad_radius_m: float = 0.3
+    """Radius of the sphere that bounds the airframe and rotors (m); used for collisions."""
+    start_clearance_m: float = 1.0
+    """Least horizontal distance from any start/goal rectangle to an obstacle surface (m)."""
+
+    image_rows: int = 9
+    """Depth image height (pixels)."""
+    image_cols: int = 12
+    """Depth image width (pixels)."""
+    horizontal_fov_deg: float = 90.0
+    """Horizontal field of view (deg); the camera's fovy follows from the aspect ratio."""
+    max_range_m: float = 10.0
+    """Depth range (m): no hit reads as this; depths are clipped to [0, max_range_m]."""
+    camera_offset_m: tuple[float, float, float] = (0.1, 0.0, 0.0)
+    """Camera position in the body frame (m), looking along body +x."""
+
+    progress_reward_scale: float = 20.0
+    """Reward per metre of progress towards the goal (the paper's scaling factor)."""
+    goal_reward: float = 2000.0
+    """Reward on reaching the goal."""
+    collision_reward: float = -1000.0
+    """Reward on a collision (or leaving the arena, or a non-finite physics state)."""
+    step_reward: float = -1.0
+    """Reward every step."""
+
+    def __post_init__(self):
+        _check(self.split in SPLITS, "split", f"one of {SPLITS}", self.split)
+        for name in (
+            "physics_dt_s",
+            "control_dt_s",
+            "flight_altitude_m",
+            "goal_radius_m",
+            "quad_radius_m",
+            "max_range_m",
+            "horizontal_fov_deg",
+            "progress_reward_scale",
+        ):
+            v = getattr(self, name)
+            _check(_is_real(v) and v > 0, name, "a finite number > 0", v)
+        _check(self.physics_dt_s <= 0.01, "physics_dt_s", "in (0, 0.01]", self.physics_dt_s)
+        ratio = self.control_dt_s / self.physics_dt_s
+        _check(
+            abs(ratio - round(ratio)) < 1e-6 and round(ratio) >= 1,
+            "control_dt_s",
+            f"a whole multiple (>= 1) of physics_dt_s={self.physics_dt_s}",
+            self.control_dt_s,
+        )
+        for name in ("max_episode_steps", "image_rows", "image_cols"):
+            v = getattr(self, name)
+            _check(isinstance(v, int) and not isinstance(v, bool) and v > 0, name, "int > 0", v)
+        _check(self.horizontal_fov_deg < 180, "horizontal_fov_deg", "in (0, 180)", self.horizontal_fov_deg)
+        _check(
+            _is_real(self.start_clearance_m) and self.start_clearance_m >= self.quad_radius_m,
+            "start_clearance_m",
+            f">= quad_radius_m={self.quad_radius_m}",
+            self.start_clearance_m,
+        )
+        for name in ("forward_speeds_m_s", "yaw_rates_rad_s"):
+            v = getattr(self, name)
+            _check(
+                isinstance(v, tuple) and len(v) > 0 and all(_is_real(x) for x in v),
+                name,
+                "a non-empty tuple of finite numbers",
+                v,
+            )
+        for name in ("goal_reward", "collision_reward", "step_reward"):
+            _check(_is_real(getattr(self, name)), name, "a finite number", getattr(self, name))
+        _check(
+            len(self.camera_offset_m) == 3 and all(_is_real(x) for x in self.camera_offset_m),
+            "camera_offset_m",
+            "3 finite numbers (m)",
+            self.camera_offset_m,
+        )
+        _check_layout(self)
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control step."""
+        return round(self.control_dt_s / self.physics_dt_s)
+
+    @property
+    def num_actions(self) -> int:
+        return len(self.forward_speeds_m_s) * len(self.yaw_rates_rad_s)
+
+    @property
+    def fovy_deg(self) -> float:
+        """Vertical field of view (deg), MuJoCo's camera `fovy`."""
+        half = math.radians(self.horizontal_fov_deg) / 2
+        return math.degrees(2 * math.atan(math.tan(half) * self.image_rows / self.image_cols))
+
+    def replace(self, **changes) -> EnvConfig:
+        return dataclasses.replace(self, **changes)
+
+
+def _is_real(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check(ok: bool, field: str, allowed: str, value) -> None:
+    if not ok:
+        raise ValueError(f"EnvConfig.{field} must be {allowed}; got {value!r}")
+
+
+def _check_layout(cfg: EnvConfig) -> None:
+    lay = cfg.layout
+    _check(_is_real(lay.half_extent_m) and lay.half_extent_m >= 10.0, "layout.half_extent_m",
+           ">= 10 (a 20 m x 20 m arena at least)", lay.half_extent_m)
+    for b in lay.boxes:
+        _check(min(b.half_x_m, b.half_y_m, b.height_m) > 0, "layout.boxes", "positive sizes", b)
+    for p in lay.pillars:
+        _check(min(p.radius_m, p.height_m) > 0, "layout.pillars", "positive sizes", p)
+    for split in SPLITS:
+        rects = lay.rects(split)
+        name = f"layout.{split}_rects"
+        _check(len(rects) >= 2, name, "at least 2 rectangles (start and goal differ)", len(rects))
+        for r in rects:
+            inside = -lay.half_extent_m < r.x_min < r.x_max < lay.half_extent_m and (
+                -lay.half_extent_m < r.y_min < r.y_max < lay.half_extent_m
+            )
+            _check(inside, name, "rectangles with min < max inside the arena", r)
+            xs = np.linspace(r.x_min, r.x_max, 25)
+            ys = np.linspace(r.y_min, r.y_max, 25)
+            grid = np.stack(np.meshgrid(xs, ys), -1)
+            # The rectangle's closest point to a convex obstacle may lie between grid points, so
+            # demand the grid spacing's half-diagonal on top of the clearance.
+            slack = 0.5 * np.hypot(xs[1] - xs[0], ys[1] - ys[0])
+            clear = float(lay.clearance(grid).min()) if lay.num_obstacles else np.inf
+            _check(
+                clear >= cfg.start_clearance_m + slack,
+                name,
+                f"clear of every obstacle by start_clearance_m={cfg.start_clearance_m} m",
+                f"{r} at {clear:.2f} m",
+            )
+    for a in lay.train_rects:
+        for b in lay.test_rects:
+            overlap = a.x_min < b.x_max and b.x_min < a.x_max and a.y_min < b.y_max and b.y_min < a.y_max
+            _check(not overlap, "layout.test_rects", "disjoint from every training rectangle", b)
