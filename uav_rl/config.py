@@ -89,7 +89,12 @@ class EnvConfig:
         for name in ("max_episode_steps", "image_rows", "image_cols"):
             v = getattr(self, name)
             _check(isinstance(v, int) and not isinstance(v, bool) and v > 0, name, "int > 0", v)
-        _check(self.horizontal_fov_deg < 180, "horizontal_fov_deg", "in (0, 180)", self.horizontal_fov_deg)
+        _check(
+            self.horizontal_fov_deg < 180,
+            "horizontal_fov_deg",
+            "in (0, 180)",
+            self.horizontal_fov_deg,
+        )
         _check(
             _is_real(self.start_clearance_m) and self.start_clearance_m >= self.quad_radius_m,
             "start_clearance_m",
@@ -144,8 +149,12 @@ def _check(ok: bool, field: str, allowed: str, value) -> None:
 
 def _check_layout(cfg: EnvConfig) -> None:
     lay = cfg.layout
-    _check(_is_real(lay.half_extent_m) and lay.half_extent_m >= 10.0, "layout.half_extent_m",
-           ">= 10 (a 20 m x 20 m arena at least)", lay.half_extent_m)
+    _check(
+        _is_real(lay.half_extent_m) and lay.half_extent_m >= 10.0,
+        "layout.half_extent_m",
+        ">= 10 (a 20 m x 20 m arena at least)",
+        lay.half_extent_m,
+    )
     for b in lay.boxes:
         _check(min(b.half_x_m, b.half_y_m, b.height_m) > 0, "layout.boxes", "positive sizes", b)
     for p in lay.pillars:
@@ -174,5 +183,7 @@ def _check_layout(cfg: EnvConfig) -> None:
             )
     for a in lay.train_rects:
         for b in lay.test_rects:
-            overlap = a.x_min < b.x_max and b.x_min < a.x_max and a.y_min < b.y_max and b.y_min < a.y_max
+            overlap = (
+                a.x_min < b.x_max and b.x_min < a.x_max and a.y_min < b.y_max and b.y_min < a.y_max
+            )
             _check(not overlap, "layout.test_rects", "disjoint from every training rectangle", b)

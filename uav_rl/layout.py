@@ -70,7 +70,9 @@ class Layout:
         for b in self.boxes:
             c, s = np.cos(b.yaw_rad), np.sin(b.yaw_rad)
             rel = xy - np.array([b.x_m, b.y_m])
-            local = np.stack([c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1]])
+            local = np.stack(
+                [c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1]]
+            )
             q = np.abs(local) - np.array([b.half_x_m, b.half_y_m])[:, None].reshape(
                 (2,) + (1,) * (local.ndim - 1)
             )

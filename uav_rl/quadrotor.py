@@ -75,7 +75,9 @@ def rotor_thrusts(
     heading = jp.array([jp.cos(psi), jp.sin(psi), 0.0])
     vel, omega = qvel[:3], qvel[3:]
 
-    acc_xy = K_VEL_XY * (forward_m_s * heading[:2] - vel[:2])
+    # Velocity loop, with the turn's centripetal acceleration fed forward.
+    turn = forward_m_s * yaw_rate_rad_s * jp.array([-heading[1], heading[0]])
+    acc_xy = K_VEL_XY * (forward_m_s * heading[:2] - vel[:2]) + turn
     acc_xy = acc_xy * jp.minimum(1.0, MAX_ACCEL_XY / (jp.linalg.norm(acc_xy) + 1e-9))
     acc_z = K_POS_Z * (altitude_m - qpos[2]) - K_VEL_Z * vel[2]
     force = MASS_KG * jp.array([acc_xy[0], acc_xy[1], acc_z + GRAVITY_M_S2])  # (3,) world
@@ -88,7 +90,7 @@ def rotor_thrusts(
 
     inertia = jp.asarray(INERTIA_KG_M2)
     e_rot = 0.5 * _vee(rot_des.T @ rot - rot.T @ rot_des)
-    omega_des = jp.array([0.0, 0.0, yaw_rate_rad_s])
+    omega_des = rot.T @ jp.array([0.0, 0.0, yaw_rate_rad_s])  # the heading turns about world z
     k_rot = inertia * ATT_WN**2
     k_omega = inertia * jp.array([2 * ATT_ZETA * ATT_WN, 2 * ATT_ZETA * ATT_WN, YAW_RATE_GAIN])
     torque = -k_rot * e_rot - k_omega * (omega - omega_des) + jp.cross(omega, inertia * omega)

@@ -45,20 +45,30 @@ def build_spec(cfg: EnvConfig, contacts: bool = False) -> mujoco.MjSpec:
     world.add_light(pos=[0, 0, 20], dir=[0, 0, -1], diffuse=[0.8, 0.8, 0.8])
     size = lay.half_extent_m + cfg.max_range_m + 5.0  # every in-range ray from the arena hits it
     world.add_geom(
-        name=FLOOR_GEOM, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[size, size, 0.1],
-        material="floor", **col,
+        name=FLOOR_GEOM,
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[size, size, 0.1],
+        material="floor",
+        **col,
     )
     for i, b in enumerate(lay.boxes):
         world.add_geom(
-            name=f"box{i}", type=mujoco.mjtGeom.mjGEOM_BOX,
-            pos=[b.x_m, b.y_m, b.height_m / 2], size=[b.half_x_m, b.half_y_m, b.height_m / 2],
-            quat=[np.cos(b.yaw_rad / 2), 0, 0, np.sin(b.yaw_rad / 2)], material="obstacle", **col,
+            name=f"box{i}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            pos=[b.x_m, b.y_m, b.height_m / 2],
+            size=[b.half_x_m, b.half_y_m, b.height_m / 2],
+            quat=[np.cos(b.yaw_rad / 2), 0, 0, np.sin(b.yaw_rad / 2)],
+            material="obstacle",
+            **col,
         )
     for i, p in enumerate(lay.pillars):
         half = p.height_m / 2 - p.radius_m  # the capsule's top cap ends at height_m
         world.add_geom(
-            name=f"pillar{i}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-            pos=[p.x_m, p.y_m, p.radius_m + half], size=[p.radius_m, half, 0], material="obstacle",
+            name=f"pillar{i}",
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            pos=[p.x_m, p.y_m, p.radius_m + half],
+            size=[p.radius_m, half, 0],
+            material="obstacle",
             **col,
         )
 
@@ -66,32 +76,52 @@ def build_spec(cfg: EnvConfig, contacts: bool = False) -> mujoco.MjSpec:
     body.add_freejoint(name="root")
     body.explicitinertial = True
     body.mass = quad.MASS_KG
+    body.ipos = [0, 0, 0]
+    body.iquat = [1, 0, 0, 0]
     body.inertia = list(quad.INERTIA_KG_M2)
     body.add_geom(
-        name=HULL_GEOM, type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[cfg.quad_radius_m, 0, 0],
-        rgba=[0, 0, 0, 0], group=3, **col,
+        name=HULL_GEOM,
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=[cfg.quad_radius_m, 0, 0],
+        rgba=[0, 0, 0, 0],
+        group=3,
+        **col,
     )
     visual = dict(contype=0, conaffinity=0, group=1)
-    body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.08, 0.06, 0.04], material="quad", **visual)
+    body.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.08, 0.06, 0.04], material="quad", **visual
+    )
     for i, (x, y) in enumerate(quad.ROTOR_XY_M):
         body.add_geom(
-            type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0, x, y, 0], size=[0.012, 0, 0],
-            material="quad", **visual,
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            fromto=[0, 0, 0, x, y, 0],
+            size=[0.012, 0, 0],
+            material="quad",
+            **visual,
         )
         body.add_geom(
-            type=mujoco.mjtGeom.mjGEOM_ELLIPSOID, pos=[x, y, 0.03], size=[0.1, 0.1, 0.005],
-            material="rotor", **visual,
+            type=mujoco.mjtGeom.mjGEOM_ELLIPSOID,
+            pos=[x, y, 0.03],
+            size=[0.1, 0.1, 0.005],
+            material="rotor",
+            **visual,
         )
         body.add_site(name=f"rotor{i}", pos=[x, y, 0.03])
         spec.add_actuator(
-            name=f"thrust{i}", trntype=mujoco.mjtTrn.mjTRN_SITE, target=f"rotor{i}",
+            name=f"thrust{i}",
+            trntype=mujoco.mjtTrn.mjTRN_SITE,
+            target=f"rotor{i}",
             gear=[0, 0, 1, 0, 0, quad.ROTOR_SPIN[i] * quad.ROTOR_TORQUE_PER_THRUST_M],
-            ctrllimited=1, ctrlrange=[0, quad.ROTOR_THRUST_MAX_N],
+            ctrllimited=1,
+            ctrlrange=[0, quad.ROTOR_THRUST_MAX_N],
         )
     # MuJoCo camera frame: looks along -z, +y up. Body +x forward, +z up => xyaxes (0 -1 0, 0 0 1).
     body.add_camera(
-        name=DEPTH_CAMERA, pos=list(cfg.camera_offset_m), xyaxes=[0, -1, 0, 0, 0, 1],
-        fovy=cfg.fovy_deg, resolution=[cfg.image_cols, cfg.image_rows],
+        name=DEPTH_CAMERA,
+        pos=list(cfg.camera_offset_m),
+        xyaxes=[0, -1, 0, 0, 0, 1],
+        fovy=cfg.fovy_deg,
+        resolution=[cfg.image_cols, cfg.image_rows],
     )
     return spec
 

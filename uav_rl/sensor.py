@@ -64,8 +64,10 @@ def geometry_from_model(m: mujoco.MjModel) -> Geometry:
         elif kind == t.mjGEOM_PLANE:
             out["plane"].append((pos, rot, size[:2].copy()))
         else:
-            raise ValueError(f"geom {g} ({mujoco.mjtGeom(kind).name}): the caster handles "
-                             "world geoms of type plane, box, capsule and sphere only")
+            raise ValueError(
+                f"geom {g} ({mujoco.mjtGeom(kind).name}): the caster handles "
+                "world geoms of type plane, box, capsule and sphere only"
+            )
 
     def stack(rows, k, shape):
         if not rows:
@@ -73,11 +75,15 @@ def geometry_from_model(m: mujoco.MjModel) -> Geometry:
         return jp.asarray(np.stack([np.asarray(r[k], np.float64) for r in rows]), jp.float32)
 
     return Geometry(
-        box_pos=stack(out["box"], 0, (3,)), box_rot=stack(out["box"], 1, (3, 3)),
+        box_pos=stack(out["box"], 0, (3,)),
+        box_rot=stack(out["box"], 1, (3, 3)),
         box_half=stack(out["box"], 2, (3,)),
-        cap_pos=stack(out["cap"], 0, (3,)), cap_rot=stack(out["cap"], 1, (3, 3)),
-        cap_radius=stack(out["cap"], 2, ()), cap_half=stack(out["cap"], 3, ()),
-        plane_pos=stack(out["plane"], 0, (3,)), plane_rot=stack(out["plane"], 1, (3, 3)),
+        cap_pos=stack(out["cap"], 0, (3,)),
+        cap_rot=stack(out["cap"], 1, (3, 3)),
+        cap_radius=stack(out["cap"], 2, ()),
+        cap_half=stack(out["cap"], 3, ()),
+        plane_pos=stack(out["plane"], 0, (3,)),
+        plane_rot=stack(out["plane"], 1, (3, 3)),
         plane_half=stack(out["plane"], 2, (2,)),
     )
 

@@ -1,0 +1,203 @@
+"""The navigation environment: pure `reset` / `step` functions of one env, batched with vmap.
+
+One control step (0.1 s by default) is `substeps` MJX physics steps; before each, the cascaded
+controller turns the discrete action into rotor thrusts. After each, the hull sphere is checked
+against the static scene analytically (the physics model simulates no contacts: the first one
+ends the episode).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jp
+import numpy as np
+from flax import struct
+from mujoco import mjx
+
+from uav_rl import collision, scene, sensor, task
+from uav_rl.config import EnvConfig
+from uav_rl.quadrotor import GRAVITY_M_S2, MASS_KG, quat_to_mat, rotor_thrusts, yaw_of
+
+# Info flags of the step that ended an episode (float32 0/1).
+OUTCOMES = ("goal_reached", "collision", "truncated", "nonfinite")
+
+
+@struct.dataclass
+class State:
+    data: mjx.Data
+    obs: dict[str, jax.Array]  # depth (H, W) in [0, 1]; heading (); distance ()
+    reward: jax.Array  # ()
+    done: jax.Array  # () float32, 1.0 on the step that ends the episode
+    info: dict[str, Any]
+    # info: goal (3,), start (3,), goal_reached, collision, truncated, nonfinite () float32;
+    # steps () int32; return (), path_length () of the episode so far; rng (2,) uint32.
+
+
+class Env:
+    """The paper's task. `make_env()` builds one with the defaults."""
+
+    def __init__(self, config: EnvConfig | None = None):
+        self.config = cfg = config if config is not None else EnvConfig()
+        self.mj_model = scene.build_model(cfg)
+        self.mjx_model = mjx.put_model(self.mj_model)
+        self.geometry = sensor.geometry_from_model(self.mj_model)
+        self.camera = sensor.camera_from_model(
+            self.mj_model, scene.DEPTH_CAMERA, cfg.image_rows, cfg.image_cols, cfg.max_range_m
+        )
+        if self.mj_model.nq != 7:  # the quad's free joint is the model's only joint
+            raise ValueError(f"scene must have one free joint (nq=7); got nq={self.mj_model.nq}")
+        self._qadr = 0
+        self._rects = jp.asarray(np.stack([r.as_array() for r in cfg.layout.rects(cfg.split)]))
+        fwd, yaw = np.meshgrid(cfg.forward_speeds_m_s, cfg.yaw_rates_rad_s, indexing="ij")
+        self._action_table = jp.asarray(np.stack([fwd.ravel(), yaw.ravel()], -1), jp.float32)
+        self._data0 = mjx.make_data(self.mjx_model)
+
+    @property
+    def num_actions(self) -> int:
+        return self.config.num_actions
+
+    def decode_action(self, action: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """Action index -> (forward speed m/s, yaw rate rad/s)."""
+        row = self._action_table[action]
+        return row[..., 0], row[..., 1]
+
+    def quad_pose(self, data: mjx.Data) -> tuple[jax.Array, jax.Array]:
+        """Position (3,) and quaternion (4,) of the quad's free joint."""
+        return data.qpos[self._qadr : self._qadr + 3], data.qpos[self._qadr + 3 : self._qadr + 7]
+
+    def depth_image(self, data: mjx.Data) -> jax.Array:
+        """(H, W) z-depth in metres seen by camera `depth` for an mjx.Data."""
+        return sensor.depth_image(self.geometry, self.camera, *self.quad_pose(data))
+
+    def _observe(self, data: mjx.Data, goal: jax.Array) -> dict[str, jax.Array]:
+        pos, quat = self.quad_pose(data)
+        return {
+            "depth": self.depth_image(data) / self.config.max_range_m,
+            "heading": task.heading_error(pos, yaw_of(quat_to_mat(quat)), goal),
+            "distance": jp.linalg.norm(goal - pos),
+        }
+
+    def reset(self, key: jax.Array) -> State:
+        cfg = self.config
+        k_task, k_yaw, k_next = jax.random.split(key, 3)
+        start, goal = task.sample_start_goal(k_task, self._rects, cfg.flight_altitude_m)
+        yaw = jax.random.uniform(k_yaw, (), minval=-jp.pi, maxval=jp.pi)
+        qpos = self._data0.qpos.at[self._qadr : self._qadr + 7].set(
+            jp.concatenate([start, jp.array([jp.cos(yaw / 2), 0.0, 0.0, jp.sin(yaw / 2)])])
+        )
+        hover = jp.full((self.mj_model.nu,), MASS_KG * GRAVITY_M_S2 / self.mj_model.nu)
+        data = self._data0.replace(qpos=qpos, ctrl=hover)
+        zero = jp.zeros((), jp.float32)
+        info = {
+            "goal": goal,
+            "start": start,
+            **{k: zero for k in OUTCOMES},
+            "steps": jp.zeros((), jp.int32),
+            "return": zero,
+            "path_length": zero,
+            "rng": k_next,
+        }
+        return State(data, self._observe(data, goal), zero, zero, info)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        cfg, geom = self.config, self.geometry
+        forward, yaw_rate = self.decode_action(action)
+
+        def substep(carry, _):
+            data, hit = carry
+            ctrl = rotor_thrusts(data.qpos, data.qvel, forward, yaw_rate, cfg.flight_altitude_m)
+            data = mjx.step(self.mjx_model, data.replace(ctrl=ctrl))
+            pos = data.qpos[self._qadr : self._qadr + 3]
+            hit = hit | collision.collides(geom, pos, cfg.quad_radius_m)
+            return (data, hit), None
+
+        (data, hit), _ = jax.lax.scan(
+            substep, (state.data, jp.zeros((), bool)), None, length=cfg.substeps
+        )
+        finite = jp.all(jp.isfinite(data.qpos)) & jp.all(jp.isfinite(data.qvel))
+        # A non-finite state never reaches an observation: keep the last finite one.
+        data = jax.tree.map(lambda new, old: jp.where(finite, new, old), data, state.data)
+        pos, _ = self.quad_pose(data)
+        prev_pos, _ = self.quad_pose(state.data)
+        obs = self._observe(data, state.info["goal"])
+
+        collided = (hit | task.out_of_arena(cfg, pos)) & finite
+        failed = collided | ~finite
+        goal_reached = (obs["distance"] < cfg.goal_radius_m) & ~failed
+        steps = state.info["steps"] + 1
+        truncated = (steps >= cfg.max_episode_steps) & ~failed & ~goal_reached
+        distance = jp.where(finite, obs["distance"], state.obs["distance"])
+        reward = task.reward(cfg, state.obs["distance"], distance, goal_reached, failed)
+        f32 = lambda b: b.astype(jp.float32)
+        info = {
+            **state.info,
+            "goal_reached": f32(goal_reached),
+            "collision": f32(collided),
+            "truncated": f32(truncated),
+            "nonfinite": f32(~finite),
+            "steps": steps,
+            "return": state.info["return"] + reward,
+            "path_length": state.info["path_length"] + jp.linalg.norm(pos[:2] - prev_pos[:2]),
+        }
+        done = f32(failed | goal_reached | truncated)
+        return State(data, obs, reward, done, info)
+
+
+class AutoReset:
+    """Auto-reset for batched training: on the step that ends an episode the returned state is a
+    fresh episode (new start and goal drawn from the state's own RNG, not a cached reset), while
+    `reward`, `done` and the outcome flags are those of the ending step. The terminal observation
+    is kept in `info["final_obs"]` and the finished episode's totals in `info["final_return"]`,
+    `info["final_steps"]`, `info["final_path_length"]`."""
+
+    def __init__(self, env: Env):
+        self.env = env
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+    def reset(self, key: jax.Array) -> State:
+        state = self.env.reset(key)
+        zero = jp.zeros((), jp.float32)
+        info = {
+            **state.info,
+            "final_obs": state.obs,
+            "final_return": zero,
+            "final_steps": jp.zeros((), jp.int32),
+            "final_path_length": zero,
+        }
+        return state.replace(info=info)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        key_next, key_reset = jax.random.split(state.info["rng"])
+        inner = {k: v for k, v in state.info.items() if not k.startswith("final_")}
+        nxt = self.env.step(state.replace(info={**inner, "rng": key_next}), action)
+        fresh = self.env.reset(key_reset)
+        done = nxt.done > 0
+        pick = lambda a, b: jax.tree.map(lambda x, y: jp.where(done, x, y), a, b)
+        info = {
+            **pick(
+                {k: fresh.info[k] for k in ("goal", "start", "steps", "return", "path_length")},
+                {k: nxt.info[k] for k in ("goal", "start", "steps", "return", "path_length")},
+            ),
+            **{k: nxt.info[k] for k in OUTCOMES},
+            "rng": nxt.info["rng"],
+            "final_obs": nxt.obs,
+            "final_return": nxt.info["return"],
+            "final_steps": nxt.info["steps"],
+            "final_path_length": nxt.info["path_length"],
+        }
+        return State(
+            pick(fresh.data, nxt.data), pick(fresh.obs, nxt.obs), nxt.reward, nxt.done, info
+        )
+
+
+def make_env(config: EnvConfig | None = None, *, split: str | None = None, **overrides) -> Env:
+    """The env with the paper's defaults; `split="test"` for the test rectangles, any other
+    `EnvConfig` field as a keyword, or a whole `EnvConfig`."""
+    cfg = config if config is not None else EnvConfig()
+    if split is not None:
+        overrides["split"] = split
+    return Env(cfg.replace(**overrides) if overrides else cfg)
