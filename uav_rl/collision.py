@@ -19,17 +19,17 @@ def clearance(g: Geometry, center: jax.Array, radius: float) -> jax.Array:
     negative when they overlap."""
     d = jp.inf
     if g.box_pos.shape[0]:
-        lp = jp.einsum("bji,bj->bi", g.box_rot, center[None] - g.box_pos)  # (B, 3)
+        lp = jp.sum(g.box_rot * (center[None] - g.box_pos)[:, :, None], axis=1)  # (B, 3)
         q = jp.abs(lp) - g.box_half
         out = jp.linalg.norm(jp.maximum(q, 0.0), axis=-1)
         d = jp.minimum(d, jp.min(out + jp.minimum(jp.max(q, -1), 0.0)))
     if g.cap_pos.shape[0]:
-        lp = jp.einsum("cji,cj->ci", g.cap_rot, center[None] - g.cap_pos)  # (C, 3)
+        lp = jp.sum(g.cap_rot * (center[None] - g.cap_pos)[:, :, None], axis=1)  # (C, 3)
         z = jp.clip(lp[:, 2], -g.cap_half, g.cap_half)
         seg = lp - jp.stack([jp.zeros_like(z), jp.zeros_like(z), z], -1)
         d = jp.minimum(d, jp.min(jp.linalg.norm(seg, axis=-1) - g.cap_radius))
     if g.plane_pos.shape[0]:
-        lp = jp.einsum("kji,kj->ki", g.plane_rot, center[None] - g.plane_pos)
+        lp = jp.sum(g.plane_rot * (center[None] - g.plane_pos)[:, :, None], axis=1)
         d = jp.minimum(d, jp.min(lp[:, 2]))  # MuJoCo's plane collides as an infinite plane
     return d - radius
 

@@ -122,7 +122,18 @@ def camera_from_model(
 def camera_pose(cam: Camera, body_pos: jax.Array, body_quat: jax.Array):
     """World position (3,) and camera-to-world rotation (3, 3) of `cam` on a body at a pose."""
     rot = quat_to_mat(body_quat)
-    return body_pos + rot @ cam.pos_body, rot @ cam.rot_body
+    # broadcast products, not matmuls: see to_local
+    return body_pos + jp.sum(rot * cam.pos_body, -1), jp.sum(rot[:, :, None] * cam.rot_body, 1)
+
+
+def to_local(rot: jax.Array, vec: jax.Array) -> jax.Array:
+    """rot^T vec for rotations (K, 3, 3) and vectors (..., 3) -> (..., K, 3).
+
+    A broadcast multiply and sum, not einsum: XLA:CPU (jaxlib 0.10.2) miscompiled the
+    dot_general form fused with the rest of the caster under vmap at batch >= 32 (hits metres
+    off; NOTES.md). The broadcast is also what the GPU wants for 3x3 products.
+    """
+    return jp.sum(rot * vec[..., None, :, None], axis=-2)
 
 
 def _min_valid(t: jax.Array, ok: jax.Array, axis: int) -> jax.Array:
@@ -130,8 +141,8 @@ def _min_valid(t: jax.Array, ok: jax.Array, axis: int) -> jax.Array:
 
 
 def _cast_boxes(g: Geometry, p: jax.Array, v: jax.Array) -> jax.Array:
-    lp = jp.einsum("bji,bj->bi", g.box_rot, p[None] - g.box_pos)  # (B, 3)
-    lv = jp.einsum("bji,rj->rbi", g.box_rot, v)  # (R, B, 3)
+    lp = jp.sum(g.box_rot * (p[None] - g.box_pos)[:, :, None], axis=1)  # (B, 3)
+    lv = to_local(g.box_rot, v)  # (R, B, 3)
     safe = jp.where(jp.abs(lv) < 1e-12, 1e-12, lv)
     # Each face: the hit parameter and whether the hit lies inside the face's rectangle.
     ts, oks = [], []
@@ -168,8 +179,8 @@ def _quadratic_hits(lp, lv, center_z, radius, half, part):
 
 
 def _cast_capsules(g: Geometry, p: jax.Array, v: jax.Array) -> jax.Array:
-    lp = jp.einsum("cji,cj->ci", g.cap_rot, p[None] - g.cap_pos)[None]  # (1, C, 3)
-    lv = jp.einsum("cji,rj->rci", g.cap_rot, v)  # (R, C, 3)
+    lp = jp.sum(g.cap_rot * (p[None] - g.cap_pos)[:, :, None], axis=1)[None]  # (1, C, 3)
+    lv = to_local(g.cap_rot, v)  # (R, C, 3)
     ts, oks = [], []
     for part, cz in ((0, 0.0 * g.cap_half), (1, g.cap_half), (-1, -g.cap_half)):
         for t, ok in _quadratic_hits(lp, lv, cz, g.cap_radius, g.cap_half, part):
@@ -179,8 +190,8 @@ def _cast_capsules(g: Geometry, p: jax.Array, v: jax.Array) -> jax.Array:
 
 
 def _cast_planes(g: Geometry, p: jax.Array, v: jax.Array) -> jax.Array:
-    lp = jp.einsum("kji,kj->ki", g.plane_rot, p[None] - g.plane_pos)  # (P, 3)
-    lv = jp.einsum("kji,rj->rki", g.plane_rot, v)  # (R, P, 3)
+    lp = jp.sum(g.plane_rot * (p[None] - g.plane_pos)[:, :, None], axis=1)  # (P, 3)
+    lv = to_local(g.plane_rot, v)  # (R, P, 3)
     front = lv[..., 2] < -1e-15  # mj_ray only hits a plane's front face
     t = -lp[None, :, 2] / jp.where(front, lv[..., 2], -1.0)
     hit = lp[None, :, :2] + t[..., None] * lv[..., :2]
@@ -207,6 +218,6 @@ def depth_image(g: Geometry, cam: Camera, body_pos: jax.Array, body_quat: jax.Ar
     no hit reads as the max range; values clipped to [0, max range]."""
     pos, rot = camera_pose(cam, body_pos, body_quat)
     h, w, _ = cam.rays.shape
-    dirs = cam.rays.reshape(-1, 3) @ rot.T  # (H*W, 3) world, unnormalised: t is z-depth
+    dirs = jp.sum(rot * cam.rays.reshape(-1, 1, 3), -1)  # (H*W, 3) world, unnormalised: t = z-depth
     t = cast(g, pos, dirs)
     return jp.clip(jp.where(t >= _BIG, cam.max_range_m, t), 0.0, cam.max_range_m).reshape(h, w)

@@ -1,0 +1,34 @@
+"""Shared fixtures: one env and one set of compiled functions for the whole session (XLA compiles
+of MJX code are the slow part of this suite on a 2-core CPU)."""
+
+import jax
+import pytest
+
+import uav_rl
+
+
+@pytest.fixture(scope="session")
+def env():
+    return uav_rl.make_env()
+
+
+@pytest.fixture(scope="session")
+def test_env():
+    return uav_rl.make_env(split="test")
+
+
+@pytest.fixture(scope="session")
+def jit_reset(env):
+    return jax.jit(env.reset)
+
+
+@pytest.fixture(scope="session")
+def jit_step(env):
+    return jax.jit(env.step)
+
+
+@pytest.fixture(scope="session")
+def batch_fns(env):
+    """vmapped auto-reset reset/step, jitted once."""
+    wrapped = uav_rl.AutoReset(env)
+    return jax.jit(jax.vmap(wrapped.reset)), jax.jit(jax.vmap(wrapped.step))
