@@ -1,6 +1,5 @@
 """The environment: API, shapes, determinism, reward, termination, auto-reset."""
 
-
 import jax
 import jax.numpy as jp
 import numpy as np
@@ -193,7 +192,9 @@ def test_collision_detected(kind, env, jit_reset, jit_step):
     else:
         s = _facing(s, (-11.0, 0.0), 1.0, (1.0, 0.0))
         s = s.replace(data=s.data.replace(qvel=s.data.qvel.at[2].set(-8.0)))
-    for steps in range(1, 41):
+    steps = 0
+    while steps < 40:
+        steps += 1
         prev = s
         s = jit_step(s, jp.int32(FORWARD_2 if kind != "floor" else HOVER))
         if s.done:
@@ -241,7 +242,7 @@ def test_vmapped_step_matches_single(env, jit_reset, jit_step, batch_fns):
     acts = jp.arange(64) % 15
     batched = step(states, acts)
     for i in (0, 17, 63):
-        one = jax.tree.map(lambda x: x[i], states)
+        one = jax.tree.map(lambda x, i=i: x[i], states)
         one = one.replace(info={k: v for k, v in one.info.items() if not k.startswith("final_")})
         single = jit_step(one, acts[i])
         np.testing.assert_allclose(batched.obs["depth"][i], single.obs["depth"], atol=1e-5)

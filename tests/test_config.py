@@ -1,0 +1,60 @@
+"""EnvConfig validation: bad values raise ValueError naming the field and the allowed range."""
+
+import dataclasses
+
+import pytest
+
+from uav_rl import EnvConfig
+from uav_rl.layout import DEFAULT_LAYOUT, Box, Rect
+
+BAD = [
+    ({"split": "val"}, "split", "one of"),
+    ({"goal_radius_m": 0.0}, "goal_radius_m", "> 0"),
+    ({"goal_radius_m": -1.0}, "goal_radius_m", "> 0"),
+    ({"max_range_m": float("nan")}, "max_range_m", "> 0"),
+    ({"physics_dt_s": 0.02}, "physics_dt_s", "(0, 0.01]"),
+    ({"control_dt_s": 0.105}, "control_dt_s", "whole multiple"),
+    ({"image_rows": 0}, "image_rows", "int > 0"),
+    ({"image_cols": 12.0}, "image_cols", "int > 0"),
+    ({"max_episode_steps": -5}, "max_episode_steps", "int > 0"),
+    ({"horizontal_fov_deg": 190.0}, "horizontal_fov_deg", "(0, 180)"),
+    ({"quad_radius_m": 2.0}, "start_clearance_m", ">= quad_radius_m"),
+    ({"forward_speeds_m_s": ()}, "forward_speeds_m_s", "non-empty"),
+    ({"camera_offset_m": (0.1, 0.0)}, "camera_offset_m", "3 finite"),
+]
+
+
+@pytest.mark.parametrize(("kwargs", "field", "allowed"), BAD)
+def test_bad_values_name_field(kwargs, field, allowed):
+    with pytest.raises(ValueError, match=rf"EnvConfig\.{field} must be") as e:
+        EnvConfig(**kwargs)
+    assert allowed in str(e.value)
+
+
+def test_start_rect_overlapping_obstacle():
+    lay = dataclasses.replace(
+        DEFAULT_LAYOUT, boxes=(*DEFAULT_LAYOUT.boxes, Box(-12.0, 0.0, 0.5, 0.5, 4.0))
+    )
+    with pytest.raises(ValueError, match=r"EnvConfig\.layout\.train_rects must be clear"):
+        EnvConfig(layout=lay)
+
+
+def test_test_rect_overlapping_train_rect():
+    lay = dataclasses.replace(
+        DEFAULT_LAYOUT, test_rects=(*DEFAULT_LAYOUT.test_rects, Rect(-13.0, -12.0, -1.0, 1.0))
+    )
+    with pytest.raises(ValueError, match=r"EnvConfig\.layout\.test_rects must be disjoint"):
+        EnvConfig(layout=lay)
+
+
+def test_small_arena_rejected():
+    lay = dataclasses.replace(DEFAULT_LAYOUT, half_extent_m=8.0)
+    with pytest.raises(ValueError, match=r"half_extent_m must be >= 10"):
+        EnvConfig(layout=lay)
+
+
+def test_defaults_and_derived():
+    cfg = EnvConfig()
+    assert cfg.substeps == 10 and cfg.num_actions == 15
+    assert cfg.fovy_deg == pytest.approx(73.7398, abs=1e-3)
+    assert cfg.layout.num_obstacles >= 10
