@@ -122,82 +122,78 @@ def camera_from_model(
 def camera_pose(cam: Camera, body_pos: jax.Array, body_quat: jax.Array):
     """World position (3,) and camera-to-world rotation (3, 3) of `cam` on a body at a pose."""
     rot = quat_to_mat(body_quat)
-    # broadcast products, not matmuls: see to_local
+    # broadcast products, not matmuls: see _to_local
     return body_pos + jp.sum(rot * cam.pos_body, -1), jp.sum(rot[:, :, None] * cam.rot_body, 1)
 
 
-def to_local(rot: jax.Array, vec: jax.Array) -> jax.Array:
-    """rot^T vec for rotations (K, 3, 3) and vectors (..., 3) -> (..., K, 3).
+def _to_local(rot: jax.Array, pos: jax.Array, origin: jax.Array, dirs: jax.Array):
+    """The ray origin and directions in each primitive's frame, one coordinate per array so the
+    ray axis stays the long, contiguous one: origin (3 x (K, 1)), directions (3 x (K, R)).
 
-    A broadcast multiply and sum, not einsum: XLA:CPU (jaxlib 0.10.2) miscompiled the
-    dot_general form fused with the rest of the caster under vmap at batch >= 32 (hits metres
-    off; NOTES.md). The broadcast is also what the GPU wants for 3x3 products.
+    Broadcast products, not einsum/matmul: XLA:CPU (jaxlib 0.10.2) miscompiled the dot_general
+    form fused with the rest of the caster under vmap at batch >= 32 (hits metres off; NOTES.md).
     """
-    return jp.sum(rot * vec[..., None, :, None], axis=-2)
+    rel = origin[None] - pos  # (K, 3)
+    lp = [jp.sum(rot[:, :, i] * rel, -1)[:, None] for i in range(3)]
+    lv = [sum(rot[:, j, i][:, None] * dirs[None, :, j] for j in range(3)) for i in range(3)]
+    return lp, lv
 
 
-def _min_valid(t: jax.Array, ok: jax.Array, axis: int) -> jax.Array:
-    return jp.min(jp.where(ok & (t >= 0), t, _BIG), axis=axis)
+def _nearest(t: jax.Array, ok: jax.Array) -> jax.Array:
+    """Min over primitives (axis 0) of the valid, non-negative hits; `_BIG` if none."""
+    return jp.min(jp.where(ok & (t >= 0), t, _BIG), axis=0)
 
 
-def _cast_boxes(g: Geometry, p: jax.Array, v: jax.Array) -> jax.Array:
-    lp = jp.sum(g.box_rot * (p[None] - g.box_pos)[:, :, None], axis=1)  # (B, 3)
-    lv = to_local(g.box_rot, v)  # (R, B, 3)
-    safe = jp.where(jp.abs(lv) < 1e-12, 1e-12, lv)
-    # Each face: the hit parameter and whether the hit lies inside the face's rectangle.
-    ts, oks = [], []
-    for sign in (-1.0, 1.0):
-        t = (sign * g.box_half - lp) / safe  # (R, B, 3)
-        hit = lp[None, :, None, :] + t[..., None] * lv[:, :, None, :]  # (R, B, face axis, 3)
-        inside = jp.abs(hit) <= g.box_half[None, :, None, :] * (1 + 1e-6)
-        off_axis = ~jp.eye(3, dtype=bool)  # the face's own axis is not tested
-        ok = jp.all(inside | ~off_axis, axis=-1) & (jp.abs(lv) >= 1e-12)
-        ts.append(t)
-        oks.append(ok)
-    t = jp.concatenate(ts, -1)  # (R, B, 6)
-    return _min_valid(t, jp.concatenate(oks, -1), axis=(1, 2))
+def _cast_boxes(g: Geometry, origin: jax.Array, dirs: jax.Array) -> jax.Array:
+    """Slab test: the entry parameter, or the exit one for a ray starting inside (as mj_ray)."""
+    lp, lv = _to_local(g.box_rot, g.box_pos, origin, dirs)
+    t_near, t_far = -jp.inf, jp.inf
+    for i in range(3):
+        v = jp.where(jp.abs(lv[i]) < 1e-30, 1e-30, lv[i])  # parallel: +-huge, never NaN
+        h = g.box_half[:, i : i + 1]
+        t1, t2 = (-h - lp[i]) / v, (h - lp[i]) / v
+        t_near = jp.maximum(t_near, jp.minimum(t1, t2))
+        t_far = jp.minimum(t_far, jp.maximum(t1, t2))
+    t = jp.where(t_near >= 0, t_near, t_far)
+    return _nearest(t, t_near <= t_far)
 
 
-def _quadratic_hits(lp, lv, center_z, radius, half, part):
-    """Hits of rays lp + t lv with a z-axis cylinder (part 0) or sphere at z=center_z (±1)."""
-    if part == 0:
-        pc, vc = lp[..., :2], lv[..., :2]
-    else:
-        pc, vc = lp - jp.stack([0.0 * center_z, 0.0 * center_z, center_z], -1), lv
-    a = jp.sum(vc * vc, -1)
+def _roots(px, py, pz, vx, vy, vz, radius):
+    """Both ray parameters where |(p + t v)| = radius (over the given components, pz/vz may be
+    None), in the closest-approach form that keeps float32 accurate near grazing rays."""
+    comps = [(px, vx), (py, vy)] + ([(pz, vz)] if pz is not None else [])
+    a = sum(v * v for _, v in comps)
     a_safe = jp.maximum(a, 1e-20)
-    t_ca = -jp.sum(pc * vc, -1) / a_safe  # closest approach
-    closest = pc + t_ca[..., None] * vc
-    half_chord2 = radius**2 - jp.sum(closest * closest, -1)
+    t_ca = -sum(p * v for p, v in comps) / a_safe
+    miss2 = sum((p + t_ca * v) ** 2 for p, v in comps)
+    half_chord2 = radius**2 - miss2
     dt = jp.sqrt(jp.maximum(half_chord2, 0.0) / a_safe)
-    hits = []
-    for t in (t_ca - dt, t_ca + dt):
-        z = lp[..., 2] + t * lv[..., 2]
-        region = jp.abs(z) <= half if part == 0 else part * (z - center_z) >= 0
-        hits.append((t, (half_chord2 >= 0) & (a > 1e-20) & region))
-    return hits
+    ok = (half_chord2 >= 0) & (a > 1e-20)
+    return (t_ca - dt, t_ca + dt), ok
 
 
-def _cast_capsules(g: Geometry, p: jax.Array, v: jax.Array) -> jax.Array:
-    lp = jp.sum(g.cap_rot * (p[None] - g.cap_pos)[:, :, None], axis=1)[None]  # (1, C, 3)
-    lv = to_local(g.cap_rot, v)  # (R, C, 3)
-    ts, oks = [], []
-    for part, cz in ((0, 0.0 * g.cap_half), (1, g.cap_half), (-1, -g.cap_half)):
-        for t, ok in _quadratic_hits(lp, lv, cz, g.cap_radius, g.cap_half, part):
-            ts.append(t)
-            oks.append(ok)
-    return _min_valid(jp.stack(ts, -1), jp.stack(oks, -1), axis=(1, 2))
+def _cast_capsules(g: Geometry, origin: jax.Array, dirs: jax.Array) -> jax.Array:
+    """Cylinder side (|z| <= half) and the two hemispherical caps (beyond +-half)."""
+    (px, py, pz), (vx, vy, vz) = _to_local(g.cap_rot, g.cap_pos, origin, dirs)
+    r, h = g.cap_radius[:, None], g.cap_half[:, None]
+    best = jp.full(dirs.shape[:1], _BIG, dirs.dtype)
+    roots, ok = _roots(px, py, None, vx, vy, None, r)
+    for t in roots:
+        best = jp.minimum(best, _nearest(t, ok & (jp.abs(pz + t * vz) <= h)))
+    for side in (1.0, -1.0):
+        roots, ok = _roots(px, py, pz - side * h, vx, vy, vz, r)
+        for t in roots:
+            best = jp.minimum(best, _nearest(t, ok & (side * (pz + t * vz) >= h)))
+    return best
 
 
-def _cast_planes(g: Geometry, p: jax.Array, v: jax.Array) -> jax.Array:
-    lp = jp.sum(g.plane_rot * (p[None] - g.plane_pos)[:, :, None], axis=1)  # (P, 3)
-    lv = to_local(g.plane_rot, v)  # (R, P, 3)
-    front = lv[..., 2] < -1e-15  # mj_ray only hits a plane's front face
-    t = -lp[None, :, 2] / jp.where(front, lv[..., 2], -1.0)
-    hit = lp[None, :, :2] + t[..., None] * lv[..., :2]
-    half = g.plane_half[None]
-    inside = jp.all((half <= 0) | (jp.abs(hit) <= half), -1)
-    return _min_valid(t, front & inside, axis=1)
+def _cast_planes(g: Geometry, origin: jax.Array, dirs: jax.Array) -> jax.Array:
+    (px, py, pz), (vx, vy, vz) = _to_local(g.plane_rot, g.plane_pos, origin, dirs)
+    front = vz < -1e-15  # mj_ray hits a plane's front face only
+    t = -pz / jp.where(front, vz, -1.0)
+    hx, hy = g.plane_half[:, :1], g.plane_half[:, 1:]
+    inside = ((hx <= 0) | (jp.abs(px + t * vx) <= hx)) & ((hy <= 0) | (jp.abs(py + t * vy) <= hy))
+    return _nearest(t, front & inside)
 
 
 def cast(g: Geometry, origin: jax.Array, dirs: jax.Array) -> jax.Array:
