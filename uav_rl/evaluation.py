@@ -1,0 +1,173 @@
+"""Evaluation: run a fixed number of whole episodes of a policy and summarise their outcomes.
+
+Each episode runs in its own env slot of a vmapped batch, inside one jitted `lax.scan` over
+`max_episode_steps` control steps; a slot freezes on the step its episode ends (the done step's
+state and info are kept), and the scan skips the physics once every slot is done. Episode `i`
+depends only on `jax.random.fold_in(key, i)`: not on the number of episodes or the batch size.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jp
+import numpy as np
+
+from uav_rl.env import Env, State
+
+ActFn = Callable[..., jax.Array]
+"""`act_fn(state, key) -> action` () int32 for one env, or `act_fn(state, key, params)` when
+`run_episodes` gets per-episode `act_params`."""
+
+OUTCOME_KEYS = {
+    "goal_reached": "goal_reached",
+    "collision": "collision",
+    "timeout": "truncated",
+    "nonfinite": "nonfinite",
+}
+"""Outcome name in the episode arrays -> the env's info flag."""
+
+
+def _select(done: jax.Array, old, new):
+    """Per-slot pick: `old` where done (B,), else `new`, for pytrees with leading axis B."""
+
+    def pick(a, b):
+        return jp.where(done.reshape(done.shape + (1,) * (a.ndim - 1)), a, b)
+
+    return jax.tree.map(pick, old, new)
+
+
+@functools.partial(jax.jit, static_argnums=(0,))
+def _reset(env: Env, keys: jax.Array) -> State:
+    return jax.vmap(env.reset)(keys)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def _rollout(
+    env: Env, act_fn: ActFn, record: bool, state: State, act_keys: jax.Array, params: Any
+) -> tuple[State, jax.Array]:
+    """Runs the batch (B,) to the end of every episode. Returns the frozen final states and, when
+    `record`, the xy positions (T + 1, B, 2) after each step (zeros (0, B, 2) otherwise)."""
+    batched_act = jax.vmap(act_fn if params is not None else lambda s, k, _: act_fn(s, k))
+    step = jax.vmap(env.step)
+    xy = lambda s: jax.vmap(lambda d: env.quad_pose(d)[0][:2])(s.data)  # (B, 2)
+
+    def advance(state, t):
+        keys = jax.vmap(jax.random.fold_in, (0, None))(act_keys, t)
+        actions = batched_act(state, keys, params)
+        return _select(state.done > 0, state, step(state, actions))
+
+    def body(state, t):
+        state = jax.lax.cond(jp.all(state.done > 0), lambda s, _: s, advance, state, t)
+        return state, (xy(state) if record else None)
+
+    final, path = jax.lax.scan(body, state, jp.arange(env.config.max_episode_steps))
+    first = xy(state)[None]
+    return final, (jp.concatenate([first, path]) if record else jp.zeros((0,) + first.shape[1:]))
+
+
+def run_episodes(
+    env: Env,
+    act_fn: ActFn,
+    key: jax.Array,
+    num_episodes: int,
+    record_trajectory: bool = False,
+    *,
+    act_params: Any = None,
+    batch_size: int = 250,
+) -> dict[str, np.ndarray]:
+    """Runs exactly `num_episodes` episodes of `act_fn`, `batch_size` at a time (the last batch
+    is padded with repeats, then cut).
+
+    `act_params`, optional, is either a pytree of per-episode arrays with leading axis
+    `num_episodes`, or a host function `(start (B, 3), goal (B, 3)) -> pytree` with leading axis
+    B, called on each batch after its reset (e.g. to plan paths); a single env's slice is passed
+    to `act_fn(state, key, params)`. Compiled functions are cached per (env, act_fn), so keep the
+    same `act_fn` object across calls.
+
+    Returns NumPy arrays with leading axis N = num_episodes: `goal_reached`, `collision`,
+    `timeout`, `nonfinite` (bool, the outcome of the ending step), `length` (int, control steps),
+    `return`, `path_length` (m, horizontal), `start`, `goal` (N, 3) m; with `record_trajectory`
+    also `xy` (N, T + 1, 2) m, positions after each step (frozen after the end), and `valid`
+    (N, T + 1) bool, true up to and including the ending step.
+    """
+    if num_episodes < 1 or batch_size < 1:
+        raise ValueError(
+            f"num_episodes and batch_size must be >= 1; got {num_episodes}, {batch_size}"
+        )
+    batch = min(batch_size, num_episodes)
+    keys = jax.vmap(jax.random.fold_in, (None, 0))(key, jp.arange(num_episodes))
+    reset_keys, act_keys = jax.vmap(jax.random.split, out_axes=1)(keys)  # (N,) each
+    chunks = []
+    for first in range(0, num_episodes, batch):
+        idx = np.minimum(np.arange(first, first + batch), num_episodes - 1)
+        state = _reset(env, reset_keys[idx])
+        if callable(act_params):
+            params = act_params(np.asarray(state.info["start"]), np.asarray(state.info["goal"]))
+        elif act_params is not None:
+            params = jax.tree.map(lambda x, idx=idx: jp.asarray(x)[idx], act_params)
+        else:
+            params = None
+        final, xy = _rollout(env, act_fn, record_trajectory, state, act_keys[idx], params)
+        info = jax.device_get(final.info)
+        out = {name: info[flag] > 0 for name, flag in OUTCOME_KEYS.items()}
+        out.update(
+            length=info["steps"],
+            **{"return": info["return"]},
+            path_length=info["path_length"],
+            start=info["start"],
+            goal=info["goal"],
+        )
+        if record_trajectory:
+            out["xy"] = np.swapaxes(np.asarray(xy), 0, 1)
+            t = np.arange(out["xy"].shape[1])
+            out["valid"] = t[None] <= out["length"][:, None]
+        chunks.append({k: v[: num_episodes - first] for k, v in out.items()})
+    return {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
+
+
+def wilson_interval(successes: float, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval (lo, hi) for a rate of `successes` out of `n` trials;
+    z = 1.96 gives 95 %."""
+    if n <= 0:
+        raise ValueError(f"n must be > 0; got {n}")
+    p = successes / n
+    centre = p + z * z / (2 * n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    denom = 1 + z * z / n
+    return max(0.0, (centre - half) / denom), min(1.0, (centre + half) / denom)
+
+
+def spl(success: np.ndarray, shortest: np.ndarray, flown: np.ndarray) -> float:
+    """Success weighted by (normalised inverse) Path Length (Anderson et al., 2018):
+    mean(S_i * l_i / max(p_i, l_i)), S (N,) success 0/1, l (N,) shortest and p (N,) flown path
+    lengths (m)."""
+    success = np.asarray(success, np.float64)
+    shortest = np.asarray(shortest, np.float64)
+    flown = np.asarray(flown, np.float64)
+    return float(np.mean(success * shortest / np.maximum(flown, shortest)))
+
+
+def summarize(
+    episodes: dict[str, np.ndarray], shortest_path: np.ndarray | None = None
+) -> dict[str, Any]:
+    """Rates of each outcome with 95 % Wilson intervals (`<outcome>_rate`, `<outcome>_rate_ci95`
+    as [lo, hi]), `mean_episode_length` (control steps), `mean_path_length` (m), `mean_return`,
+    `num_episodes`, and `spl` when the shortest path lengths (N,) m are given."""
+    n = len(episodes["goal_reached"])
+    out: dict[str, Any] = {"num_episodes": n}
+    for name in ("goal", "collision", "timeout", "nonfinite"):
+        flags = episodes["goal_reached" if name == "goal" else name]
+        k = int(np.sum(flags))
+        out[f"{name}_rate"] = k / n
+        out[f"{name}_rate_ci95"] = list(wilson_interval(k, n))
+    out["mean_episode_length"] = float(np.mean(episodes["length"]))
+    out["mean_path_length"] = float(np.mean(episodes["path_length"]))
+    out["mean_return"] = float(np.mean(episodes["return"]))
+    if shortest_path is not None:
+        out["spl"] = spl(episodes["goal_reached"], shortest_path, episodes["path_length"])
+    return out
