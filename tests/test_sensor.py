@@ -36,7 +36,9 @@ def _poses(rng, n, env):
         if lay.clearance(xy[None])[0] < 0.4:
             continue
         pos = np.array([*xy, rng.uniform(0.3, 3.8)])
-        euler = np.array([rng.uniform(-0.8, 0.8), rng.uniform(-0.8, 0.8), rng.uniform(-np.pi, np.pi)])
+        euler = np.array(
+            [rng.uniform(-0.8, 0.8), rng.uniform(-0.8, 0.8), rng.uniform(-np.pi, np.pi)]
+        )
         quat = np.zeros(4)
         mujoco.mju_euler2Quat(quat, euler, "xyz")
         out.append((pos, quat))
@@ -52,8 +54,10 @@ def _check(env, depth_fn, poses):
     m = env.mj_model
     d = mujoco.MjData(m)
     ours = np.asarray(
-        depth_fn(jp.asarray(np.stack([p for p, _ in poses]), jp.float32),
-                 jp.asarray(np.stack([q for _, q in poses]), jp.float32))
+        depth_fn(
+            jp.asarray(np.stack([p for p, _ in poses]), jp.float32),
+            jp.asarray(np.stack([q for _, q in poses]), jp.float32),
+        )
     )
     worst = 0.0
     for k, (pos, quat) in enumerate(poses):
@@ -79,18 +83,24 @@ def test_depth_matches_mj_ray_close_and_grazing(env, depth_fn):
             gap = rng.uniform(0.35, 0.6)
             c, s = np.cos(b.yaw_rad), np.sin(b.yaw_rad)
             local = np.array([side * (b.half_x_m + gap), rng.uniform(-b.half_y_m, b.half_y_m)])
-            xy = np.array([b.x_m + c * local[0] - s * local[1], b.y_m + s * local[0] + c * local[1]])
+            xy = np.array(
+                [b.x_m + c * local[0] - s * local[1], b.y_m + s * local[0] + c * local[1]]
+            )
             # heading nearly parallel to the face: grazing rays along it
             yaw = b.yaw_rad + np.pi / 2 + rng.uniform(-0.15, 0.15) + (np.pi if side > 0 else 0)
             quat = np.zeros(4)
-            mujoco.mju_euler2Quat(quat, np.array([rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), yaw]), "xyz")
+            mujoco.mju_euler2Quat(
+                quat, np.array([rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), yaw]), "xyz"
+            )
             poses.append((np.array([*xy, rng.uniform(1.0, 2.0)]), quat))
     for p in lay.pillars[:6]:
         ang = rng.uniform(-np.pi, np.pi)
         r = p.radius_m + rng.uniform(0.35, 0.6)
         xy = np.array([p.x_m + r * np.cos(ang), p.y_m + r * np.sin(ang)])
         quat = np.zeros(4)
-        mujoco.mju_euler2Quat(quat, np.array([0.0, 0.0, ang + np.pi / 2 + rng.uniform(-0.2, 0.2)]), "xyz")
+        mujoco.mju_euler2Quat(
+            quat, np.array([0.0, 0.0, ang + np.pi / 2 + rng.uniform(-0.2, 0.2)]), "xyz"
+        )
         poses.append((np.array([*xy, rng.uniform(1.0, 2.0)]), quat))
     assert _check(env, depth_fn, poses) < 1e-3
 
@@ -113,7 +123,9 @@ def test_image_orientation(env, depth_fn):
     p = lay.pillars[0]
     yaw = np.arctan2(p.y_m - 0.0, p.x_m - (-5.0)) - np.pi / 6  # pillar 30 deg to the left
     quat = np.array([np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
-    img = np.asarray(depth_fn(jp.asarray([[-5.0, 0.0, 1.5]]), jp.asarray(quat[None], jp.float32)))[0]
+    img = np.asarray(depth_fn(jp.asarray([[-5.0, 0.0, 1.5]]), jp.asarray(quat[None], jp.float32)))[
+        0
+    ]
     mid = img[3:6]
     assert mid[:, :6].min() < mid[:, 6:].min()
 
