@@ -37,7 +37,7 @@ class Args:
     """Episode i of a split uses the i-th key of split(PRNGKey(seed)); both policies see the same
     starts and goals."""
     batch_size: int = 250
-    """Episodes run in parallel (bounds memory; ~250 is fastest on a 2-core CPU)."""
+    """Episodes run in parallel (bounds memory; 250-500 ran fastest on a 2-core CPU)."""
     splits: tuple[str, ...] = ("test", "train")
     """Which start/goal splits to evaluate."""
     out: pathlib.Path = pathlib.Path(__file__).parent / "results" / "baselines_cpu.json"
