@@ -1,6 +1,22 @@
 """uav_rl: a JAX-native UAV motion-planning simulator (MuJoCo MJX) and PPO trainer."""
 
+from uav_rl.baselines import greedy_policy, oracle_policy
 from uav_rl.config import EnvConfig
 from uav_rl.env import AutoReset, Env, State, make_env
+from uav_rl.evaluation import run_episodes, spl, summarize, wilson_interval
+from uav_rl.planner import shortest_path_length
 
-__all__ = ["AutoReset", "Env", "EnvConfig", "State", "make_env"]
+__all__ = [
+    "AutoReset",
+    "Env",
+    "EnvConfig",
+    "State",
+    "greedy_policy",
+    "make_env",
+    "oracle_policy",
+    "run_episodes",
+    "shortest_path_length",
+    "spl",
+    "summarize",
+    "wilson_interval",
+]
