@@ -160,3 +160,22 @@ def test_rejects_unsupported_world_geom(env):
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.3, 1.0, 0], pos=[0, 0, 1])
     with pytest.raises(ValueError, match="CYLINDER"):
         sensor.geometry_from_model(spec.compile())
+
+
+def test_specialised_paths_compute_the_general_function(env):
+    """The yaw-only-box and upright-capsule fast paths against the general frame transform."""
+    g = env.geometry
+    assert g.boxes_yaw_only and g.capsules_upright  # the default scene takes the fast paths
+    general = g.replace(boxes_yaw_only=False, capsules_upright=False)
+    poses = _poses(np.random.default_rng(3), 32, env)
+    pos = jp.asarray(np.stack([p for p, _ in poses]), jp.float32)
+    quat = jp.asarray(np.stack([q for _, q in poses]), jp.float32)
+    fast, slow = (
+        np.asarray(
+            jax.jit(jax.vmap(lambda p, q, g=geo: sensor.depth_image(g, env.camera, p, q)))(
+                pos, quat
+            )
+        )
+        for geo in (g, general)
+    )
+    np.testing.assert_allclose(fast, slow, atol=1e-4)

@@ -34,6 +34,10 @@ class Geometry:
     plane_pos: jax.Array  # (P, 3)
     plane_rot: jax.Array  # (P, 3, 3); the normal is local z
     plane_half: jax.Array  # (P, 2) half-extents; <= 0 means unbounded (MuJoCo's convention)
+    # Chosen once from the model: every box turned about z only / every capsule upright. The
+    # caster then skips the parts of the frame transform that are known to be identity.
+    boxes_yaw_only: bool = struct.field(pytree_node=False, default=False)
+    capsules_upright: bool = struct.field(pytree_node=False, default=False)
 
     @property
     def num_primitives(self) -> int:
@@ -74,7 +78,13 @@ def geometry_from_model(m: mujoco.MjModel) -> Geometry:
             return jp.zeros((0, *shape), jp.float32)
         return jp.asarray(np.stack([np.asarray(r[k], np.float64) for r in rows]), jp.float32)
 
+    def upright(rots, tol=1e-6):  # local z is world z for every rotation
+        return all(abs(r[1][2, 2] - 1.0) < tol for r in rots)
+
+    caps_upright = all(np.abs(r[1] - np.eye(3)).max() < 1e-6 for r in out["cap"])
     return Geometry(
+        boxes_yaw_only=upright(out["box"]),
+        capsules_upright=caps_upright,
         box_pos=stack(out["box"], 0, (3,)),
         box_rot=stack(out["box"], 1, (3, 3)),
         box_half=stack(out["box"], 2, (3,)),
@@ -139,6 +149,16 @@ def _to_local(rot: jax.Array, pos: jax.Array, origin: jax.Array, dirs: jax.Array
     return lp, lv
 
 
+def _to_local_yaw(rot: jax.Array, pos: jax.Array, origin: jax.Array, dirs: jax.Array):
+    """`_to_local` for rotations about z only: 4 products per ray instead of 9."""
+    rel = origin[None] - pos  # (K, 3)
+    c, s = rot[:, 0, 0][:, None], rot[:, 1, 0][:, None]  # (K, 1)
+    vx, vy = dirs[None, :, 0], dirs[None, :, 1]  # (1, R)
+    lp = [c[:, 0] * rel[:, 0] + s[:, 0] * rel[:, 1], -s[:, 0] * rel[:, 0] + c[:, 0] * rel[:, 1]]
+    lp = [x[:, None] for x in lp] + [rel[:, 2:3]]
+    return lp, [c * vx + s * vy, -s * vx + c * vy, dirs[None, :, 2]]
+
+
 def _nearest(t: jax.Array, ok: jax.Array) -> jax.Array:
     """Min over primitives (axis 0) of the valid, non-negative hits; `_BIG` if none."""
     return jp.min(jp.where(ok & (t >= 0), t, _BIG), axis=0)
@@ -146,12 +166,13 @@ def _nearest(t: jax.Array, ok: jax.Array) -> jax.Array:
 
 def _cast_boxes(g: Geometry, origin: jax.Array, dirs: jax.Array) -> jax.Array:
     """Slab test: the entry parameter, or the exit one for a ray starting inside (as mj_ray)."""
-    lp, lv = _to_local(g.box_rot, g.box_pos, origin, dirs)
+    to_local = _to_local_yaw if g.boxes_yaw_only else _to_local
+    lp, lv = to_local(g.box_rot, g.box_pos, origin, dirs)
     t_near, t_far = -jp.inf, jp.inf
     for i in range(3):
-        v = jp.where(jp.abs(lv[i]) < 1e-30, 1e-30, lv[i])  # parallel: +-huge, never NaN
+        inv = 1.0 / jp.where(jp.abs(lv[i]) < 1e-30, 1e-30, lv[i])  # parallel: +-huge, no NaN
         h = g.box_half[:, i : i + 1]
-        t1, t2 = (-h - lp[i]) / v, (h - lp[i]) / v
+        t1, t2 = (-h - lp[i]) * inv, (h - lp[i]) * inv
         t_near = jp.maximum(t_near, jp.minimum(t1, t2))
         t_far = jp.minimum(t_far, jp.maximum(t1, t2))
     t = jp.where(t_near >= 0, t_near, t_far)
@@ -174,7 +195,14 @@ def _roots(px, py, pz, vx, vy, vz, radius):
 
 def _cast_capsules(g: Geometry, origin: jax.Array, dirs: jax.Array) -> jax.Array:
     """Cylinder side (|z| <= half) and the two hemispherical caps (beyond +-half)."""
-    (px, py, pz), (vx, vy, vz) = _to_local(g.cap_rot, g.cap_pos, origin, dirs)
+    if g.capsules_upright:  # the ray directions need no transform at all: (1, R) each
+        rel = origin[None] - g.cap_pos
+        (px, py, pz), (vx, vy, vz) = (
+            [rel[:, i : i + 1] for i in range(3)],
+            [dirs[None, :, i] for i in range(3)],
+        )
+    else:
+        (px, py, pz), (vx, vy, vz) = _to_local(g.cap_rot, g.cap_pos, origin, dirs)
     r, h = g.cap_radius[:, None], g.cap_half[:, None]
     best = jp.full(dirs.shape[:1], _BIG, dirs.dtype)
     roots, ok = _roots(px, py, None, vx, vy, None, r)
