@@ -7,6 +7,7 @@ Sections (each timed as a jitted lax.scan of `--steps` steps, median of `--reps`
 compile-and-warm-up run):
   full:     AutoReset(env).step vmapped: substeps x (controller + mjx.step + collision), sensor,
             reward, termination, auto-reset (fresh start/goal, second depth render).
+  full_no_final_obs: the same with AutoReset(env, final_obs=False): one render per step.
   physics:  the same model's raw `mjx.step`, vmapped, `substeps` per env step, constant ctrl.
   sensor:   our analytic 9x12 depth caster alone; and `mjx.ray` (108 rays) for reference.
   scaling:  the full step at a fixed N with 10 / 50 / 200 obstacles and 9x12 / 32x32 / 64x64 images.
@@ -56,8 +57,8 @@ def random_layout(n: int, seed: int = 0):
     return dataclasses.replace(DEFAULT_LAYOUT, boxes=tuple(boxes), pillars=tuple(pillars))
 
 
-def bench_full(env, n, steps, reps):
-    wrapped = uav_rl.AutoReset(env)
+def bench_full(env, n, steps, reps, final_obs=True):
+    wrapped = uav_rl.AutoReset(env, final_obs=final_obs)
     state = jax.jit(jax.vmap(wrapped.reset))(jax.random.split(jax.random.PRNGKey(0), n))
 
     @jax.jit
@@ -176,6 +177,11 @@ def main():
                 num_envs=n,
                 env_steps_per_s=bench_full(env, n, args.steps, args.reps),
             )
+            record(
+                section="full_no_final_obs",
+                num_envs=n,
+                env_steps_per_s=bench_full(env, n, args.steps, args.reps, final_obs=False),
+            )
         if "physics" in args.sections:
             sub = bench_physics(env, n, args.steps, args.reps)
             record(
@@ -223,6 +229,14 @@ def main():
         if r["section"] == "physics"
     }
     result["full_over_physics_time_ratio"] = {str(n): phys[n] / full[n] for n in full if n in phys}
+    lean = {
+        r["num_envs"]: r["env_steps_per_s"]
+        for r in result["rows"]
+        if r["section"] == "full_no_final_obs"
+    }
+    result["full_no_final_obs_over_physics_time_ratio"] = {
+        str(n): phys[n] / lean[n] for n in lean if n in phys
+    }
     if full:
         best = max(full, key=full.get)
         result["best"] = {"num_envs": best, "env_steps_per_s": full[best]}
@@ -242,10 +256,8 @@ def main():
             f"{r['num_obstacles']} obstacles" if "num_obstacles" in r else key
         )
         print(f"{r['section']:<16}{r['num_envs']:>8}  {what:<22}{r[key]:>14,.0f}")
-    print(
-        "full/physics time ratio:",
-        {k: round(v, 2) for k, v in result["full_over_physics_time_ratio"].items()},
-    )
+    for key in ("full_over_physics_time_ratio", "full_no_final_obs_over_physics_time_ratio"):
+        print(key, {k: round(v, 2) for k, v in result[key].items()})
 
 
 if __name__ == "__main__":

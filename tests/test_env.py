@@ -5,6 +5,8 @@ import jax.numpy as jp
 import numpy as np
 import pytest
 
+import uav_rl
+
 from uav_rl.env import OUTCOMES
 from uav_rl.quadrotor import quat_to_mat, yaw_of
 
@@ -248,3 +250,26 @@ def test_vmapped_step_matches_single(env, jit_reset, jit_step, batch_fns):
         np.testing.assert_allclose(batched.obs["depth"][i], single.obs["depth"], atol=1e-5)
         np.testing.assert_allclose(batched.data.qpos[i], single.data.qpos, atol=1e-5)
         assert batched.reward[i] == pytest.approx(float(single.reward), abs=1e-3)
+
+
+def test_auto_reset_without_final_obs_is_the_same_process(env, batch_fns):
+    """final_obs=False renders once per step and otherwise steps the same episodes."""
+    reset, step = batch_fns
+    lean = uav_rl.AutoReset(env, final_obs=False)
+    lean_reset, lean_step = jax.jit(jax.vmap(lean.reset)), jax.jit(jax.vmap(lean.step))
+    keys = jax.random.split(jax.random.PRNGKey(11), 64)
+    a, b = reset(keys), lean_reset(keys)
+    assert "final_obs" not in b.info
+    ended = 0
+    for t in range(30):
+        act = (jp.arange(64) + t) % 15
+        a, b = step(a, act), lean_step(b, act)
+        ended += int(a.done.sum())
+        for x, y in (
+            (a.obs, b.obs),
+            (a.reward, b.reward),
+            (a.done, b.done),
+            (a.info["start"], b.info["start"]),
+        ):
+            jax.tree.map(lambda u, v: np.testing.assert_allclose(u, v, atol=1e-5), x, y)
+    assert ended > 0

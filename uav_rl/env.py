@@ -79,7 +79,8 @@ class Env:
             "distance": jp.linalg.norm(goal - pos),
         }
 
-    def reset(self, key: jax.Array) -> State:
+    def _initial(self, key: jax.Array) -> tuple[mjx.Data, dict[str, Any]]:
+        """A fresh episode's physics state and info (everything of `reset` but the render)."""
         cfg = self.config
         k_task, k_yaw, k_next = jax.random.split(key, 3)
         start, goal = task.sample_start_goal(k_task, self._rects, cfg.flight_altitude_m)
@@ -99,9 +100,16 @@ class Env:
             "path_length": zero,
             "rng": k_next,
         }
-        return State(data, self._observe(data, goal), zero, zero, info)
+        return data, info
 
-    def step(self, state: State, action: jax.Array) -> State:
+    def reset(self, key: jax.Array) -> State:
+        data, info = self._initial(key)
+        zero = jp.zeros((), jp.float32)
+        return State(data, self._observe(data, info["goal"]), zero, zero, info)
+
+    def _advance(self, state: State, action: jax.Array):
+        """Physics, collisions, reward and termination of one control step; no render.
+        Returns (data, reward (), done (), info)."""
         cfg, geom = self.config, self.geometry
         forward, yaw_rate = self.decode_action(action)
 
@@ -121,14 +129,13 @@ class Env:
         data = jax.tree.map(lambda new, old: jp.where(finite, new, old), data, state.data)
         pos, _ = self.quad_pose(data)
         prev_pos, _ = self.quad_pose(state.data)
-        obs = self._observe(data, state.info["goal"])
+        distance = jp.linalg.norm(state.info["goal"] - pos)
 
         collided = (hit | task.out_of_arena(cfg, pos)) & finite
         failed = collided | ~finite
-        goal_reached = (obs["distance"] < cfg.goal_radius_m) & ~failed
+        goal_reached = (distance < cfg.goal_radius_m) & ~failed
         steps = state.info["steps"] + 1
         truncated = (steps >= cfg.max_episode_steps) & ~failed & ~goal_reached
-        distance = jp.where(finite, obs["distance"], state.obs["distance"])
         reward = task.reward(cfg, state.obs["distance"], distance, goal_reached, failed)
         f32 = lambda b: b.astype(jp.float32)
         info = {
@@ -141,19 +148,31 @@ class Env:
             "return": state.info["return"] + reward,
             "path_length": state.info["path_length"] + jp.linalg.norm(pos[:2] - prev_pos[:2]),
         }
-        done = f32(failed | goal_reached | truncated)
-        return State(data, obs, reward, done, info)
+        return data, reward, f32(failed | goal_reached | truncated), info
+
+    def step(self, state: State, action: jax.Array) -> State:
+        data, reward, done, info = self._advance(state, action)
+        return State(data, self._observe(data, info["goal"]), reward, done, info)
+
+
+_EPISODE_KEYS = ("goal", "start", "steps", "return", "path_length")
 
 
 class AutoReset:
     """Auto-reset for batched training: on the step that ends an episode the returned state is a
     fresh episode (new start and goal drawn from the state's own RNG, not a cached reset), while
-    `reward`, `done` and the outcome flags are those of the ending step. The terminal observation
-    is kept in `info["final_obs"]` and the finished episode's totals in `info["final_return"]`,
-    `info["final_steps"]`, `info["final_path_length"]`."""
+    `reward`, `done` and the outcome flags are those of the ending step. The finished episode's
+    totals are in `info["final_return"]`, `info["final_steps"]`, `info["final_path_length"]`.
 
-    def __init__(self, env: Env):
+    With `final_obs=True` (default) the terminal observation is kept in `info["final_obs"]`,
+    which costs a second depth render per step under vmap (both branches of a select run). A
+    trainer that never bootstraps from the terminal observation passes `final_obs=False`: one
+    render per step, and no `final_obs` key.
+    """
+
+    def __init__(self, env: Env, final_obs: bool = True):
         self.env = env
+        self.final_obs = final_obs
 
     def __getattr__(self, name):
         return getattr(self.env, name)
@@ -163,35 +182,36 @@ class AutoReset:
         zero = jp.zeros((), jp.float32)
         info = {
             **state.info,
-            "final_obs": state.obs,
             "final_return": zero,
             "final_steps": jp.zeros((), jp.int32),
             "final_path_length": zero,
         }
+        if self.final_obs:
+            info["final_obs"] = state.obs
         return state.replace(info=info)
 
     def step(self, state: State, action: jax.Array) -> State:
+        env = self.env
         key_next, key_reset = jax.random.split(state.info["rng"])
         inner = {k: v for k, v in state.info.items() if not k.startswith("final_")}
-        nxt = self.env.step(state.replace(info={**inner, "rng": key_next}), action)
-        fresh = self.env.reset(key_reset)
-        done = nxt.done > 0
-        pick = lambda a, b: jax.tree.map(lambda x, y: jp.where(done, x, y), a, b)
-        info = {
-            **pick(
-                {k: fresh.info[k] for k in ("goal", "start", "steps", "return", "path_length")},
-                {k: nxt.info[k] for k in ("goal", "start", "steps", "return", "path_length")},
-            ),
-            **{k: nxt.info[k] for k in OUTCOMES},
-            "rng": nxt.info["rng"],
-            "final_obs": nxt.obs,
-            "final_return": nxt.info["return"],
-            "final_steps": nxt.info["steps"],
-            "final_path_length": nxt.info["path_length"],
-        }
-        return State(
-            pick(fresh.data, nxt.data), pick(fresh.obs, nxt.obs), nxt.reward, nxt.done, info
+        data, reward, done, nxt = env._advance(
+            state.replace(info={**inner, "rng": key_next}), action
         )
+        fresh_data, fresh = env._initial(key_reset)
+        ended = done > 0
+        pick = lambda a, b: jax.tree.map(lambda x, y: jp.where(ended, x, y), a, b)
+        info = {
+            **pick({k: fresh[k] for k in _EPISODE_KEYS}, {k: nxt[k] for k in _EPISODE_KEYS}),
+            **{k: nxt[k] for k in OUTCOMES},
+            "rng": nxt["rng"],
+            "final_return": nxt["return"],
+            "final_steps": nxt["steps"],
+            "final_path_length": nxt["path_length"],
+        }
+        if self.final_obs:
+            info["final_obs"] = env._observe(data, nxt["goal"])
+        data = pick(fresh_data, data)
+        return State(data, env._observe(data, info["goal"]), reward, done, info)
 
 
 def make_env(config: EnvConfig | None = None, *, split: str | None = None, **overrides) -> Env:
