@@ -1,0 +1,30 @@
+"""The arena figure (the paper's Fig. 2) with trajectories."""
+
+import numpy as np
+
+from uav_rl import plotting
+from uav_rl.layout import DEFAULT_LAYOUT
+
+
+def test_arena_figure_with_trajectories(tmp_path):
+    t = np.linspace(0, 1, 11)[:, None]
+    xy = np.stack([np.c_[-12 + 24 * t, 0 * t], np.c_[0 * t, -12 + 5 * t], np.c_[12 * t, 12 * t]])
+    episodes = {
+        "goal_reached": np.array([True, False, False]),
+        "timeout": np.array([False, True, False]),
+        "collision": np.array([False, False, True]),
+        "xy": xy,
+        "valid": np.ones(xy.shape[:2], bool),
+        "start": np.c_[xy[:, 0], np.full(3, 1.5)],
+        "goal": np.c_[xy[:, -1], np.full(3, 1.5)],
+    }
+    path = tmp_path / "arena.png"
+    fig = plotting.arena_figure(DEFAULT_LAYOUT, episodes, title="t", path=str(path))
+    assert path.stat().st_size > 10_000
+    ax = fig.axes[0]
+    labels = {h.get_label() for h in ax.get_legend().legend_handles}
+    assert {"goal reached", "timeout", "collision", "train start/goal", "test start/goal"} <= labels
+    n_obstacles = DEFAULT_LAYOUT.num_obstacles
+    assert len(ax.patches) == 1 + n_obstacles + len(DEFAULT_LAYOUT.train_rects) + len(
+        DEFAULT_LAYOUT.test_rects
+    )
