@@ -1,0 +1,91 @@
+"""Fixtures of the PPO tests. `FakeAutoResetEnv`: a tiny auto-resetting env with AutoReset's
+info contract, for fast tests of batching.
+
+Each episode lasts a random 1..max_episode_steps steps; the observation's first three depth
+pixels hold (episode index within this env, step index within the episode, episode length),
+so a test can tell from a flat observation which episode and step it belongs to."""
+
+from types import SimpleNamespace
+
+import jax
+import jax.numpy as jp
+import pytest
+from flax import struct
+
+
+@struct.dataclass
+class FakeState:
+    obs: dict
+    reward: jax.Array
+    done: jax.Array
+    info: dict
+
+
+class FakeAutoResetEnv:
+    num_actions = 15
+
+    def __init__(self, max_episode_steps: int = 20, goal_every: int = 2):
+        self.config = SimpleNamespace(
+            image_rows=9, image_cols=12, max_episode_steps=max_episode_steps
+        )
+        self.goal_every = goal_every
+
+    def _obs(self, episode, steps, length):
+        depth = jp.zeros((9, 12)).at[0, 0].set(episode).at[0, 1].set(steps).at[0, 2].set(length)
+        return {"depth": depth, "heading": jp.zeros(()), "distance": jp.ones(())}
+
+    def _length(self, key):
+        return jax.random.randint(key, (), 1, self.config.max_episode_steps + 1)
+
+    def reset(self, key):
+        k_len, k_rng = jax.random.split(key)
+        length = self._length(k_len)
+        zero = jp.zeros((), jp.float32)
+        i0 = jp.zeros((), jp.int32)
+        info = {
+            "episode": i0,
+            "steps": i0,
+            "length": length,
+            "rng": k_rng,
+            "final_return": zero,
+            "final_steps": i0,
+            "goal_reached": zero,
+            "collision": zero,
+            "truncated": zero,
+            "nonfinite": zero,
+            "final_obs": self._obs(0, 0, length),
+        }
+        return FakeState(self._obs(0, 0, length), zero, zero, info)
+
+    def step(self, state, action):
+        info = state.info
+        k_len, k_rng = jax.random.split(info["rng"])
+        t = info["steps"] + 1
+        ended = t >= info["length"]
+        done = ended.astype(jp.float32)
+        goal = ended & (info["episode"] % self.goal_every == 0)
+        episode = info["episode"] + ended
+        length = jp.where(ended, self._length(k_len), info["length"])
+        steps = jp.where(ended, 0, t)
+        f32 = lambda b: b.astype(jp.float32)
+        new = {
+            "episode": episode,
+            "steps": steps,
+            "length": length,
+            "rng": k_rng,
+            "final_return": t.astype(jp.float32),
+            "final_steps": t,
+            "goal_reached": f32(goal),
+            "collision": f32(ended & ~goal),
+            "truncated": jp.zeros((), jp.float32),
+            "nonfinite": jp.zeros((), jp.float32),
+            "final_obs": self._obs(info["episode"], t, info["length"]),
+        }
+        reward = jp.ones(()) + action.astype(jp.float32) * 0.01
+        return FakeState(self._obs(episode, steps, length), reward, done, new)
+
+
+@pytest.fixture(scope="session")
+def fake_env_cls():
+    """The class, so tests build fakes with their own episode lengths."""
+    return FakeAutoResetEnv

@@ -1,0 +1,245 @@
+"""`PPOConfig` (the learner) and `TrainConfig` (sampling, stopping, evaluation), with presets.
+
+`paper` is RLlib 1.x `PPOTrainer`'s defaults with the paper's two changes (a 10,000-step batch
+of complete episodes); `fast` trades fidelity for time to a high test goal rate. Bad values raise
+`ConfigError` (a `ValueError`) naming the field and what it allows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Literal
+
+BATCH_MODES = ("complete_episodes", "truncate_episodes")
+PRESETS = ("paper", "fast")
+
+
+class ConfigError(ValueError):
+    """A bad config value; `field` is the dataclass field's name (e.g. `num_envs`)."""
+
+    def __init__(self, owner: str, field: str, allowed: str, value):
+        self.field, self.allowed, self.value = field, allowed, value
+        super().__init__(f"{owner}.{field} must be {allowed}; got {value!r}")
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_real(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """The PPO learner. Defaults are RLlib 1.x `PPOTrainer`'s (Ray 1.0-1.2)."""
+
+    lr: float = 5e-5
+    """Adam learning rate."""
+    gamma: float = 0.99
+    """Discount factor."""
+    gae_lambda: float = 1.0
+    """GAE lambda; 1.0 makes the advantage the discounted return minus the value."""
+    clip_param: float = 0.3
+    """PPO ratio clip: the surrogate clips the ratio to [1 - clip, 1 + clip]."""
+    num_sgd_epochs: int = 30
+    """Passes over the train batch per iteration (RLlib `num_sgd_iter`)."""
+    minibatch_size: int = 128
+    """Steps per SGD minibatch (RLlib `sgd_minibatch_size`)."""
+    kl_coeff: float = 0.2
+    """Initial weight of the KL(old || new) penalty; 0 switches the penalty and its adaptation
+    off."""
+    kl_target: float = 0.01
+    """Adaptive KL: once per iteration, KL > 2 target multiplies kl_coeff by 1.5 and
+    KL < target / 2 halves it."""
+    vf_clip_param: float = 10.0
+    """Value clipping: the clipped prediction stays within this of the sampling-time value."""
+    vf_loss_coeff: float = 1.0
+    """Weight of the value loss in the total loss."""
+    entropy_coeff: float = 0.0
+    """Weight of the entropy bonus."""
+    grad_clip: float | None = None
+    """Global gradient-norm clip; None for none."""
+    adam_eps: float = 1e-8
+    """Adam epsilon (tf1 `AdamOptimizer`'s, which RLlib 1.x used)."""
+    hidden_sizes: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of the policy MLP and, separately, of the value MLP (tanh)."""
+    reward_scale: float = 1.0
+    """Rewards are multiplied by this for learning (values, advantages); reported returns stay
+    raw. 1.0 is RLlib's."""
+    distance_scale_m: float = 30.0
+    """The network sees distance / this (m); about the arena's size, so the input is O(1). (RLlib
+    fed raw metres; up to ~40 m would saturate the first tanh layer.)"""
+
+    def __post_init__(self):
+        owner = "PPOConfig"
+        positive = ("lr", "clip_param", "kl_target", "vf_clip_param", "adam_eps")
+        for name in positive + ("reward_scale", "distance_scale_m"):
+            v = getattr(self, name)
+            if not (_is_real(v) and v > 0):
+                raise ConfigError(owner, name, "a finite number > 0", v)
+        for name in ("gamma", "gae_lambda"):
+            v = getattr(self, name)
+            if not (_is_real(v) and 0 <= v <= 1):
+                raise ConfigError(owner, name, "a number in [0, 1]", v)
+        for name in ("kl_coeff", "vf_loss_coeff", "entropy_coeff"):
+            v = getattr(self, name)
+            if not (_is_real(v) and v >= 0):
+                raise ConfigError(owner, name, "a finite number >= 0", v)
+        for name in ("num_sgd_epochs", "minibatch_size"):
+            v = getattr(self, name)
+            if not (_is_int(v) and v > 0):
+                raise ConfigError(owner, name, "an int > 0", v)
+        if self.grad_clip is not None and not (_is_real(self.grad_clip) and self.grad_clip > 0):
+            raise ConfigError(owner, "grad_clip", "None or a finite number > 0", self.grad_clip)
+        h = self.hidden_sizes
+        if not (isinstance(h, tuple) and len(h) > 0 and all(_is_int(x) and x > 0 for x in h)):
+            raise ConfigError(owner, "hidden_sizes", "a non-empty tuple of ints > 0", h)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Sampling, stopping and evaluation around the learner. Defaults are the `paper` preset."""
+
+    ppo: PPOConfig = PPOConfig()
+    """The learner."""
+    seed: int = 0
+    """Seed of the first run; run i of `num_seeds` uses `seed + i`."""
+    num_seeds: int = 1
+    """Independent runs trained together (vmapped over seeds)."""
+    num_envs: int = 32
+    """Parallel environments."""
+    batch_mode: Literal["complete_episodes", "truncate_episodes"] = "complete_episodes"
+    """complete_episodes (RLlib's, the paper's): each batch holds only whole episodes, at least
+    `train_batch_size` steps of them; an episode still running when the batch is full carries
+    its steps into the next batch, so nothing is lost or bootstrapped. truncate_episodes: each
+    batch is `train_batch_size / num_envs` steps of every env, bootstrapped with the value of the
+    last observation."""
+    train_batch_size: int = 10_000
+    """Steps per iteration: at least this many (complete_episodes) or exactly this many, a
+    multiple of num_envs (truncate_episodes)."""
+    chunk_steps: int = 16
+    """complete_episodes: steps of every env between two checks of the batch's size."""
+    bootstrap_truncated: bool = False
+    """At a time-limit truncation, bootstrap the target with the value of the final observation
+    (True) or treat it as terminal, as RLlib 1.x did (False)."""
+    max_iterations: int = 100
+    """Stop after this many iterations."""
+    max_env_steps: int | None = None
+    """Stop after the iteration that takes the cumulative env steps to at least this; None for
+    no limit."""
+    stop_goal_rate: float = 0.8
+    """The paper's rule: stop once the iteration goal rate exceeds this ..."""
+    stop_patience: int = 5
+    """... in this many consecutive iterations (iterations that finish no episode neither count
+    nor break the streak); 0 switches the rule off."""
+    checkpoint_every: int = 10
+    """Save a checkpoint every this many iterations (and always after the last)."""
+    keep_checkpoints: int = 3
+    """How many checkpoints to keep."""
+    eval_episodes: int = 100
+    """Test episodes after training (the paper's 100)."""
+    extra_eval_episodes: int = 1000
+    """Further test episodes (disjoint starts and goals) for tighter intervals; 0 for none."""
+
+    def __post_init__(self):
+        owner = "TrainConfig"
+        if not isinstance(self.ppo, PPOConfig):
+            raise ConfigError(owner, "ppo", "a PPOConfig", self.ppo)
+        if not _is_int(self.seed) or self.seed < 0:
+            raise ConfigError(owner, "seed", "an int >= 0", self.seed)
+        for name in ("num_seeds", "num_envs", "train_batch_size", "chunk_steps"):
+            v = getattr(self, name)
+            if not (_is_int(v) and v > 0):
+                raise ConfigError(owner, name, "an int > 0", v)
+        for name in ("max_iterations", "checkpoint_every", "keep_checkpoints"):
+            v = getattr(self, name)
+            if not (_is_int(v) and v > 0):
+                raise ConfigError(owner, name, "an int > 0", v)
+        for name in ("stop_patience", "eval_episodes", "extra_eval_episodes"):
+            v = getattr(self, name)
+            if not (_is_int(v) and v >= 0):
+                raise ConfigError(owner, name, "an int >= 0", v)
+        if self.batch_mode not in BATCH_MODES:
+            raise ConfigError(owner, "batch_mode", f"one of {BATCH_MODES}", self.batch_mode)
+        if self.max_env_steps is not None and not (
+            _is_int(self.max_env_steps) and self.max_env_steps > 0
+        ):
+            raise ConfigError(owner, "max_env_steps", "None or an int > 0", self.max_env_steps)
+        if not (_is_real(self.stop_goal_rate) and 0 <= self.stop_goal_rate <= 1):
+            raise ConfigError(owner, "stop_goal_rate", "a number in [0, 1]", self.stop_goal_rate)
+        if not isinstance(self.bootstrap_truncated, bool):
+            raise ConfigError(owner, "bootstrap_truncated", "a bool", self.bootstrap_truncated)
+        if self.batch_mode == "truncate_episodes":
+            if self.train_batch_size % self.num_envs:
+                raise ConfigError(
+                    owner,
+                    "train_batch_size",
+                    f"a multiple of num_envs={self.num_envs} with truncate_episodes",
+                    self.train_batch_size,
+                )
+        if self.ppo.minibatch_size > self.train_batch_size:
+            raise ConfigError(
+                owner,
+                "ppo.minibatch_size",
+                f"<= train_batch_size={self.train_batch_size}",
+                self.ppo.minibatch_size,
+            )
+
+    @property
+    def rollout_length(self) -> int:
+        """truncate_episodes: steps of every env per iteration."""
+        return self.train_batch_size // self.num_envs
+
+    def replace(self, **changes) -> TrainConfig:
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        """JSON-able form (`from_dict` inverts it)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainConfig:
+        ppo = dict(d["ppo"])
+        ppo["hidden_sizes"] = tuple(ppo["hidden_sizes"])
+        return cls(**{**d, "ppo": PPOConfig(**ppo)})
+
+
+def paper() -> TrainConfig:
+    """RLlib 1.x PPO defaults with a 10,000-step batch of complete episodes (the paper, Sec. 3.3).
+    32 envs: XLA:CPU steps 32 envs about as fast per step as fewer, and with complete episodes
+    the env count changes nothing but how stale a carried episode's first steps are. 100
+    iterations (about 1 M steps) bound the run; the paper stopped at 54."""
+    return TrainConfig()
+
+
+def fast() -> TrainConfig:
+    """Many envs, short fragments, bootstrapped truncation, a larger step size and few epochs:
+    fewer, bigger gradient steps per sample (see the tuning notes in `uav_rl/ppo/__init__.py`)."""
+    return TrainConfig(
+        ppo=PPOConfig(
+            lr=3e-4,
+            num_sgd_epochs=4,
+            minibatch_size=4096,
+            kl_coeff=0.0,
+            vf_clip_param=1e9,
+            entropy_coeff=0.01,
+            grad_clip=0.5,
+        ),
+        num_envs=1024,
+        batch_mode="truncate_episodes",
+        train_batch_size=1024 * 32,
+        bootstrap_truncated=True,
+        max_iterations=200,
+    )
+
+
+PRESET_FNS = {"paper": paper, "fast": fast}
+
+
+def preset(name: str) -> TrainConfig:
+    """The named preset, one of `PRESETS`."""
+    if name not in PRESET_FNS:
+        raise ConfigError("train", "preset", f"one of {PRESETS}", name)
+    return PRESET_FNS[name]()

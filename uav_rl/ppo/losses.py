@@ -1,0 +1,83 @@
+"""The RLlib 1.x PPO loss (`ppo_tf_policy.py`, Ray 1.0-1.2) and its adaptive KL coefficient."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jp
+
+from uav_rl.ppo import networks as nets
+
+
+class Minibatch(NamedTuple):
+    """One SGD minibatch of M steps."""
+
+    obs: jax.Array  # (M, D) flat observations
+    action: jax.Array  # (M,) int32
+    behaviour_logits: jax.Array  # (M, A) logits of the policy that sampled the action
+    value_old: jax.Array  # (M,) value predicted when sampling
+    advantage: jax.Array  # (M,) standardised over the whole train batch
+    value_target: jax.Array  # (M,)
+
+
+def ppo_loss(
+    params: nets.Params,
+    networks: nets.Networks,
+    batch: Minibatch,
+    kl_coeff: jax.Array,
+    *,
+    clip_param: float,
+    vf_clip_param: float,
+    vf_loss_coeff: float,
+    entropy_coeff: float,
+) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """total = mean(-min(A rho, A clip(rho, 1 - clip, 1 + clip)) + kl_coeff KL(old || new)
+    + vf_loss_coeff max((V - R)^2, (V_old + clip(V - V_old, +-vf_clip) - R)^2) - ent_coeff H).
+    Returns (total, stats) with stats policy_loss, vf_loss, kl, entropy (minibatch means)."""
+    logits = networks.logits(params, batch.obs)
+    value = networks.value(params, batch.obs)
+    ratio = jp.exp(
+        nets.log_prob(logits, batch.action) - nets.log_prob(batch.behaviour_logits, batch.action)
+    )
+    surrogate = jp.minimum(
+        batch.advantage * ratio,
+        batch.advantage * jp.clip(ratio, 1 - clip_param, 1 + clip_param),
+    )
+    kl = nets.kl_divergence(batch.behaviour_logits, logits)
+    ent = nets.entropy(logits)
+    vf_unclipped = jp.square(value - batch.value_target)
+    vf_clipped = jp.square(
+        batch.value_old
+        + jp.clip(value - batch.value_old, -vf_clip_param, vf_clip_param)
+        - batch.value_target
+    )
+    vf_loss = jp.maximum(vf_unclipped, vf_clipped)
+    total = jp.mean(-surrogate + kl_coeff * kl + vf_loss_coeff * vf_loss - entropy_coeff * ent)
+    stats = {
+        "total_loss": total,
+        "policy_loss": jp.mean(-surrogate),
+        "vf_loss": jp.mean(vf_loss),
+        "kl": jp.mean(kl),
+        "entropy": jp.mean(ent),
+    }
+    return total, stats
+
+
+def update_kl_coeff(kl_coeff: jax.Array, kl: jax.Array, kl_target: float) -> jax.Array:
+    """RLlib's once-per-iteration rule: x1.5 if kl > 2 target, x0.5 if kl < target / 2."""
+    return jp.where(
+        kl > 2.0 * kl_target,
+        kl_coeff * 1.5,
+        jp.where(kl < 0.5 * kl_target, kl_coeff * 0.5, kl_coeff),
+    )
+
+
+def standardize(x: jax.Array, mask: jax.Array) -> jax.Array:
+    """RLlib's `standardized`, (x - mean) / max(1e-4, std), with the moments taken over the
+    entries where `mask` (same shape) holds; masked-out entries become 0."""
+    m = mask.astype(x.dtype)
+    n = jp.maximum(jp.sum(m), 1.0)
+    mean = jp.sum(x * m) / n
+    std = jp.sqrt(jp.sum(jp.square(x - mean) * m) / n)
+    return jp.where(mask, (x - mean) / jp.maximum(std, 1e-4), 0.0)

@@ -1,0 +1,334 @@
+"""A training run on disk: drives `Trainer.iteration` from Python and writes the run directory.
+
+    RUN_DIR/config.json     TrainConfig, EnvConfig, preset, provenance
+    RUN_DIR/metrics.jsonl   one JSON object per iteration and seed, each line written whole
+    RUN_DIR/checkpoints/    orbax checkpoints (`checkpoint.py`), enough to resume exactly
+    RUN_DIR/eval.json       test-split evaluation of the final policy
+    RUN_DIR/curves.png      mean return and goal rate per iteration (the paper's Figs. 3, 4)
+
+All seeds of a run live in one state with a leading seed axis [S]; with S = 1 the iteration is
+jitted without vmap (a vmapped while loop pays for its batched predicate).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import pathlib
+import time
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jp
+import numpy as np
+
+from uav_rl import evaluation, planner
+from uav_rl.env import make_env
+from uav_rl.policy import make_policy
+from uav_rl.ppo import checkpoint, curves
+from uav_rl.ppo.config import TrainConfig
+from uav_rl.ppo.train import STOP_REASONS, Trainer, TrainState, make_trainer, stop_code_for
+from uav_rl.provenance import provenance
+
+EVAL_KEY = 0
+"""Evaluation episode i is drawn from fold_in(jax.random.key(EVAL_KEY), i): the same test
+starts and goals for every run and for `experiments/eval_baselines.py`."""
+
+
+def _json_value(v: Any) -> Any:
+    if isinstance(v, np.generic | np.ndarray):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def append_jsonl(path: pathlib.Path, record: dict[str, Any]) -> None:
+    """Appends one JSON line with a single write, then flushes and fsyncs."""
+    line = json.dumps({k: _json_value(v) for k, v in record.items()}) + "\n"
+    with open(path, "a") as f:
+        f.write(line)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def read_jsonl(path: pathlib.Path) -> list[dict[str, Any]]:
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def _seed_fns(trainer: Trainer, num_seeds: int):
+    """(init(keys [S]) -> state [S], step(state [S]) -> (state, metrics [S])), both jitted."""
+    init = jax.jit(jax.vmap(trainer.init))
+    if num_seeds == 1:
+        add = lambda t: jax.tree.map(lambda x: x[None], t)
+        drop = lambda t: jax.tree.map(lambda x: x[0], t)
+        step = jax.jit(lambda ts: add(trainer.iteration(drop(ts))), donate_argnums=0)
+    else:
+        step = jax.jit(jax.vmap(trainer.guarded_iteration), donate_argnums=0)
+    return init, step
+
+
+def _seed_keys(config: TrainConfig) -> jax.Array:
+    return jax.vmap(jax.random.PRNGKey)(jp.arange(config.num_seeds) + config.seed)
+
+
+def write_config(out: pathlib.Path, config: TrainConfig, preset_name: str | None, env) -> None:
+    record = {
+        "preset": preset_name,
+        "train": config.to_dict(),
+        "env": dataclasses.asdict(env.config),
+        "provenance": provenance(),
+    }
+    (out / "config.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
+
+
+def train_run(
+    config: TrainConfig,
+    out: str | pathlib.Path,
+    *,
+    preset_name: str | None = None,
+    resume: bool = False,
+    tensorboard: bool = False,
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Trains (or, with `resume`, continues the run in `out` from its newest checkpoint), then
+    evaluates on the test split. Returns eval.json's content."""
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    env = make_env()
+    trainer = make_trainer(config, env)
+    init, step = _seed_fns(trainer, config.num_seeds)
+    keys = _seed_keys(config)
+    ckpt_dir = out / "checkpoints"
+    metrics_path = out / "metrics.jsonl"
+    wall0 = 0.0
+    if resume and checkpoint.latest_step(ckpt_dir) is not None:
+        abstract = jax.eval_shape(init, keys)
+        ts, meta, ckpt_step = checkpoint.restore(ckpt_dir, abstract)
+        wall0 = float(meta["wall_s"])
+        kept = [r for r in read_jsonl(metrics_path) if r["iteration"] <= ckpt_step]
+        metrics_path.write_text("".join(json.dumps(r) + "\n" for r in kept))
+        log(f"resumed {out} at iteration {ckpt_step}")
+        # The limits of `config` (e.g. a larger max_iterations) apply to the resumed run.
+        ts = ts.replace(
+            stop_code=jax.vmap(lambda i, e, k: stop_code_for(config, i, e, k))(
+                ts.iteration, ts.env_steps, ts.streak
+            )
+        )
+    else:
+        if metrics_path.exists():
+            metrics_path.unlink()
+        write_config(out, config, preset_name, env)
+        ts = init(keys)
+    writer = _tensorboard_writer(out) if tensorboard else None
+
+    t0 = time.perf_counter()
+    compiled = step.lower(ts).compile()
+    log(f"compiled the iteration in {time.perf_counter() - t0:.1f} s")
+    mngr = checkpoint.manager(ckpt_dir, config.keep_checkpoints)
+    t_start = time.perf_counter()
+    stopped = np.asarray(ts.stop_code) > 0
+    while not stopped.all():
+        t_iter = time.perf_counter()
+        ts, m = compiled(ts)
+        m = jax.device_get(m)
+        now = time.perf_counter()
+        wall = wall0 + now - t_start
+        records = []
+        for s in range(config.num_seeds):
+            if m["iteration"][s] == 0:  # this seed had already stopped
+                continue
+            rec = {k: v[s] for k, v in m.items()}
+            rec["seed"] = config.seed + s
+            rec["sps"] = float(rec["iteration_env_steps"]) / (now - t_iter)
+            rec["wall_s"] = wall
+            rec["stop_reason"] = STOP_REASONS[int(rec["stop_code"])] if rec["stop_code"] else None
+            del rec["stop_code"]
+            records.append(rec)
+            append_jsonl(metrics_path, rec)
+            if writer is not None:
+                _tensorboard_add(writer, rec)
+        log(_line(records, config.num_seeds))
+        stopped = np.asarray(ts.stop_code) > 0
+        iteration = int(np.max(np.asarray(ts.iteration)))
+        if iteration % config.checkpoint_every == 0 or stopped.all():
+            checkpoint.save(mngr, iteration, ts, {"wall_s": wall, "iteration": iteration})
+    mngr.close()
+    if writer is not None:
+        writer.close()
+
+    records = read_jsonl(metrics_path)
+    curves.plot(records, out / "curves.png")
+    training = _training_summary(records, config)
+    for s in training["per_seed"]:
+        log(f"seed {s['seed']}: stopped by {s['stop_reason']} after {s['iterations']} iterations")
+    result = evaluate_params(
+        trainer,
+        ts.params,
+        num_episodes=config.eval_episodes,
+        extra_episodes=config.extra_eval_episodes,
+        log=log,
+    )
+    result["training"] = training
+    write_eval(out, result)
+    return result
+
+
+def _line(records: list[dict[str, Any]], num_seeds: int) -> str:
+    mean = lambda k: np.nanmean([np.nan if r[k] is None else float(r[k]) for r in records])
+    it = max(int(r["iteration"]) for r in records)
+    steps = max(int(r["env_steps"]) for r in records)
+    seeds = f" | seeds {len(records)}/{num_seeds}" if num_seeds > 1 else ""
+    with np.errstate(all="ignore"):
+        return (
+            f"iter {it:4d} | steps {steps:>10,d} | return {mean('mean_return'):8.1f} | "
+            f"goal {mean('goal_rate'):.3f} | {mean('sps'):8,.0f} steps/s{seeds}"
+        )
+
+
+def _training_summary(records: list[dict[str, Any]], config: TrainConfig) -> dict[str, Any]:
+    per_seed = []
+    for s in range(config.num_seeds):
+        rs = [r for r in records if r["seed"] == config.seed + s]
+        last = rs[-1] if rs else {}
+        per_seed.append(
+            {
+                "seed": config.seed + s,
+                "stop_reason": last.get("stop_reason"),
+                "iterations": last.get("iteration", 0),
+                "env_steps": last.get("env_steps", 0),
+                "wall_s": last.get("wall_s", 0.0),
+            }
+        )
+    return {"per_seed": per_seed, "wall_s": max(p["wall_s"] for p in per_seed)}
+
+
+def _tensorboard_writer(out: pathlib.Path):
+    from tensorboardX import SummaryWriter
+
+    return SummaryWriter(str(out / "tensorboard"))
+
+
+def _tensorboard_add(writer, rec: dict[str, Any]) -> None:
+    for k, v in rec.items():
+        v = _json_value(v)
+        if isinstance(v, int | float) and k not in ("iteration", "seed"):
+            writer.add_scalar(f"seed{rec['seed']}/training/{k}", v, int(rec["iteration"]))
+
+
+def evaluate_params(
+    trainer: Trainer,
+    params: Any,
+    *,
+    num_episodes: int,
+    extra_episodes: int = 0,
+    split: str = "test",
+    deterministic: bool = True,
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Runs `num_episodes + extra_episodes` episodes of each seed's policy (params with a
+    leading seed axis [S]) on `split`. Returns summaries: the whole, and the first
+    `num_episodes` ("first") and the rest ("extra") apart; over seeds, rates are averaged."""
+    env = make_env(trainer.env.config, split=split)
+    cfg = env.config
+    total = num_episodes + extra_episodes
+    num_seeds = jax.tree.leaves(params)[0].shape[0]
+    per_seed = []
+    for s in range(num_seeds):
+        p = jax.tree.map(lambda x, s=s: x[s], params)
+        policy = make_policy(trainer.networks, p, trainer.config.ppo, deterministic)
+        t0 = time.perf_counter()
+        eps = evaluation.run_episodes(
+            env, lambda st, k, policy=policy: policy(st.obs, k), jax.random.key(EVAL_KEY), total
+        )
+        wall = time.perf_counter() - t0
+        shortest = (
+            planner.shortest_path_length(
+                cfg.layout, eps["start"][:, :2], eps["goal"][:, :2], cfg.quad_radius_m
+            )
+            - cfg.goal_radius_m
+        )
+        rec = {"seed": trainer.config.seed + s, **evaluation.summarize(eps, shortest)}
+        sets = {"first": slice(0, num_episodes), "extra": slice(num_episodes, total)}
+        rec["sets"] = {
+            name: evaluation.summarize({k: v[sl] for k, v in eps.items()}, shortest[sl])
+            for name, sl in sets.items()
+            if sl.stop > sl.start
+        }
+        rec["eval_wall_s"] = wall
+        per_seed.append(rec)
+        first = rec["sets"].get("first", rec)
+        log(
+            f"eval seed {rec['seed']} ({split}, {'argmax' if deterministic else 'sampled'}): "
+            f"goal {first['goal_rate']:.2f} over the first {num_episodes}, "
+            f"{rec['goal_rate']:.3f} {_ci(rec['goal_rate_ci95'])} over {total}; "
+            f"collision {rec['collision_rate']:.3f}, timeout {rec['timeout_rate']:.3f}, "
+            f"SPL {rec['spl']:.3f} ({wall:.0f} s)"
+        )
+    out: dict[str, Any] = {
+        "split": split,
+        "deterministic": deterministic,
+        "eval_key": EVAL_KEY,
+        "episodes_first": num_episodes,
+        "episodes_extra": extra_episodes,
+    }
+    if num_seeds == 1:
+        out.update(per_seed[0])
+    else:
+        for k in ("goal_rate", "collision_rate", "timeout_rate", "nonfinite_rate", "spl"):
+            vals = [r[k] for r in per_seed]
+            out[k] = float(np.mean(vals))
+            out[f"{k}_std_over_seeds"] = float(np.std(vals))
+        out["per_seed"] = per_seed
+    return out
+
+
+def _ci(ci: list[float]) -> str:
+    return f"[{ci[0]:.3f}, {ci[1]:.3f}]"
+
+
+def write_eval(out: pathlib.Path, result: dict[str, Any]) -> None:
+    result = {**result, "provenance": provenance()}
+    tmp = out / "eval.json.tmp"
+    tmp.write_text(json.dumps(result, indent=2, default=_json_value) + "\n")
+    tmp.replace(out / "eval.json")
+
+
+def evaluate_run(
+    run_dir: str | pathlib.Path,
+    *,
+    episodes: int = 100,
+    extra_episodes: int = 0,
+    split: str = "test",
+    deterministic: bool = True,
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Evaluates the newest checkpoint of a run directory and writes its eval.json."""
+    from uav_rl.policy import load_config
+
+    run_dir = pathlib.Path(run_dir)
+    config = load_config(run_dir)
+    trainer = make_trainer(config, make_env())
+    params, _ = checkpoint.restore_params(run_dir / "checkpoints")
+    result = evaluate_params(
+        trainer,
+        params,
+        num_episodes=episodes,
+        extra_episodes=extra_episodes,
+        split=split,
+        deterministic=deterministic,
+        log=log,
+    )
+    records = read_jsonl(run_dir / "metrics.jsonl")
+    if records:
+        result["training"] = _training_summary(records, config)
+    write_eval(run_dir, result)
+    return result
+
+
+__all__ = ["TrainState", "evaluate_params", "evaluate_run", "train_run"]
