@@ -20,3 +20,11 @@ __all__ = [
     "summarize",
     "wilson_interval",
 ]
+
+try:  # Gymnasium (>= 1.1) is optional: where it is installed, register "uav_rl/OpenSpace-v0".
+    from uav_rl.gym_env import register as _register_gym
+except ImportError as err:
+    if not (err.name or "").startswith("gymnasium"):
+        raise
+else:
+    _register_gym()

@@ -1,0 +1,136 @@
+"""Gymnasium adapters: the API checker, spaces, seeding, the time limit, registration and the
+SAME_STEP vector env. Every test uses one short-episode config, so each jitted function compiles
+once for the module (`uav_rl.gym_env` caches them per config)."""
+
+import jax
+import numpy as np
+import pytest
+
+gym = pytest.importorskip("gymnasium")
+
+from gymnasium.utils.env_checker import check_env  # noqa: E402
+from gymnasium.vector import AutoresetMode  # noqa: E402
+
+import uav_rl  # noqa: E402  (importing it registers the env id)
+from uav_rl.gym_env import ENV_ID, OpenSpaceEnv, register  # noqa: E402
+
+STEPS = 3  # the time limit of every env here: a truncation after three steps
+HOVER = 2  # forward 0 m/s, yaw rate 0: no collision within STEPS from any start
+
+
+@pytest.fixture(scope="module")
+def env():
+    # Through `gymnasium.make`, so the checker also finds a spec to rebuild the env from.
+    return gym.make(ENV_ID, config=uav_rl.EnvConfig(max_episode_steps=STEPS)).unwrapped
+
+
+@pytest.fixture(scope="module")
+def vec_env():
+    return gym.make_vec(
+        ENV_ID, num_envs=3, vectorization_mode="vector_entry_point", max_episode_steps=STEPS
+    )
+
+
+# The distance has no upper bound, which the checker warns about.
+@pytest.mark.filterwarnings("ignore:.*maximum value is infinity")
+def test_check_env_passes(env):
+    assert isinstance(env, OpenSpaceEnv)
+    check_env(env)
+
+
+def test_spaces(env):
+    obs_space = env.observation_space
+    assert isinstance(obs_space, gym.spaces.Dict)
+    assert obs_space["depth"].shape == (9, 12) and obs_space["depth"].dtype == np.float32
+    assert obs_space["heading"].shape == () and obs_space["distance"].shape == ()
+    assert obs_space["heading"].high == np.float32(np.pi)
+    assert obs_space["distance"].low == 0 and obs_space["distance"].high == np.inf
+    assert env.action_space == gym.spaces.Discrete(15)
+
+
+def test_reset_seed_is_reproducible(env):
+    obs_a, info_a = env.reset(seed=7)
+    obs_b, info_b = env.reset(seed=7)
+    obs_c, info_c = env.reset(seed=8)
+    assert obs_a in env.observation_space
+    for k in obs_a:
+        np.testing.assert_array_equal(obs_a[k], obs_b[k])
+    np.testing.assert_array_equal(info_a["goal"], info_b["goal"])
+    assert not np.array_equal(info_a["start"], info_c["start"])
+    assert info_a["steps"] == 0 and not info_a["goal_reached"]
+    # The same episode as the JAX env's reset(PRNGKey(seed)).
+    jax_state = jax.jit(uav_rl.make_env(max_episode_steps=STEPS).reset)(jax.random.PRNGKey(7))
+    np.testing.assert_array_equal(info_a["goal"], np.asarray(jax_state.info["goal"]))
+    np.testing.assert_allclose(obs_a["depth"], np.asarray(jax_state.obs["depth"]), atol=1e-6)
+
+
+def test_steps_until_time_limit(env):
+    env.reset(seed=0)
+    for t in range(1, STEPS + 1):
+        obs, reward, terminated, truncated, info = env.step(HOVER)
+        assert obs in env.observation_space
+        assert isinstance(reward, float) and np.isfinite(reward)
+        assert type(terminated) is bool and type(truncated) is bool
+        assert info["steps"] == t and not info["collision"]
+        assert truncated == (t == STEPS) == info["truncated"]
+        assert not terminated
+
+
+@pytest.mark.parametrize("action", [15, -1, 2.0, True, "3", np.array([1, 2])])
+def test_bad_action_raises(env, action):
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"\[0, 15\)"):
+        env.step(action)
+
+
+def test_make_passes_kwargs():
+    register()  # a second registration is a no-op, not an "overriding" warning
+    made = gym.make(ENV_ID, split="test")
+    assert made.unwrapped.config.split == "test"
+    assert made.spec.kwargs == {"split": "test"}
+    obs, _ = made.reset(seed=0)
+    assert obs in made.observation_space
+    with pytest.raises(ValueError, match="render_mode"):
+        OpenSpaceEnv(render_mode="human")
+
+
+def test_vector_env_spaces_and_reset(vec_env):
+    assert vec_env.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    assert vec_env.num_envs == 3
+    assert vec_env.observation_space["depth"].shape == (3, 9, 12)
+    assert vec_env.observation_space["distance"].shape == (3,)
+    assert vec_env.action_space == gym.spaces.MultiDiscrete([15, 15, 15])
+    obs_a, info = vec_env.reset(seed=5)
+    obs_b, _ = vec_env.reset(seed=5)
+    assert obs_a in vec_env.observation_space
+    np.testing.assert_array_equal(obs_a["depth"], obs_b["depth"])
+    assert not np.array_equal(obs_a["distance"][0], obs_a["distance"][1])
+    np.testing.assert_array_equal(info["steps"], 0)
+
+
+def test_vector_env_same_step_autoreset(vec_env):
+    vec_env.reset(seed=1)
+    actions = np.full(3, HOVER)
+    for _ in range(STEPS - 1):
+        obs, reward, terminated, truncated, info = vec_env.step(actions)
+        assert not truncated.any() and "final_obs" not in info
+    obs, reward, terminated, truncated, info = vec_env.step(actions)
+    assert reward.shape == (3,) and reward.dtype == np.float32
+    np.testing.assert_array_equal(truncated, True)
+    np.testing.assert_array_equal(terminated, False)
+    np.testing.assert_array_equal(info["_final_obs"], True)
+    np.testing.assert_array_equal(info["final_info"]["steps"], STEPS)
+    np.testing.assert_array_equal(info["steps"], 0)  # the new episodes have begun
+    single = vec_env.single_observation_space
+    for i, final in enumerate(info["final_obs"]):
+        assert final in single
+        # The terminal and the fresh observation are of different episodes.
+        assert final["distance"] != obs["distance"][i]
+    assert obs in vec_env.observation_space
+
+
+def test_vector_env_bad_actions_raise(vec_env):
+    vec_env.reset(seed=0)
+    for actions in (np.full(2, HOVER), np.array([0, 1, 15]), np.full(3, 1.0)):
+        with pytest.raises(ValueError, match=r"3 integers, each in \[0, 15\)"):
+            vec_env.step(actions)
