@@ -89,3 +89,49 @@ class FakeAutoResetEnv:
 def fake_env_cls():
     """The class, so tests build fakes with their own episode lengths."""
     return FakeAutoResetEnv
+
+
+FAKE_L = 20  # max episode steps of the shared fake env
+
+
+def fake_config():
+    """A tiny complete_episodes config for the fake env."""
+    from uav_rl.ppo import config as C
+
+    return C.TrainConfig(
+        ppo=C.PPOConfig(num_sgd_epochs=2, minibatch_size=16, hidden_sizes=(16,)),
+        num_envs=4,
+        train_batch_size=60,
+        chunk_steps=4,
+        max_iterations=4,
+    )
+
+
+def _compiled(cfg):
+    from types import SimpleNamespace
+
+    from uav_rl.ppo import train as T
+
+    trainer = T.make_trainer(cfg, FakeAutoResetEnv(FAKE_L))
+    return SimpleNamespace(
+        trainer=trainer,
+        config=cfg,
+        init=jax.jit(trainer.init),
+        iteration=jax.jit(trainer.iteration),
+        rollout=jax.jit(trainer.rollout),
+    )
+
+
+@pytest.fixture(scope="session")
+def fake_complete():
+    """Trainer and jitted init/iteration/rollout on the fake env, complete_episodes."""
+    return _compiled(fake_config())
+
+
+@pytest.fixture(scope="session")
+def fake_truncate():
+    """The same with truncate_episodes: 8 steps of 4 envs, bootstrapped truncations."""
+    cfg = fake_config().replace(
+        batch_mode="truncate_episodes", train_batch_size=32, bootstrap_truncated=True
+    )
+    return _compiled(cfg)

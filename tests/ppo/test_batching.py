@@ -9,22 +9,7 @@ import jax.numpy as jp
 import numpy as np
 import pytest
 
-from uav_rl.ppo import config as C
 from uav_rl.ppo import train as T
-
-L = 20  # max episode steps of the fake env
-CFG = C.TrainConfig(
-    ppo=C.PPOConfig(num_sgd_epochs=2, minibatch_size=16, hidden_sizes=(16,)),
-    num_envs=4,
-    train_batch_size=60,
-    chunk_steps=4,
-    max_iterations=4,
-)
-
-
-@pytest.fixture(scope="module")
-def trainer(fake_env_cls):
-    return T.make_trainer(CFG, fake_env_cls(L))
 
 
 def decode(obs):
@@ -32,16 +17,18 @@ def decode(obs):
     return tuple(np.rint(np.asarray(obs[..., i])).astype(int) for i in range(3))
 
 
-def test_buffer_shape_guarantees_batch():
-    c, t_max, r = T.buffer_shape(CFG, L)
-    assert c == L - 1 and r == c + t_max
-    assert t_max >= -(-CFG.train_batch_size // CFG.num_envs) + L - 1
-    assert t_max % CFG.chunk_steps == 0
+def test_buffer_shape_guarantees_batch(fake_complete):
+    cfg, max_len = fake_complete.config, fake_complete.trainer.env.config.max_episode_steps
+    c, t_max, r = T.buffer_shape(cfg, max_len)
+    assert c == max_len - 1 and r == c + t_max
+    assert t_max >= -(-cfg.train_batch_size // cfg.num_envs) + max_len - 1
+    assert t_max % cfg.chunk_steps == 0
 
 
-def test_only_whole_episodes_and_none_lost(trainer):
-    rollout = jax.jit(trainer.rollout)
-    ts = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+def test_only_whole_episodes_and_none_lost(fake_complete):
+    cfg = fake_complete.config
+    rollout = fake_complete.rollout
+    ts = fake_complete.init(jax.random.PRNGKey(0))
     seen = defaultdict(list)  # (env, episode) -> [(iteration, step)]
     iterations = 6
     for it in range(iterations):
@@ -49,9 +36,9 @@ def test_only_whole_episodes_and_none_lost(trainer):
         ep, step, length = decode(r.buffer.obs)
         mask = np.asarray(r.mask)
         done = np.asarray(r.buffer.done) > 0
-        assert mask.sum() >= CFG.train_batch_size
-        assert int(r.env_steps) % CFG.num_envs == 0
-        for n in range(CFG.num_envs):
+        assert mask.sum() >= cfg.train_batch_size
+        assert int(r.env_steps) % cfg.num_envs == 0
+        for n in range(cfg.num_envs):
             for e in np.unique(ep[mask[:, n], n]):
                 rows = np.flatnonzero(mask[:, n] & (ep[:, n] == e))
                 # every step 0..length-1 of the episode, in order, ending on its done step
@@ -63,7 +50,7 @@ def test_only_whole_episodes_and_none_lost(trainer):
         ep_c, step_c, _ = decode(r.carry.obs)
         env_ep = np.asarray(r.env_state.info["episode"])
         env_steps_now = np.asarray(r.env_state.info["steps"])
-        for n in range(CFG.num_envs):
+        for n in range(cfg.num_envs):
             rows = np.flatnonzero(carry_present[:, n])
             assert len(rows) == env_steps_now[n]  # all steps of the running episode are kept
             assert np.all(ep_c[rows, n] == env_ep[n])
@@ -72,7 +59,7 @@ def test_only_whole_episodes_and_none_lost(trainer):
         ts = ts.replace(env_state=r.env_state, carry=r.carry, carry_present=r.carry_present)
     # every episode that ended was trained on exactly once, whole
     final_ep = np.asarray(ts.env_state.info["episode"])
-    for n in range(CFG.num_envs):
+    for n in range(cfg.num_envs):
         for e in range(final_ep[n]):
             steps = seen[(n, e)]
             assert len({i for i, _ in steps}) == 1
@@ -89,9 +76,10 @@ def test_minibatch_order_takes_valid_steps_first():
     assert not np.array_equal(order[:k], other[:k])  # a fresh permutation per key
 
 
-def test_iteration_metrics(trainer):
-    ts = jax.jit(trainer.init)(jax.random.PRNGKey(1))
-    ts, m = jax.jit(trainer.iteration)(ts)
+def test_iteration_metrics(fake_complete):
+    cfg = fake_complete.config
+    ts = fake_complete.init(jax.random.PRNGKey(1))
+    ts, m = fake_complete.iteration(ts)
     m = jax.device_get(m)
     expected = {
         "iteration", "env_steps", "episodes", "mean_return", "goal_rate", "collision_rate",
@@ -99,7 +87,7 @@ def test_iteration_metrics(trainer):
         "entropy", "batch_steps", "stop_code",
     }  # fmt: skip
     assert expected <= set(m)
-    assert m["iteration"] == 1 and m["batch_steps"] >= CFG.train_batch_size
+    assert m["iteration"] == 1 and m["batch_steps"] >= cfg.train_batch_size
     assert all(np.isfinite(v) for v in m.values())
     # fake env: return == length, goal on even episode indices, collision otherwise
     assert m["mean_return"] == pytest.approx(m["mean_episode_length"])
@@ -107,19 +95,18 @@ def test_iteration_metrics(trainer):
     assert int(ts.iteration) == 1 and int(ts.env_steps) == m["env_steps"]
 
 
-def test_truncate_episodes_batch_is_fixed(fake_env_cls):
-    cfg = CFG.replace(batch_mode="truncate_episodes", train_batch_size=32, bootstrap_truncated=True)
-    trainer = T.make_trainer(cfg, fake_env_cls(L))
+def test_truncate_episodes_batch_is_fixed(fake_truncate):
+    trainer = fake_truncate.trainer
     assert trainer.carry_rows == 0 and trainer.buffer_rows == 8
-    ts = jax.jit(trainer.init)(jax.random.PRNGKey(0))
-    ts, m = jax.jit(trainer.iteration)(ts)
+    ts = fake_truncate.init(jax.random.PRNGKey(0))
+    ts, m = fake_truncate.iteration(ts)
     assert int(m["batch_steps"]) == 32 and int(m["iteration_env_steps"]) == 32
 
 
-def test_train_vmaps_over_seeds_and_stops_by_goal_rate(fake_env_cls):
+def test_train_vmaps_over_seeds_and_stops_by_goal_rate(fake_complete, fake_env_cls):
     # every episode reaches the goal: the goal-rate rule fires after `stop_patience` iterations
-    cfg = CFG.replace(stop_patience=3, max_iterations=6)
-    train = T.make_train(cfg, fake_env_cls(L, goal_every=1))
+    cfg = fake_complete.config.replace(stop_patience=3, max_iterations=6)
+    train = T.make_train(cfg, fake_env_cls(20, goal_every=1))
     ts, m = jax.jit(jax.vmap(train))(jax.random.split(jax.random.PRNGKey(0), 2))
     np.testing.assert_array_equal(m["iteration"], [[1, 2, 3, 0, 0, 0]] * 2)
     np.testing.assert_array_equal(ts.stop_code, [1, 1])

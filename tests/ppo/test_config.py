@@ -1,0 +1,90 @@
+"""PPOConfig / TrainConfig validation names the field and what it allows; presets."""
+
+import pytest
+
+from uav_rl.ppo import config as C
+
+BAD_PPO = [
+    ({"lr": 0.0}, "lr", "> 0"),
+    ({"lr": float("nan")}, "lr", "> 0"),
+    ({"gamma": 1.5}, "gamma", "[0, 1]"),
+    ({"gae_lambda": -0.1}, "gae_lambda", "[0, 1]"),
+    ({"clip_param": -0.3}, "clip_param", "> 0"),
+    ({"num_sgd_epochs": 0}, "num_sgd_epochs", "int > 0"),
+    ({"minibatch_size": 12.5}, "minibatch_size", "int > 0"),
+    ({"kl_coeff": -1.0}, "kl_coeff", ">= 0"),
+    ({"entropy_coeff": -0.01}, "entropy_coeff", ">= 0"),
+    ({"grad_clip": 0.0}, "grad_clip", "None or"),
+    ({"hidden_sizes": ()}, "hidden_sizes", "non-empty tuple"),
+    ({"hidden_sizes": (256, -1)}, "hidden_sizes", "ints > 0"),
+    ({"distance_scale_m": 0}, "distance_scale_m", "> 0"),
+    ({"reward_scale": -1.0}, "reward_scale", "> 0"),
+]
+
+BAD_TRAIN = [
+    ({"num_envs": 0}, "num_envs", "int > 0"),
+    ({"num_envs": -3}, "num_envs", "int > 0"),
+    ({"num_seeds": 0}, "num_seeds", "int > 0"),
+    ({"seed": -1}, "seed", ">= 0"),
+    ({"train_batch_size": 0}, "train_batch_size", "int > 0"),
+    ({"batch_mode": "episodes"}, "batch_mode", "one of"),
+    ({"max_iterations": 0}, "max_iterations", "int > 0"),
+    ({"max_env_steps": -5}, "max_env_steps", "None or an int > 0"),
+    ({"stop_goal_rate": 1.5}, "stop_goal_rate", "[0, 1]"),
+    ({"stop_patience": -1}, "stop_patience", ">= 0"),
+    ({"eval_episodes": -1}, "eval_episodes", ">= 0"),
+    ({"bootstrap_truncated": 1}, "bootstrap_truncated", "a bool"),
+    (
+        {"batch_mode": "truncate_episodes", "num_envs": 3, "train_batch_size": 100},
+        "train_batch_size",
+        "multiple of num_envs=3",
+    ),
+    ({"train_batch_size": 64}, "ppo.minibatch_size", "<= train_batch_size=64"),
+]
+
+
+@pytest.mark.parametrize(("kwargs", "field", "allowed"), BAD_PPO)
+def test_bad_ppo_values_name_the_field(kwargs, field, allowed):
+    with pytest.raises(C.ConfigError, match=rf"PPOConfig\.{field} must be") as e:
+        C.PPOConfig(**kwargs)
+    assert allowed in str(e.value) and e.value.field == field
+    assert isinstance(e.value, ValueError)
+
+
+@pytest.mark.parametrize(("kwargs", "field", "allowed"), BAD_TRAIN)
+def test_bad_train_values_name_the_field(kwargs, field, allowed):
+    with pytest.raises(C.ConfigError, match=rf"TrainConfig\.{field} must be") as e:
+        C.TrainConfig(**kwargs)
+    assert allowed in str(e.value) and e.value.field == field
+
+
+def test_paper_preset_is_rllib_defaults_with_the_papers_batch():
+    cfg = C.paper()
+    p = cfg.ppo
+    assert (p.lr, p.gamma, p.gae_lambda, p.clip_param) == (5e-5, 0.99, 1.0, 0.3)
+    assert (p.num_sgd_epochs, p.minibatch_size) == (30, 128)
+    assert (p.kl_coeff, p.kl_target, p.vf_clip_param, p.vf_loss_coeff) == (0.2, 0.01, 10.0, 1.0)
+    assert (p.entropy_coeff, p.grad_clip, p.hidden_sizes) == (0.0, None, (256, 256))
+    assert p.reward_scale == 1.0
+    assert cfg.batch_mode == "complete_episodes" and cfg.train_batch_size == 10_000
+    assert not cfg.bootstrap_truncated
+    assert (cfg.stop_goal_rate, cfg.stop_patience) == (0.8, 5)
+
+
+def test_fast_preset_and_lookup():
+    cfg = C.preset("fast")
+    assert cfg.batch_mode == "truncate_episodes" and cfg.bootstrap_truncated
+    assert cfg.num_envs >= 1024 and cfg.train_batch_size % cfg.num_envs == 0
+    assert cfg.ppo.entropy_coeff > 0 and cfg.ppo.lr > C.paper().ppo.lr
+    with pytest.raises(C.ConfigError, match="one of"):
+        C.preset("slow")
+
+
+def test_dict_round_trip():
+    for cfg in (C.paper(), C.fast()):
+        assert C.TrainConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_frozen():
+    with pytest.raises(AttributeError):
+        C.paper().num_envs = 3
