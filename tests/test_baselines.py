@@ -49,7 +49,9 @@ def test_greedy_flies_straight_at_the_goal(test_env):
         assert progress >= 0.9 * eps["path_length"][i] - 0.5  # nearly all of it towards the goal
         line = (goal - start) / np.linalg.norm(goal - start)
         off = np.abs((xy[:, 0] - start[0]) * line[1] - (xy[:, 1] - start[1]) * line[0])
-        assert off.max() < 0.5  # on the straight line, blind to the obstacles on it
+        # on the straight line, blind to the obstacles on it; the initial turn at 1 m/s and
+        # pi/2 rad/s has a 0.64 m radius, which bounds how far off the line it can swing
+        assert off.max() < 1.0
     assert not eps["goal_reached"].any()  # every straight test-split line is blocked
 
 

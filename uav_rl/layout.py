@@ -86,8 +86,9 @@ class Layout:
 
 # The default world: a 30 m x 30 m open space. A field of boxes and pillars fills the middle so
 # that most straight lines between two rectangles on the rim are blocked, while corridors of at
-# least ~2 m stay open between neighbours. Training rectangles sit at the middle of each side
-# (red in the paper's Fig. 2); the disjoint test rectangles sit in the corners (blue).
+# least ~2 m stay open between neighbours. Start/goal rectangles sit on the rim: at the middle
+# of each side and in each corner, alternately training (red in the paper's Fig. 2) and test
+# (blue) ones.
 _H = 4.0  # obstacle height, m: well above the flight altitude, so the quad must go around
 
 DEFAULT_LAYOUT = Layout(
@@ -130,16 +131,18 @@ DEFAULT_LAYOUT = Layout(
         Pillar(8.5, 8.5, 0.7, _H),
         Pillar(-8.5, -8.5, 0.7, _H),
     ),
+    # Train and test are each other's 90-degree rotation (the obstacle field nearly is too): the
+    # test split asks for the same kind of flights between coordinates never trained on.
     train_rects=(
         Rect(-13.5, -11.0, -2.5, 2.5),  # west
         Rect(11.0, 13.5, -2.5, 2.5),  # east
-        Rect(-2.5, 2.5, 11.0, 13.5),  # north
-        Rect(-2.5, 2.5, -13.5, -11.0),  # south
+        Rect(-13.5, -11.0, 11.0, 13.5),  # north-west
+        Rect(11.0, 13.5, -13.5, -11.0),  # south-east
     ),
     test_rects=(
-        Rect(-13.5, -11.0, 11.0, 13.5),  # north-west
+        Rect(-2.5, 2.5, 11.0, 13.5),  # north
+        Rect(-2.5, 2.5, -13.5, -11.0),  # south
         Rect(11.0, 13.5, 11.0, 13.5),  # north-east
         Rect(-13.5, -11.0, -13.5, -11.0),  # south-west
-        Rect(11.0, 13.5, -13.5, -11.0),  # south-east
     ),
 )
