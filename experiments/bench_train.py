@@ -89,17 +89,16 @@ def main():
         overrides["max_iterations"] = args.max_iterations
 
     result = {**provenance.provenance(), "presets": []}
-    with tempfile.TemporaryDirectory() as root:
-        for name in args.presets:
-            result["presets"].append(bench_preset(name, args.num_seeds, overrides, root))
-
     out = args.out or os.path.join(
         os.path.dirname(__file__), "results", f"bench_train_{provenance.device_slug()}.json"
     )
     os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
-    with open(out + ".tmp", "w") as f:
-        json.dump(result, f, indent=2, default=str)
-    os.replace(out + ".tmp", out)
+    with tempfile.TemporaryDirectory() as root:
+        for name in args.presets:
+            result["presets"].append(bench_preset(name, args.num_seeds, overrides, root))
+            with open(out + ".tmp", "w") as f:  # after each preset: a cut-off run keeps the rest
+                json.dump(result, f, indent=2, default=str)
+            os.replace(out + ".tmp", out)
     print(f"\nwrote {out}\ndevice: {result['device']}")
     print(
         f"{'preset':<8}{'seed':>5}{'stop':>16}{'iters':>7}{'env steps':>12}{'train s':>9}"
