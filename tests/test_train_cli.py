@@ -24,6 +24,7 @@ TINY = [
     "--checkpoint-every", "1",
     "--eval-episodes", "3",
     "--extra-eval-episodes", "2",
+    "--no-eval-sampled",
 ]  # fmt: skip
 METRIC_KEYS = {
     "iteration", "env_steps", "episodes", "mean_return", "goal_rate", "collision_rate",
@@ -90,6 +91,7 @@ def test_run_directory(run_dir):
     assert ev["num_episodes"] == 5 and ev["split"] == "test" and ev["deterministic"]
     assert ev["sets"]["first"]["num_episodes"] == 3 and ev["sets"]["extra"]["num_episodes"] == 2
     assert ev["training"]["per_seed"][0]["stop_reason"] == "max_iterations"
+    assert "sampled" not in ev  # --no-eval-sampled
 
     png = (run_dir / "curves.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000

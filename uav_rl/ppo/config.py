@@ -142,6 +142,9 @@ class TrainConfig:
     """Test episodes after training (the paper's 100)."""
     extra_eval_episodes: int = 1000
     """Further test episodes (disjoint starts and goals) for tighter intervals; 0 for none."""
+    eval_sampled: bool = True
+    """Also evaluate the sampling policy (RLlib's `compute_action` default, so likely the
+    paper's), besides the argmax one."""
 
     def __post_init__(self):
         owner = "TrainConfig"
@@ -169,8 +172,9 @@ class TrainConfig:
             raise ConfigError(owner, "max_env_steps", "None or an int > 0", self.max_env_steps)
         if not (_is_real(self.stop_goal_rate) and 0 <= self.stop_goal_rate <= 1):
             raise ConfigError(owner, "stop_goal_rate", "a number in [0, 1]", self.stop_goal_rate)
-        if not isinstance(self.bootstrap_truncated, bool):
-            raise ConfigError(owner, "bootstrap_truncated", "a bool", self.bootstrap_truncated)
+        for name in ("bootstrap_truncated", "eval_sampled"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(owner, name, "a bool", getattr(self, name))
         if self.batch_mode == "truncate_episodes":
             if self.train_batch_size % self.num_envs:
                 raise ConfigError(

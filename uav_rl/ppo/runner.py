@@ -167,13 +167,16 @@ def train_run(
     training = _training_summary(records, config)
     for s in training["per_seed"]:
         log(f"seed {s['seed']}: stopped by {s['stop_reason']} after {s['iterations']} iterations")
-    result = evaluate_params(
-        trainer,
-        ts.params,
-        num_episodes=config.eval_episodes,
-        extra_episodes=config.extra_eval_episodes,
-        log=log,
-    )
+    episodes = dict(num_episodes=config.eval_episodes, extra_episodes=config.extra_eval_episodes)
+    if config.eval_episodes + config.extra_eval_episodes == 0:
+        result = {"training": training}
+        write_eval(out, result)
+        return result
+    result = evaluate_params(trainer, ts.params, **episodes, log=log)
+    if config.eval_sampled:
+        result["sampled"] = evaluate_params(
+            trainer, ts.params, **episodes, deterministic=False, log=log
+        )
     result["training"] = training
     write_eval(out, result)
     return result
