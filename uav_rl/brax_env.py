@@ -52,6 +52,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from uav_rl.config import EnvConfig
 from uav_rl.env import AutoReset, Env, make_env
 from uav_rl.env import State as UavState
+from uav_rl.ppo import networks
 
 # Per-step metrics (float32 0/1 flags of the ending step); brax sums them over an episode, so
 # `episode/goal_reached` is the success rate of the episodes that ended.
@@ -68,19 +69,9 @@ class ActionMode(enum.StrEnum):
 
 
 def flatten_obs(obs: dict[str, jax.Array], config: EnvConfig) -> jax.Array:
-    """(..., rows * cols + 2) float32: depth (..., rows, cols) raveled, heading (...) rad,
-    distance (...) m divided by the arena side (m)."""
-    depth = obs["depth"]
-    batch = depth.shape[:-2]
-    arena_side_m = 2 * config.layout.half_extent_m
-    return jp.concatenate(
-        [
-            depth.reshape(batch + (-1,)),
-            obs["heading"][..., None],
-            obs["distance"][..., None] / arena_side_m,
-        ],
-        axis=-1,
-    ).astype(jp.float32)
+    """(..., rows * cols + 2) float32: depth raveled, heading (rad), and distance (m) divided by
+    the arena side (m): the trainer's own network input (`ppo.networks.flatten_obs`)."""
+    return networks.flatten_obs(obs, 2 * config.layout.half_extent_m)
 
 
 class BraxEnv(BraxBaseEnv):
