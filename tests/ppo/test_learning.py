@@ -1,5 +1,6 @@
 """Learning: a fixed seed and budget on CPU must beat the greedy baseline on the test split by
-a wide margin (greedy: 0.4 % goal rate over 1,000 test episodes, experiments/results)."""
+a wide margin (greedy: 0.0 % goal rate over 1,000 test episodes,
+experiments/results/baselines_cpu.json; it is rerun here on the same episodes)."""
 
 import jax
 import jax.numpy as jp
