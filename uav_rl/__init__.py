@@ -5,6 +5,7 @@ from uav_rl.config import EnvConfig
 from uav_rl.env import AutoReset, Env, State, make_env
 from uav_rl.evaluation import run_episodes, spl, summarize, wilson_interval
 from uav_rl.planner import shortest_path_length
+from uav_rl.policy import load_policy
 
 __all__ = [
     "AutoReset",
@@ -12,6 +13,7 @@ __all__ = [
     "EnvConfig",
     "State",
     "greedy_policy",
+    "load_policy",
     "make_env",
     "oracle_policy",
     "run_episodes",

@@ -16,6 +16,7 @@ import sys
 from typing import Literal
 
 import numpy as np
+import tyro
 
 
 def _ensure_gl_backend(argv) -> None:
@@ -93,7 +94,7 @@ def render_frames(env, qpos, depth, goal, width=640, height=480, inset_scale=12)
             "libosmesa6) and set MUJOCO_GL=osmesa; on a GPU machine use MUJOCO_GL=egl."
         ) from e
     cam = mujoco.MjvCamera()
-    cam.distance, cam.elevation = 7.0, -35.0
+    cam.distance, cam.elevation = 12.0, -65.0  # high enough to see over the 4 m obstacles
     frames = []
     try:
         for q, img in zip(qpos, depth, strict=True):
@@ -150,8 +151,9 @@ def write_video(frames: np.ndarray, path: str, fps: int) -> str:
 class RenderArgs:
     """Render test episodes of a policy to a video."""
 
-    run_dir: str | None = None
-    """A training run directory (its policy is loaded); omit with --policy greedy/oracle."""
+    run_dir: tyro.conf.Positional[str | None] = None
+    """RUN_DIR: a training run directory (its policy is loaded); omit with --policy
+    greedy/oracle."""
     out: str = "video.mp4"
     """Output video (.mp4, or .gif)."""
     policy: Literal["trained", "greedy", "oracle"] = "trained"
@@ -169,8 +171,6 @@ class RenderArgs:
 
 
 def main(argv=None) -> int:
-    import tyro
-
     args = tyro.cli(RenderArgs, args=argv)
     if args.policy == "trained" and args.run_dir is None:
         print(
