@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 import uav_rl
-
 from uav_rl.env import OUTCOMES
 from uav_rl.quadrotor import quat_to_mat, yaw_of
 
