@@ -223,19 +223,23 @@ def paper() -> TrainConfig:
 def fast() -> TrainConfig:
     """brax/purejaxrl-style PPO for time to a high test goal rate: 2048 envs x 32-step
     fragments (65,536 steps an iteration), truncation and the fragment tail bootstrapped from
-    the value, GAE lambda 0.95, 4 epochs of 32 minibatches of 2048 (128 Adam steps an
-    iteration) at lr 3e-4 with global-norm clipping 0.5, entropy 0.01, no KL penalty and no
-    value clipping. Rewards are scaled by 0.01 for learning so values are O(10) and the value
-    loss does not swamp the clipped gradient. Stops at a goal rate > 0.9 in 5 iterations.
+    the value, gamma 0.995 and GAE lambda 0.95, 4 epochs of 32 minibatches of 2048 (128 Adam
+    steps an iteration) at lr 3e-4 with global-norm clipping 0.5, entropy 0.01, no KL penalty
+    and no value clipping. Rewards are scaled by 0.01 for learning so values are O(10) and the
+    value loss does not swamp the clipped gradient. Stops at a goal rate > 0.9 in 5 iterations.
 
-    Measured on the 2-core CPU, seed 0 (test split, 256 episodes): the policy first learns to
-    hover (timeouts, ~1.5 M steps), then test goal rate 0.86 (argmax) at 2.3 M steps / 270 s of
-    training and 0.97 at 3.3 M / 430 s; the paper preset reached 0.82 after 1.0 M steps / 450 s
-    (100 iterations). Thousands of envs pay off more on an accelerator, where a step of 2048
-    envs costs about what a step of 32 does."""
+    Why: with gamma 0.99 the policy first settles on hovering until the time limit (~1.5 M
+    steps, test goal rate 0.86 only at 2.3 M); gamma 0.995 makes the goal worth more than
+    hovering from the start (0.89 at 2.0 M). Measured with `python -m uav_rl.train --preset
+    fast` on the 2-core CPU, seed 0: stopped by the goal-rate rule after 45 iterations (2.9 M
+    steps, 393 s of training, 8.4 min in all); test goal rate 0.981 [0.971, 0.987] over 1,100
+    episodes (argmax), 0.943 sampled. The paper preset: 0.818 after 100 iterations (1.0 M
+    steps, 446 s). Thousands of envs pay off more on an accelerator, where a step of 2048 envs
+    costs about what a step of 32 does."""
     return TrainConfig(
         ppo=PPOConfig(
             lr=3e-4,
+            gamma=0.995,
             gae_lambda=0.95,
             num_sgd_epochs=4,
             minibatch_size=2048,

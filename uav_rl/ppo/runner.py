@@ -27,10 +27,10 @@ import numpy as np
 
 from uav_rl import evaluation, planner
 from uav_rl.env import make_env
-from uav_rl.policy import make_policy
+from uav_rl.policy import load_config, make_policy
 from uav_rl.ppo import checkpoint, curves
 from uav_rl.ppo.config import TrainConfig
-from uav_rl.ppo.train import STOP_REASONS, Trainer, TrainState, make_trainer, stop_code_for
+from uav_rl.ppo.train import STOP_REASONS, Trainer, make_trainer, stop_code_for
 from uav_rl.provenance import provenance
 
 EVAL_KEY = 0
@@ -115,6 +115,8 @@ def train_run(
         metrics_path.write_text("".join(json.dumps(r) + "\n" for r in kept))
         log(f"resumed {out} at iteration {ckpt_step}")
         # The limits of `config` (e.g. a larger max_iterations) apply to the resumed run.
+        saved = json.loads((out / "config.json").read_text())
+        write_config(out, config, saved.get("preset"), env)
         ts = ts.replace(
             stop_code=jax.vmap(lambda i, e, k: stop_code_for(config, i, e, k))(
                 ts.iteration, ts.env_steps, ts.streak
@@ -312,8 +314,6 @@ def evaluate_run(
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Evaluates the newest checkpoint of a run directory and writes its eval.json."""
-    from uav_rl.policy import load_config
-
     run_dir = pathlib.Path(run_dir)
     config = load_config(run_dir)
     trainer = make_trainer(config, make_env())
@@ -332,6 +332,3 @@ def evaluate_run(
         result["training"] = _training_summary(records, config)
     write_eval(run_dir, result)
     return result
-
-
-__all__ = ["TrainState", "evaluate_params", "evaluate_run", "train_run"]
