@@ -12,7 +12,7 @@ from typing import Annotated
 import tyro
 
 from uav_rl.config import SPLITS
-from uav_rl.ppo import cli
+from uav_rl.ppo import cli, runner
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,8 +47,6 @@ def parse(argv: list[str]) -> Args:
 
 def main(argv: list[str] | None = None) -> None:
     args = parse(sys.argv[1:] if argv is None else list(argv))
-    from uav_rl.ppo import runner
-
     runner.evaluate_run(
         args.run_dir, episodes=args.episodes, split=args.split, deterministic=args.deterministic
     )

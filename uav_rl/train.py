@@ -3,7 +3,8 @@
 Every `TrainConfig` / `PPOConfig` field is a flag (`--num-envs`, `--lr`, ...) whose default
 comes from the preset. With no flags: the paper preset (RLlib 1.x PPO, 10,000-step batches of
 complete episodes), until the goal rate exceeds 0.8 in 5 consecutive iterations or 100
-iterations, then 100 + 1,000 test episodes. `--resume RUN_DIR` continues a run from its newest
+iterations (9.5 min on 2 CPU cores), then 100 + 1,000 test episodes with argmax and with
+sampled actions. `--resume RUN_DIR` continues a run from its newest
 checkpoint (with its own config; only `--max-iterations` / `--max-env-steps` given here
 replace its limits).
 
@@ -19,7 +20,8 @@ import time
 
 import tyro
 
-from uav_rl.ppo import cli
+from uav_rl.policy import load_config
+from uav_rl.ppo import cli, runner
 from uav_rl.ppo.config import PRESETS, TrainConfig, preset
 
 
@@ -78,12 +80,8 @@ def parse(argv: list[str]) -> Args:
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parse(argv)
-    from uav_rl.ppo import runner  # after parsing: --help and bad flags stay fast
-
     config = args.config
     if args.resume is not None:
-        from uav_rl.policy import load_config
-
         if not (args.resume / "config.json").exists():
             cli.fail(
                 PROG, f"--resume must be a run directory with config.json; got {str(args.resume)!r}"
