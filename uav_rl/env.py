@@ -88,7 +88,7 @@ class Env:
         qpos = self._data0.qpos.at[self._qadr : self._qadr + 7].set(
             jp.concatenate([start, jp.array([jp.cos(yaw / 2), 0.0, 0.0, jp.sin(yaw / 2)])])
         )
-        hover = jp.full((self.mj_model.nu,), MASS_KG * GRAVITY_M_S2 / self.mj_model.nu)
+        hover = jp.full((self.mj_model.nu,), MASS_KG * GRAVITY_M_S2 / self.mj_model.nu, jp.float32)
         data = self._data0.replace(qpos=qpos, ctrl=hover)
         zero = jp.zeros((), jp.float32)
         info = {
