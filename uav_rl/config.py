@@ -77,7 +77,7 @@ class EnvConfig:
             "progress_reward_scale",
         ):
             v = getattr(self, name)
-            _check(_is_real(v) and v > 0, name, "a finite number > 0", v)
+            _check(is_real(v) and v > 0, name, "a finite number > 0", v)
         _check(self.physics_dt_s <= 0.01, "physics_dt_s", "in (0, 0.01]", self.physics_dt_s)
         ratio = self.control_dt_s / self.physics_dt_s
         _check(
@@ -96,7 +96,7 @@ class EnvConfig:
             self.horizontal_fov_deg,
         )
         _check(
-            _is_real(self.start_clearance_m) and self.start_clearance_m >= self.quad_radius_m,
+            is_real(self.start_clearance_m) and self.start_clearance_m >= self.quad_radius_m,
             "start_clearance_m",
             f">= quad_radius_m={self.quad_radius_m}",
             self.start_clearance_m,
@@ -104,15 +104,15 @@ class EnvConfig:
         for name in ("forward_speeds_m_s", "yaw_rates_rad_s"):
             v = getattr(self, name)
             _check(
-                isinstance(v, tuple) and len(v) > 0 and all(_is_real(x) for x in v),
+                isinstance(v, tuple) and len(v) > 0 and all(is_real(x) for x in v),
                 name,
                 "a non-empty tuple of finite numbers",
                 v,
             )
         for name in ("goal_reward", "collision_reward", "step_reward"):
-            _check(_is_real(getattr(self, name)), name, "a finite number", getattr(self, name))
+            _check(is_real(getattr(self, name)), name, "a finite number", getattr(self, name))
         _check(
-            len(self.camera_offset_m) == 3 and all(_is_real(x) for x in self.camera_offset_m),
+            len(self.camera_offset_m) == 3 and all(is_real(x) for x in self.camera_offset_m),
             "camera_offset_m",
             "3 finite numbers (m)",
             self.camera_offset_m,
@@ -138,7 +138,8 @@ class EnvConfig:
         return dataclasses.replace(self, **changes)
 
 
-def _is_real(v) -> bool:
+def is_real(v) -> bool:
+    """A finite int or float, not a bool."""
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
@@ -150,7 +151,7 @@ def _check(ok: bool, field: str, allowed: str, value) -> None:
 def _check_layout(cfg: EnvConfig) -> None:
     lay = cfg.layout
     _check(
-        _is_real(lay.half_extent_m) and lay.half_extent_m >= 10.0,
+        is_real(lay.half_extent_m) and lay.half_extent_m >= 10.0,
         "layout.half_extent_m",
         ">= 10 (a 20 m x 20 m arena at least)",
         lay.half_extent_m,

@@ -72,15 +72,21 @@ def latest_step(directory: str | pathlib.Path) -> int | None:
         return m.latest_step()
 
 
+def _step_or_raise(m, directory, step: int | None) -> int:
+    """`step`, or the newest committed one; FileNotFoundError if there is none."""
+    step = m.latest_step() if step is None else step
+    if step is None:
+        raise FileNotFoundError(f"no checkpoint in {directory}")
+    return step
+
+
 def restore(
     directory: str | pathlib.Path, abstract_state: TrainState, step: int | None = None
 ) -> tuple[TrainState, dict[str, Any], int]:
     """(state, meta, step) of checkpoint `step` (default the newest); `abstract_state` gives the
     tree structure, shapes and dtypes (e.g. `jax.eval_shape(trainer.init, key)`)."""
     with manager(directory) as m:
-        step = m.latest_step() if step is None else step
-        if step is None:
-            raise FileNotFoundError(f"no checkpoint in {directory}")
+        step = _step_or_raise(m, directory, step)
         out = m.restore(
             step,
             args=ocp.args.Composite(
@@ -96,9 +102,7 @@ def restore_params(
 ) -> tuple[Any, dict[str, Any]]:
     """(params, meta) of checkpoint `step` (default the newest), as nested dicts of arrays."""
     with manager(directory) as m:
-        step = m.latest_step() if step is None else step
-        if step is None:
-            raise FileNotFoundError(f"no checkpoint in {directory}")
+        step = _step_or_raise(m, directory, step)
         out = m.restore(
             step,
             args=ocp.args.Composite(params=ocp.args.StandardRestore(), meta=ocp.args.JsonRestore()),

@@ -8,8 +8,9 @@ of complete episodes); `fast` trades fidelity for time to a high test goal rate.
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Literal
+
+from uav_rl.config import is_real
 
 BATCH_MODES = ("complete_episodes", "truncate_episodes")
 PRESETS = ("paper", "fast")
@@ -25,10 +26,6 @@ class ConfigError(ValueError):
 
 def _is_int(v) -> bool:
     return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _is_real(v) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,21 +74,21 @@ class PPOConfig:
         positive = ("lr", "clip_param", "kl_target", "vf_clip_param", "adam_eps")
         for name in positive + ("reward_scale", "distance_scale_m"):
             v = getattr(self, name)
-            if not (_is_real(v) and v > 0):
+            if not (is_real(v) and v > 0):
                 raise ConfigError(owner, name, "a finite number > 0", v)
         for name in ("gamma", "gae_lambda"):
             v = getattr(self, name)
-            if not (_is_real(v) and 0 <= v <= 1):
+            if not (is_real(v) and 0 <= v <= 1):
                 raise ConfigError(owner, name, "a number in [0, 1]", v)
         for name in ("kl_coeff", "vf_loss_coeff", "entropy_coeff"):
             v = getattr(self, name)
-            if not (_is_real(v) and v >= 0):
+            if not (is_real(v) and v >= 0):
                 raise ConfigError(owner, name, "a finite number >= 0", v)
         for name in ("num_sgd_epochs", "minibatch_size"):
             v = getattr(self, name)
             if not (_is_int(v) and v > 0):
                 raise ConfigError(owner, name, "an int > 0", v)
-        if self.grad_clip is not None and not (_is_real(self.grad_clip) and self.grad_clip > 0):
+        if self.grad_clip is not None and not (is_real(self.grad_clip) and self.grad_clip > 0):
             raise ConfigError(owner, "grad_clip", "None or a finite number > 0", self.grad_clip)
         h = self.hidden_sizes
         if not (isinstance(h, tuple) and len(h) > 0 and all(_is_int(x) and x > 0 for x in h)):
@@ -170,7 +167,7 @@ class TrainConfig:
             _is_int(self.max_env_steps) and self.max_env_steps > 0
         ):
             raise ConfigError(owner, "max_env_steps", "None or an int > 0", self.max_env_steps)
-        if not (_is_real(self.stop_goal_rate) and 0 <= self.stop_goal_rate <= 1):
+        if not (is_real(self.stop_goal_rate) and 0 <= self.stop_goal_rate <= 1):
             raise ConfigError(owner, "stop_goal_rate", "a number in [0, 1]", self.stop_goal_rate)
         for name in ("bootstrap_truncated", "eval_sampled"):
             if not isinstance(getattr(self, name), bool):
