@@ -1,6 +1,7 @@
 """The arena figure (the paper's Fig. 2) with trajectories."""
 
 import numpy as np
+import pytest
 
 from uav_rl import plotting
 from uav_rl.layout import DEFAULT_LAYOUT
@@ -28,3 +29,31 @@ def test_arena_figure_with_trajectories(tmp_path):
     assert len(ax.patches) == 1 + n_obstacles + len(DEFAULT_LAYOUT.train_rects) + len(
         DEFAULT_LAYOUT.test_rects
     )
+
+
+def test_plot_cli_draws_a_policy(tmp_path, capsys):
+    from uav_rl import plot
+
+    out = tmp_path / "greedy.png"
+    plot.main(["--policy", "greedy", "--episodes", "3", "--out", str(out)])
+    assert out.stat().st_size > 10_000
+    assert "/3 goals; wrote" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "argv, names",
+    [
+        (["--policy", "greedy", "--episodes", "0"], "--episodes"),
+        (["--policy", "trained"], "RUN_DIR"),
+        (["no/such/run"], "RUN_DIR"),
+        (["--policy", "random"], "--policy"),
+    ],
+)
+def test_plot_cli_bad_flags(argv, names, capsys):
+    from uav_rl import plot
+
+    with pytest.raises(SystemExit) as e:
+        plot.main(argv)
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and names in err, err

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pathlib
+
 import matplotlib
 
 matplotlib.use("Agg")  # files only; no display needed
@@ -108,3 +110,74 @@ def arena_figure(
     if path:
         fig.savefig(path, dpi=130)
     return fig
+
+
+def policy_episodes(
+    policy: str | pathlib.Path,
+    *,
+    episodes: int = 100,
+    split: str = "test",
+    seed_index: int = 0,
+    deterministic: bool = True,
+) -> tuple[dict[str, np.ndarray], str]:
+    """Test episodes with trajectories of a run directory's policy, or of a baseline
+    (`policy="greedy"` / `"oracle"`). Episode i is the same start and goal as episode i of
+    `python -m uav_rl.evaluate` (key fold_in(key(EVAL_KEY), i)). Returns the episodes of
+    `evaluation.run_episodes(..., record_trajectory=True)` and a title."""
+    import jax
+
+    from uav_rl import baselines, evaluation
+    from uav_rl.env import make_env
+    from uav_rl.policy import load_policy
+    from uav_rl.ppo.runner import EVAL_KEY
+
+    env = make_env(split=split)
+    key = jax.random.key(EVAL_KEY)
+    kwargs = dict(record_trajectory=True)
+    if policy == "greedy":
+        act = baselines.greedy_policy(env)
+        title = "greedy baseline"
+    elif policy == "oracle":
+        act, plan = baselines.oracle_policy(env)
+        kwargs["act_params"] = plan
+        title = "oracle baseline"
+    else:
+        run_dir = pathlib.Path(policy)
+        if not (run_dir / "config.json").exists():
+            raise ValueError(
+                f"policy must be 'greedy', 'oracle' or a run directory with config.json; "
+                f"got {str(policy)!r}"
+            )
+        pi = load_policy(run_dir, deterministic=deterministic, seed_index=seed_index)
+
+        def act(state, k):
+            return pi(state.obs, k)
+
+        title = f"{run_dir.name} (seed index {seed_index})"
+    eps = evaluation.run_episodes(env, act, key, episodes, **kwargs)
+    rate = float(np.mean(eps["goal_reached"]))
+    return eps, f"{title}: {split} split, {rate:.0%} goals over {episodes} episodes"
+
+
+def trajectories_figure(
+    policy: str | pathlib.Path,
+    path: str | pathlib.Path | None = None,
+    *,
+    episodes: int = 100,
+    split: str = "test",
+    seed_index: int = 0,
+    deterministic: bool = True,
+):
+    """The arena (Fig. 2) with `episodes` test trajectories of a run directory's policy (or of
+    `"greedy"` / `"oracle"`), coloured by outcome; saved to `path` when given. Returns
+    (figure, episodes)."""
+    from uav_rl.env import make_env
+
+    eps, title = policy_episodes(
+        policy, episodes=episodes, split=split, seed_index=seed_index, deterministic=deterministic
+    )
+    layout = make_env(split=split).config.layout
+    fig = arena_figure(layout, eps, title=title, path=None, max_episodes=episodes)
+    if path is not None:
+        fig.savefig(path, dpi=130)
+    return fig, eps
