@@ -27,12 +27,17 @@ from uav_rl import provenance  # noqa: E402
 from uav_rl.ppo import runner  # noqa: E402
 from uav_rl.ppo.config import preset  # noqa: E402
 
+IMPORT_S = time.perf_counter() - PROCESS_START  # interpreter start to uav_rl imported
+
 
 def bench_preset(name: str, num_seeds: int, overrides: dict, run_root: str) -> dict:
     config = preset(name).replace(num_seeds=num_seeds, extra_eval_episodes=1000, **overrides)
     lines: list[str] = []
+    trained_at: list[float] = []  # when the runner logged the first "stopped by" line
 
     def log(line: str) -> None:
+        if not trained_at and re.match(r"seed \d+: stopped by", line):
+            trained_at.append(time.perf_counter())
         lines.append(line)
         print(f"[{name}] {line}", flush=True)
 
@@ -55,7 +60,8 @@ def bench_preset(name: str, num_seeds: int, overrides: dict, run_root: str) -> d
         "compile_s": compile_s,
         "train_wall_s": training["wall_s"],  # compile excluded, all seeds together
         "preset_total_s": total,  # env build + compile + training + evaluation
-        "process_start_to_trained_s": t0 - PROCESS_START + compile_s + training["wall_s"],
+        # as if this preset ran alone in its own process: imports, env build, compile, training
+        "process_start_to_trained_s": IMPORT_S + trained_at[0] - t0,
         "per_seed": [
             {
                 **s,
