@@ -51,6 +51,7 @@ from typing import Any  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jp  # noqa: E402
 import numpy as np  # noqa: E402
+import psutil  # noqa: E402
 
 from uav_rl import evaluation, planner, provenance  # noqa: E402
 from uav_rl.config import EnvConfig  # noqa: E402
@@ -65,6 +66,22 @@ RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 # --------------------------------------------------------------------------- common parts
 
 
+def tree_cpu_s() -> float:
+    """User + system CPU seconds of this process and all its live descendants (Ray's env runners
+    included) and of its reaped children: a measure that other jobs on a shared machine do not
+    inflate, unlike wall-clock."""
+    me = psutil.Process()
+    total = 0.0
+    for proc in [me, *me.children(recursive=True)]:
+        try:
+            t = proc.cpu_times()
+        except psutil.Error:  # ended meanwhile
+            continue
+        total += t.user + t.system
+    t = me.cpu_times()
+    return total + t.children_user + t.children_system
+
+
 @dataclasses.dataclass
 class Progress:
     """One trainer's clock, iteration history, stopping rule and budget.
@@ -77,6 +94,7 @@ class Progress:
     budget_s: float
     log: Callable[[str], None]
     t0: float = dataclasses.field(default_factory=time.perf_counter)
+    cpu0: float = dataclasses.field(default_factory=tree_cpu_s)
     streak: int = 0
     stop_reason: str | None = None
     history: list[dict[str, Any]] = dataclasses.field(default_factory=list)
@@ -103,6 +121,7 @@ class Progress:
             {
                 "iteration": len(self.history) + 1,
                 "wall_s": round(wall, 3),
+                "cpu_s": round(tree_cpu_s() - self.cpu0, 1),
                 "env_steps": int(env_steps),
                 "episodes": None if episodes is None else int(episodes),
                 "goal_rate": float(goal_rate) if ended else None,
@@ -130,6 +149,8 @@ class Progress:
             "iterations": len(h),
             "env_steps": h[-1]["env_steps"] if h else 0,
             "wall_to_stop_s": h[-1]["wall_s"] if h else self.elapsed(),
+            "cpu_to_stop_s": h[-1]["cpu_s"] if h else None,
+            "load_average_at_stop": os.getloadavg(),
             "first_iteration_s": h[0]["wall_s"] if h else None,
             "last_goal_rate": rates[-1] if rates else None,
             "max_goal_rate": max(rates) if rates else None,
@@ -605,9 +626,10 @@ def table(paths: list[str]) -> str:
     """The Markdown table of the trainers in the given result files."""
     lines = [
         "| device | trainer | stopped by | iterations | env steps | wall-clock to stop | "
+        "CPU time to stop | "
         "env steps/s | last / max iteration goal rate | test goal rate, 1,000 episodes "
         "(argmax) | sampled |",
-        "|---|---|---|---:|---:|---:|---:|---|---|---:|",
+        "|---|---|---|---:|---:|---:|---:|---:|---|---|---:|",
     ]
     for path in paths:
         with open(path) as f:
@@ -626,6 +648,7 @@ def table(paths: list[str]) -> str:
             lines.append(
                 f"| {device} | {name} | {r['stopped_by']} | {r['iterations']} | "
                 f"{r['env_steps']:,} | {r['wall_to_stop_s']:.0f} s | "
+                f"{_fmt(r.get('cpu_to_stop_s'), '.0f')} s | "
                 f"{_fmt(r['env_steps_per_s'], ',.0f')} | "
                 f"{_fmt(r['last_goal_rate'], '.2f')} / {_fmt(r['max_goal_rate'], '.2f')} | "
                 f"{test_s} | {_fmt(samp.get('goal_rate'), '.3f')} |"
@@ -676,6 +699,7 @@ def main(argv: list[str] | None = None) -> None:
             **provenance.provenance(),
             "peer_versions": peer_versions(),
             "process_start_s": round(progress.t0 - PROCESS_START, 1),
+            "cpu_count": os.cpu_count(),
         }
         result["trainers"][name] = record
         write_json(out, result)
