@@ -12,7 +12,7 @@ from typing import Annotated
 import tyro
 
 from uav_rl.config import SPLITS
-from uav_rl.ppo import cli, runner
+from uav_rl.ppo import checkpoint, cli, runner
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,15 +33,26 @@ PROG = "python -m uav_rl.evaluate"
 def parse(argv: list[str]) -> Args:
     """Args from the command line; exits 2 with one line on a bad flag."""
     argv = ["--no-deterministic" if a == "--stochastic" else a for a in argv]
-    args = cli.parse_or_exit(PROG, lambda: tyro.cli(Args, args=argv, prog=PROG))
-    if args.episodes < 1:
-        cli.fail(PROG, f"--episodes must be an int > 0; got {args.episodes}")
+    args = cli.parse_or_exit(
+        PROG,
+        lambda: tyro.cli(Args, args=argv, prog=PROG),
+        argv,
+        ["--episodes", "--split", "--deterministic", "--stochastic"],
+    )
+    if not 0 < args.episodes < 2**31:
+        cli.fail(PROG, f"--episodes must be an int in [1, 2**31); got {args.episodes}")
     if args.split not in SPLITS:
         cli.fail(PROG, f"--split must be one of {SPLITS}; got {args.split!r}")
-    if not (args.run_dir / "config.json").exists():
+    if not (args.run_dir / "config.json").is_file():
         cli.fail(
             PROG, f"RUN_DIR must be a run directory with config.json; got {str(args.run_dir)!r}"
         )
+    try:
+        cli.read_config_file(args.run_dir / "config.json")
+    except cli.ConfigFileError as e:
+        cli.fail(PROG, f"RUN_DIR: {e}")
+    if checkpoint.latest_step(args.run_dir / "checkpoints") is None:
+        cli.fail(PROG, f"RUN_DIR must hold a finalized checkpoint; {args.run_dir} has none")
     return args
 
 

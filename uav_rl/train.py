@@ -4,11 +4,16 @@ Every `TrainConfig` / `PPOConfig` field is a flag (`--num-envs`, `--lr`, ...) wh
 comes from the preset. With no flags: the paper preset (RLlib 1.x PPO, 10,000-step batches of
 complete episodes), until the goal rate exceeds 0.8 in 5 consecutive iterations or 100
 iterations (9.5 min on 2 CPU cores), then 100 + 1,000 test episodes with argmax and with
-sampled actions. `--resume RUN_DIR` continues a run from its newest
-checkpoint (with its own config; only `--max-iterations` / `--max-env-steps` given here
-replace its limits).
+sampled actions. `--config-file FILE` takes the defaults from a JSON config (a run's
+config.json) instead of a preset.
 
-A bad flag exits with status 2 and one line naming it.
+`--resume RUN_DIR` continues a run from its newest finalized checkpoint, with the config of
+RUN_DIR/config.json: a run killed at any moment ends as the uninterrupted one would, bit for bit
+on the CPU (`docs/robustness.md`). Only `--max-iterations` / `--max-env-steps` may change its
+limits; any other flag given must match the run's config.
+
+A bad flag, config file or run directory exits with status 2 and one line naming it; a
+non-finite loss or parameter stops the run with status 1 and one line naming the iteration.
 """
 
 from __future__ import annotations
@@ -20,8 +25,7 @@ import time
 
 import tyro
 
-from uav_rl.policy import load_config
-from uav_rl.ppo import cli, runner
+from uav_rl.ppo import checkpoint, cli, runner
 from uav_rl.ppo.config import PRESETS, TrainConfig, preset
 
 
@@ -31,6 +35,9 @@ class Args:
     """The run's configuration (flags without a prefix)."""
     preset: str = "paper"
     """Which preset supplies the defaults: paper or fast."""
+    config_file: pathlib.Path | None = None
+    """A JSON config (a run's config.json, or a TrainConfig dict) that supplies the defaults
+    instead of a preset."""
     out: pathlib.Path | None = None
     """Run directory; default runs/<preset>__s<seed>__<time>."""
     resume: pathlib.Path | None = None
@@ -42,32 +49,54 @@ class Args:
 PROG = "python -m uav_rl.train"
 
 
-def _preset_name(argv: list[str]) -> str:
-    name = "paper"
+def _value(argv: list[str], name: str) -> str | None:
+    """The value of flag `name` in argv (`--x v` or `--x=v`, the last one), or None."""
+    value = None
     for i, a in enumerate(argv):
-        if a == "--preset":
-            if i + 1 >= len(argv):
-                cli.fail(PROG, f"--preset needs a value, one of {PRESETS}")
-            name = argv[i + 1]
-        elif a.startswith("--preset="):
-            name = a.split("=", 1)[1]
+        if a == name:
+            if i + 1 >= len(argv) or argv[i + 1].startswith("--"):
+                cli.fail(PROG, f"{name} needs a value")
+            value = argv[i + 1]
+        elif a.startswith(name + "="):
+            value = a.split("=", 1)[1]
+    return value
+
+
+def _defaults(argv: list[str]) -> tuple[str, TrainConfig]:
+    """(preset name, default config) from --preset or --config-file."""
+    name = _value(argv, "--preset") or "paper"
     if name not in PRESETS:
         cli.fail(PROG, f"--preset must be one of {PRESETS}; got {name!r}")
-    return name
+    file = _value(argv, "--config-file")
+    if file is None:
+        return name, preset(name)
+    if cli.given(argv, "--preset"):
+        cli.fail(PROG, "--preset and --config-file both supply the defaults; give one of them")
+    config, record = _read_config(file, "--config-file")
+    return record.get("preset") or name, config
+
+
+def _read_config(path, what: str):
+    try:
+        return cli.read_config_file(path)
+    except cli.ConfigFileError as e:
+        cli.fail(PROG, f"{what}: {e}")
 
 
 def parse(argv: list[str]) -> Args:
     """Args from the command line; exits 2 with one line on a bad flag."""
-    name = _preset_name(argv)
+    name, defaults = _defaults(argv)
     args = cli.parse_or_exit(
         PROG,
         lambda: tyro.cli(
             Args,
             args=argv,
-            default=Args(config=preset(name), preset=name),
+            default=Args(config=defaults, preset=name),
             config=(tyro.conf.OmitArgPrefixes,),
             prog=PROG,
         ),
+        argv,
+        [*cli.config_flags(), "--preset", "--config-file", "--out", "--resume", "--tensorboard"],
     )
     if args.tensorboard:
         try:
@@ -77,32 +106,101 @@ def parse(argv: list[str]) -> Args:
     return args
 
 
+def _resumed(args: Args, argv: list[str]) -> tuple[TrainConfig, str | None]:
+    """(config, preset name) of the run in --resume's directory, its limits replaced by the
+    flags given; exits 2 on a directory that is missing, not a run, unfinished or corrupt, or
+    whose config another flag given contradicts."""
+    run = args.resume
+    if not run.is_dir():
+        what = "a file" if run.exists() else "missing"
+        cli.fail(
+            PROG, f"--resume must be a run directory of python -m uav_rl.train; {run} is {what}"
+        )
+    if not (run / "config.json").is_file():
+        cli.fail(
+            PROG,
+            f"--resume must be a run directory with config.json; {run} has none "
+            "(not a run, or one killed before it started: train it afresh with --out)",
+        )
+    saved, record = _read_config(run / "config.json", "--resume")
+    run_fields = checkpoint.fingerprint(saved)  # not the limits, nor a process's place
+    for a, field in cli.config_flags().items():
+        if field.split(".")[0] not in run_fields or not cli.given(argv, a):
+            continue
+        want, have = _field(args.config, field), _field(saved, field)
+        if want != have:
+            cli.fail(
+                PROG,
+                f"{a} {want!r} does not match the run in {run} ({field}={have!r}); --resume "
+                "takes its config from RUN_DIR/config.json, only --max-iterations and "
+                "--max-env-steps may change",
+            )
+    if cli.given(argv, "--config-file") and checkpoint.fingerprint(
+        args.config
+    ) != checkpoint.fingerprint(saved):
+        cli.fail(PROG, f"--config-file does not match the run in {run}; give one of them")
+    if cli.given(argv, "--preset") and args.preset != record.get("preset"):
+        cli.fail(
+            PROG, f"--preset {args.preset} does not match the run in {run} ({record.get('preset')})"
+        )
+    if args.out is not None and args.out.resolve() != run.resolve():
+        cli.fail(PROG, f"--out {args.out} and --resume {run} name different run directories")
+    limits = {
+        f: getattr(args.config, f)
+        for f in checkpoint.RESUMABLE_LIMITS
+        if cli.given(argv, cli.flag(f))
+    }
+    return saved.replace(**limits), record.get("preset")
+
+
+def _field(config: TrainConfig, dotted: str):
+    obj = config
+    for part in dotted.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def _fresh_out(args: Args) -> pathlib.Path:
+    """--out (default runs/<preset>__s<seed>__<time>); exits 2 if it holds a run already."""
+    if args.out is None:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        return pathlib.Path("runs") / f"{args.preset}__s{args.config.seed}__{stamp}"
+    out = args.out
+    if out.exists() and not out.is_dir():
+        cli.fail(PROG, f"--out must be a directory; {out} is a file")
+    ckpts = out / "checkpoints"
+    if (out / "config.json").exists() or (ckpts.is_dir() and any(ckpts.iterdir())):
+        cli.fail(
+            PROG,
+            f"--out {out} holds a run already; continue it with --resume {out} or give another "
+            "--out",
+        )
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parse(argv)
-    config = args.config
     if args.resume is not None:
-        if not (args.resume / "config.json").exists():
-            cli.fail(
-                PROG, f"--resume must be a run directory with config.json; got {str(args.resume)!r}"
-            )
-        saved = load_config(args.resume)
-        given = lambda flag: any(a == flag or a.startswith(flag + "=") for a in argv)
-        limits = {
-            f: getattr(config, f) for f in ("max_iterations", "max_env_steps") if given(cli.flag(f))
-        }
-        config, out = saved.replace(**limits), args.resume
+        (config, preset_name), out = _resumed(args, argv), args.resume
     else:
-        stamp = time.strftime("%Y%m%d-%H%M%S")
-        out = args.out or pathlib.Path("runs") / f"{args.preset}__s{config.seed}__{stamp}"
+        config, preset_name, out = args.config, args.preset, _fresh_out(args)
     print(f"run directory: {out}")
-    runner.train_run(
-        config,
-        out,
-        preset_name=args.preset,
-        resume=args.resume is not None,
-        tensorboard=args.tensorboard,
-    )
+    try:
+        runner.train_run(
+            config,
+            out,
+            preset_name=preset_name,
+            resume=args.resume is not None,
+            tensorboard=args.tensorboard,
+        )
+    except checkpoint.IncompatibleCheckpoint as e:
+        cli.fail(PROG, f"--resume {out}: {e}")
+    except runner.NonFiniteError as e:
+        last = checkpoint.latest_step(out / "checkpoints")
+        good = f"checkpoint {last} is the last good one" if last else "no checkpoint was written"
+        print(f"{PROG}: error: {e}; stopped ({good}, in {out / 'checkpoints'})", file=sys.stderr)
+        raise SystemExit(1) from None
 
 
 if __name__ == "__main__":

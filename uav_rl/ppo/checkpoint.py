@@ -3,25 +3,90 @@ kl_coeff, stopping-rule streak, env states and carried episode steps: enough to 
 bit for bit), the policy/value params on their own (to load a policy without building a
 trainer), and a JSON of host-side counters.
 
-Orbax lists only committed steps, so a checkpoint interrupted mid-write is never restored;
-saves are synchronous (no `wait_until_finished` to forget before exit). Orbax refuses arrays
+Atomic: orbax writes step N into `N.orbax-checkpoint-tmp`, writes `commit_success.txt` there
+and renames it to `N`; only renamed (finalized) steps are listed, so a checkpoint interrupted
+mid-write (a SIGKILL at any moment) is never restored. `manager` removes such unfinished
+directories before it lists the steps; `max_to_keep` retention deletes the oldest steps after
+each finalized save. Saves are synchronous (no `wait_until_finished` to forget before exit).
+Each checkpoint's meta holds `fingerprint(config)`, so a resume can tell a checkpoint written
+under another config (`IncompatibleCheckpoint`). Orbax refuses arrays
 of size 0 (the env's empty `act`, the carry rows of truncate_episodes), so the state is saved as
 a flat {path: array} dict without them and rebuilt against an abstract state on restore.
 """
 
 from __future__ import annotations
 
+import json
 import pathlib
+import shutil
 from typing import Any
 
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
 
+from uav_rl.ppo.config import TrainConfig
 from uav_rl.ppo.train import TrainState
+
+TMP_SUFFIX = ".orbax-checkpoint-tmp"
+"""Orbax's name suffix of a step directory that is still being written."""
+RESUMABLE_LIMITS = ("max_iterations", "max_env_steps")
+"""Config fields a resumed run may change (`fingerprint` leaves them out)."""
+
+
+class IncompatibleCheckpoint(ValueError):
+    """A checkpoint that does not belong to the config it is restored for."""
+
+
+def fingerprint(config: TrainConfig) -> dict[str, Any]:
+    """What a checkpoint must have been written with to resume `config`: its JSON form without
+    `RESUMABLE_LIMITS`."""
+    return {k: v for k, v in config.to_dict().items() if k not in RESUMABLE_LIMITS}
+
+
+def check_fingerprint(meta: dict[str, Any], config: TrainConfig, where: str) -> None:
+    """IncompatibleCheckpoint naming the first differing field if `meta` (a checkpoint's) was
+    written under another config than `config`; a meta without a fingerprint passes."""
+    if "fingerprint" not in meta:
+        return
+    saved = _dotted(meta["fingerprint"])
+    want = _dotted(json.loads(json.dumps(fingerprint(config))))
+    for key in sorted(set(saved) | set(want)):
+        if saved.get(key) != want.get(key):
+            raise IncompatibleCheckpoint(
+                f"{where} was written with {key}={saved.get(key)!r}; "
+                f"the run's config has {key}={want.get(key)!r}"
+            )
+
+
+def _dotted(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """{"ppo.lr": ..., "seed": ...} of a nested dict."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_dotted(v, f"{prefix}{k}."))
+        else:
+            out[prefix + k] = v
+    return out
+
+
+def clean_unfinished(directory: str | pathlib.Path) -> list[str]:
+    """Removes the unfinished (never renamed) step directories of a killed save; returns their
+    names. Only process 0 does (the others see the same file system)."""
+    path = pathlib.Path(directory)
+    if jax.process_index() != 0 or not path.is_dir():
+        return []
+    gone = sorted(p.name for p in path.iterdir() if TMP_SUFFIX in p.name)
+    for name in gone:
+        shutil.rmtree(path / name, ignore_errors=True)
+    return gone
 
 
 def manager(directory: str | pathlib.Path, keep: int = 3) -> ocp.CheckpointManager:
-    """A CheckpointManager over `directory` keeping the newest `keep` steps."""
+    """The writer's CheckpointManager over `directory`, keeping the newest `keep` steps, after
+    removing unfinished ones (synchronously: orbax's own clean-up runs in a thread that a second
+    manager could race)."""
+    clean_unfinished(directory)
     return ocp.CheckpointManager(
         pathlib.Path(directory).absolute(),
         options=ocp.CheckpointManagerOptions(
@@ -29,6 +94,18 @@ def manager(directory: str | pathlib.Path, keep: int = 3) -> ocp.CheckpointManag
             create=True,
             enable_async_checkpointing=False,
             cleanup_tmp_directories=True,
+        ),
+    )
+
+
+def _reader(directory: str | pathlib.Path) -> ocp.CheckpointManager:
+    """A manager for reading: it lists finalized steps only and removes nothing (orbax's
+    `read_only` says so in two warnings a call), so evaluating or loading a policy never
+    disturbs a run that is saving."""
+    return ocp.CheckpointManager(
+        pathlib.Path(directory).absolute(),
+        options=ocp.CheckpointManagerOptions(
+            create=False, enable_async_checkpointing=False, cleanup_tmp_directories=False
         ),
     )
 
@@ -49,8 +126,17 @@ def _unflat(flat: dict[str, Any], abstract: Any) -> Any:
     return jax.tree_util.tree_unflatten(treedef, leaves)
 
 
-def save(mngr: ocp.CheckpointManager, step: int, state: TrainState, meta: dict[str, Any]) -> None:
-    """Saves `state`, its params alone, and `meta` (JSON-able) as checkpoint `step`."""
+def save(
+    mngr: ocp.CheckpointManager,
+    step: int,
+    state: TrainState,
+    meta: dict[str, Any],
+    config: TrainConfig | None = None,
+) -> None:
+    """Saves `state`, its params alone, and `meta` (JSON-able; with `config`'s fingerprint) as
+    checkpoint `step`."""
+    if config is not None:
+        meta = {**meta, "fingerprint": fingerprint(config)}
     mngr.save(
         step,
         args=ocp.args.Composite(
@@ -68,7 +154,7 @@ def latest_step(directory: str | pathlib.Path) -> int | None:
     path = pathlib.Path(directory)
     if not path.is_dir():
         return None
-    with manager(path) as m:
+    with _reader(path) as m:
         return m.latest_step()
 
 
@@ -81,27 +167,46 @@ def _step_or_raise(m, directory, step: int | None) -> int:
 
 
 def restore(
-    directory: str | pathlib.Path, abstract_state: TrainState, step: int | None = None
+    directory: str | pathlib.Path,
+    abstract_state: TrainState,
+    step: int | None = None,
+    config: TrainConfig | None = None,
 ) -> tuple[TrainState, dict[str, Any], int]:
     """(state, meta, step) of checkpoint `step` (default the newest); `abstract_state` gives the
-    tree structure, shapes and dtypes (e.g. `jax.eval_shape(trainer.init, key)`)."""
-    with manager(directory) as m:
+    tree structure, shapes and dtypes (e.g. `jax.eval_shape(trainer.init, key)`).
+    IncompatibleCheckpoint if it was written under another `config` or does not fit
+    `abstract_state`."""
+    with _reader(directory) as m:
         step = _step_or_raise(m, directory, step)
-        out = m.restore(
-            step,
-            args=ocp.args.Composite(
-                state=ocp.args.StandardRestore(_flat(abstract_state)),
-                meta=ocp.args.JsonRestore(),
-            ),
-        )
-    return _unflat(out["state"], abstract_state), out["meta"], step
+        where = f"checkpoint {step} in {directory}"
+        meta = m.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+        if config is not None:
+            check_fingerprint(meta, config, where)
+        try:
+            out = m.restore(
+                step,
+                args=ocp.args.Composite(state=ocp.args.StandardRestore(_flat(abstract_state))),
+            )
+        except (ValueError, KeyError, TypeError) as e:
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise IncompatibleCheckpoint(f"{where} does not fit the run's state: {first}") from e
+    return _unflat(out["state"], abstract_state), meta, step
+
+
+def restore_arrays(directory: str | pathlib.Path, step: int | None = None) -> dict[str, Any]:
+    """{key path: numpy array} of the whole state saved as checkpoint `step` (default the
+    newest), without an abstract state: for comparing two runs leaf by leaf."""
+    with _reader(directory) as m:
+        step = _step_or_raise(m, directory, step)
+        out = m.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore()))
+    return {k: np.asarray(v) for k, v in out["state"].items()}
 
 
 def restore_params(
     directory: str | pathlib.Path, step: int | None = None
 ) -> tuple[Any, dict[str, Any]]:
     """(params, meta) of checkpoint `step` (default the newest), as nested dicts of arrays."""
-    with manager(directory) as m:
+    with _reader(directory) as m:
         step = _step_or_raise(m, directory, step)
         out = m.restore(
             step,

@@ -1,13 +1,19 @@
-"""Shared by the command-line modules: tyro parsing whose errors are one line and status 2."""
+"""Shared by the command-line modules: tyro parsing whose errors are one line and status 2, the
+flags of the config dataclasses, and strict reading of a JSON config file (a run's config.json).
+"""
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
+import difflib
 import io
+import json
+import pathlib
 import re
 import sys
-from collections.abc import Callable
-from typing import NoReturn, TypeVar
+from collections.abc import Callable, Sequence
+from typing import Any, NoReturn, TypeVar
 
 T = TypeVar("T")
 
@@ -23,29 +29,86 @@ def flag(field: str) -> str:
     return "--" + field.split(".")[-1].replace("_", "-")
 
 
-def one_line(text: str) -> str:
+def config_flags() -> dict[str, str]:
+    """{flag: dotted field} of every `TrainConfig` / `PPOConfig` field: `--lr` -> `ppo.lr`."""
+    from uav_rl.ppo.config import PPOConfig, TrainConfig
+
+    out = {flag(f.name): f.name for f in dataclasses.fields(TrainConfig) if f.name != "ppo"}
+    out.update({flag(f.name): f"ppo.{f.name}" for f in dataclasses.fields(PPOConfig)})
+    return out
+
+
+def given(argv: Sequence[str], name: str) -> bool:
+    """Whether `argv` sets flag `name` (`--x v`, `--x=v`, or `--no-x` for a bool)."""
+    neg = "--no-" + name[2:]
+    return any(a in (name, neg) or a.startswith(name + "=") for a in argv)
+
+
+def one_line(text: str, argv: Sequence[str] = (), flags: Sequence[str] = ()) -> str:
     """tyro's boxed error as one line: the box's first section, frame characters removed, a
-    config field's name replaced by its flag."""
-    lines = []
+    config field's name replaced by its flag, a parse error turned into what the flag takes; an
+    unknown flag gets the nearest of `flags`, a stray value the flag before it in `argv`."""
+    sections: list[list[str]] = [[]]
+    boxed = text.lstrip().startswith("╭")  # rich's box; without a terminal it may draw ASCII
     for raw in text.splitlines():
         raw = raw.strip()
         if raw.startswith(("╭", "╰")):  # the box's title and bottom edges
             continue
-        if set(raw) <= set("│─ "):
-            if lines:
-                break  # the rule between the message and its help text
+        if set(raw) <= set("│─- "):
+            if sections[-1]:
+                sections.append([])  # a rule: the title, message and help text are apart
             continue
-        lines.append(raw.strip("│ "))
-    msg = " ".join(lines) or "bad arguments (see --help)"
-    return re.sub(
+        sections[-1].append(raw.strip("│ "))
+    sections = [sec for sec in sections if sec]
+    first = 0 if boxed or len(sections) < 2 else 1  # ASCII: the title is a section of its own
+    msg = " ".join(sections[first]) if sections else "bad arguments (see --help)"
+    msg = re.sub(
         r"(?:Error parsing config[a-z_.]*: )?(?:TrainConfig|PPOConfig)\.([a-z_.]+)",
         lambda m: flag(m.group(1)),
         msg,
     )
+    for pattern, takes in _PARSE_ERRORS:
+        m = re.fullmatch(r"Error parsing (--[a-z0-9-]+): " + pattern, msg)
+        if m:
+            return f"{m.group(1)} must be {takes}; got {m.group(2)}"
+    m = re.fullmatch(r"Unrecognized options: (.*)", msg)
+    if m:
+        return _unrecognized(m.group(1).split(", ")[0], list(argv), list(flags)) or msg
+    return msg
 
 
-def parse_or_exit(prog: str, parse: Callable[[], T]) -> T:
-    """`parse()` (a tyro.cli call) with its error box turned into one line and status 2."""
+_PARSE_ERRORS = (
+    (r"invalid literal for int\(\) with base 10: (.*)", "an int"),
+    (r"could not convert string to float: (.*)", "a number"),
+    (r"no type matching \{None\}\|INT could be instantiated from \[(.*)\]\.?", "None or an int"),
+    (
+        r"no type matching \{None\}\|FLOAT could be instantiated from \[(.*)\]\.?",
+        "None or a number",
+    ),
+    (r"Could not find valid parse for arguments: \[(.*)\]", "one or more ints"),
+)
+
+
+def _unrecognized(token: str, argv: list[str], flags: list[str]) -> str | None:
+    if token.startswith("--"):
+        near = difflib.get_close_matches(token.split("=")[0], flags, n=1)
+        hint = f"did you mean {near[0]}?" if near else "see --help for the flags"
+        return f"unknown flag {token} ({hint})"
+    if token in argv:
+        before = argv[argv.index(token) - 1] if argv.index(token) > 0 else ""
+        if before.startswith("--"):
+            return (
+                f"{before} takes no value here ({before} or --no-{before[2:].removeprefix('no-')}"
+                f" for a switch); got {token!r}"
+            )
+    return f"unexpected argument {token!r} (flags are --name value; see --help)"
+
+
+def parse_or_exit(
+    prog: str, parse: Callable[[], T], argv: Sequence[str] = (), flags: Sequence[str] = ()
+) -> T:
+    """`parse()` (a tyro.cli call) with its error box turned into one line and status 2; `argv`
+    and `flags` (the known ones) sharpen the message of an unknown flag or a stray value."""
     from uav_rl.ppo.config import ConfigError
 
     stderr = io.StringIO()
@@ -57,4 +120,48 @@ def parse_or_exit(prog: str, parse: Callable[[], T]) -> T:
     except SystemExit as e:
         if e.code in (0, None):
             raise
-        fail(prog, one_line(stderr.getvalue()))
+        fail(prog, one_line(stderr.getvalue(), argv, flags))
+
+
+class ConfigFileError(ValueError):
+    """A config file that cannot be used; the message names the file and the key."""
+
+
+def read_config_file(path: str | pathlib.Path) -> tuple[Any, dict[str, Any]]:
+    """(TrainConfig, the file's JSON) of a run's config.json (the config under "train") or of a
+    bare `TrainConfig.to_dict()` JSON; fields left out take their defaults. ConfigFileError for
+    a file that is missing, not complete JSON, not an object, or has an unknown key or a bad
+    value, naming the key and what it allows."""
+    from uav_rl.ppo.config import ConfigError, PPOConfig, TrainConfig
+
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise ConfigFileError(f"{path} is missing")
+    try:
+        record = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ConfigFileError(f"{path} is not complete JSON (unfinished or corrupt): {e}") from e
+    if not isinstance(record, dict):
+        raise ConfigFileError(f"{path} must hold a JSON object; got {type(record).__name__}")
+    train, where = (record["train"], "train.") if "train" in record else (record, "")
+    ppo = train.get("ppo", {}) if isinstance(train, dict) else None
+    for d, cls, prefix in ((train, TrainConfig, where), (ppo, PPOConfig, f"{where}ppo.")):
+        if not isinstance(d, dict):
+            raise ConfigFileError(f"{path}: {prefix.rstrip('.')} must be a JSON object")
+        names = [f.name for f in dataclasses.fields(cls)]
+        for key in d:
+            if key not in names:
+                raise ConfigFileError(
+                    f"{path}: unknown key {prefix}{key}; allowed: {', '.join(names)}"
+                )
+    ppo = dict(ppo)
+    if isinstance(ppo.get("hidden_sizes"), list):
+        ppo["hidden_sizes"] = tuple(ppo["hidden_sizes"])
+    try:
+        config = TrainConfig(**{**train, "ppo": PPOConfig(**ppo)})
+    except ConfigError as e:
+        inner = f"{where}ppo." if str(e).startswith("PPOConfig.") else where
+        raise ConfigFileError(
+            f"{path}: {inner}{e.field} must be {e.allowed}; got {e.value!r}"
+        ) from e
+    return config, record

@@ -161,6 +161,12 @@ class TrainConfig:
             v = getattr(self, name)
             if not (_is_int(v) and v >= 0):
                 raise ConfigError(owner, name, "an int >= 0", v)
+        for f in dataclasses.fields(self):  # the device counts iterations, steps, seeds in int32
+            v = getattr(self, f.name)
+            if _is_int(v) and v >= 2**31:
+                raise ConfigError(owner, f.name, "an int < 2**31", v)
+        if self.seed + self.num_seeds > 2**31:
+            raise ConfigError(owner, "seed", f"an int in [0, {2**31 - self.num_seeds}]", self.seed)
         if self.batch_mode not in BATCH_MODES:
             raise ConfigError(owner, "batch_mode", f"one of {BATCH_MODES}", self.batch_mode)
         if self.max_env_steps is not None and not (

@@ -56,9 +56,45 @@ def append_jsonl(path: pathlib.Path, record: dict[str, Any]) -> None:
 
 
 def read_jsonl(path: pathlib.Path) -> list[dict[str, Any]]:
+    """The records of a JSON-lines file, without a last line cut short by a kill (no newline)."""
     if not path.exists():
         return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    lines = path.read_text().split("\n")[:-1]  # the piece after the last newline is unfinished
+    return [json.loads(line) for line in lines if line.strip()]
+
+
+def write_atomic(path: pathlib.Path, text: str) -> None:
+    """Writes `text` to a temporary file beside `path`, fsyncs it and renames it over `path`: a
+    kill leaves the old file or the new one, never a part."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    tmp.replace(path)
+
+
+class NonFiniteError(RuntimeError):
+    """An iteration produced a non-finite loss or parameter; the run stops before checkpointing
+    it, so the newest checkpoint is the last good one."""
+
+
+def check_finite(metrics: dict[str, Any], params: Any, seed0: int) -> None:
+    """NonFiniteError naming the iteration, seed and quantity if a loss statistic in `metrics`
+    (host arrays [S]) or a leaf of `params` ([S, ...]) is not finite."""
+    losses = ("total_loss", "policy_loss", "vf_loss", "kl", "entropy")
+    bad = {k: ~np.isfinite(np.asarray(metrics[k])) for k in losses if k in metrics}
+    leaves = jax.tree_util.tree_leaves_with_path(params)
+    finite = jax.device_get(
+        [jp.all(jp.isfinite(x), axis=tuple(range(1, x.ndim))) for _, x in leaves]
+    )
+    for (path, _), ok in zip(leaves, finite, strict=True):
+        bad["params" + jax.tree_util.keystr(path)] = ~np.asarray(ok)
+    for name, flags in bad.items():
+        if flags.any():
+            s = int(np.argmax(flags))
+            it = int(np.asarray(metrics["iteration"])[s])
+            raise NonFiniteError(f"iteration {it}: non-finite {name} (seed {seed0 + s})")
 
 
 def _seed_fns(trainer: Trainer, num_seeds: int):
@@ -84,7 +120,7 @@ def write_config(out: pathlib.Path, config: TrainConfig, preset_name: str | None
         "env": dataclasses.asdict(env.config),
         "provenance": provenance(),
     }
-    (out / "config.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
+    write_atomic(out / "config.json", json.dumps(record, indent=2, default=str) + "\n")
 
 
 def train_run(
@@ -109,10 +145,10 @@ def train_run(
     wall0 = 0.0
     if resume and checkpoint.latest_step(ckpt_dir) is not None:
         abstract = jax.eval_shape(init, keys)
-        ts, meta, ckpt_step = checkpoint.restore(ckpt_dir, abstract)
+        ts, meta, ckpt_step = checkpoint.restore(ckpt_dir, abstract, config=config)
         wall0 = float(meta["wall_s"])
         kept = [r for r in read_jsonl(metrics_path) if r["iteration"] <= ckpt_step]
-        metrics_path.write_text("".join(json.dumps(r) + "\n" for r in kept))
+        write_atomic(metrics_path, "".join(json.dumps(r) + "\n" for r in kept))
         log(f"resumed {out} at iteration {ckpt_step}")
         # The limits of `config` (e.g. a larger max_iterations) apply to the resumed run.
         saved = json.loads((out / "config.json").read_text())
@@ -156,10 +192,12 @@ def train_run(
             if writer is not None:
                 _tensorboard_add(writer, rec)
         log(_line(records, config.num_seeds))
+        check_finite(m, ts.params, config.seed)  # before its checkpoint: the last stays good
         stopped = np.asarray(ts.stop_code) > 0
         iteration = int(np.max(np.asarray(ts.iteration)))
         if iteration % config.checkpoint_every == 0 or stopped.all():
-            checkpoint.save(mngr, iteration, ts, {"wall_s": wall, "iteration": iteration})
+            meta = {"wall_s": wall, "iteration": iteration}
+            checkpoint.save(mngr, iteration, ts, meta, config=config)
     mngr.close()
     if writer is not None:
         writer.close()

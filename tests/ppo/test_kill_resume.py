@@ -1,0 +1,253 @@
+"""Nothing lost: a training run SIGKILLed at any point and restarted with `python -m uav_rl.train
+--resume RUN_DIR` (no other flag) ends with the uninterrupted run's state, metrics and
+evaluation, bit for bit on the CPU.
+
+One chain of processes: a run is killed at the first point, resumed and killed at the next, ...,
+and resumed a last time to its end; then compared with a reference run of the same seed. Each
+killed process is `python -m uav_rl.train` run through `DRIVER`, which SIGKILLs it (signal 9,
+as from outside) at a named point; one point is a SIGKILL from this test at a moment of its
+choosing. After each kill the run directory must hold only what the reference wrote (complete
+metrics rows of the reference, finalized checkpoints) plus the kill point's litter, which the
+next resume must ignore and clean. `docs/robustness.md` tabulates the points.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from uav_rl.ppo import checkpoint
+
+TINY = [
+    "--num-envs", "4",
+    "--train-batch-size", "128",
+    "--num-sgd-epochs", "1",
+    "--minibatch-size", "64",
+    "--max-iterations", "8",
+    "--checkpoint-every", "1",
+    "--keep-checkpoints", "2",
+    "--eval-episodes", "2",
+    "--extra-eval-episodes", "0",
+    "--no-eval-sampled",
+]  # fmt: skip
+VOLATILE_METRICS = ("sps", "wall_s")
+"""metrics.jsonl keys that measure the clock, the only ones a resume may change."""
+VOLATILE_EVAL = ("eval_wall_s", "provenance", "wall_s")
+"""eval.json keys (at any depth) that measure the clock or name the process."""
+
+# Runs `python -m uav_rl.train ARGS` and SIGKILLs it at POINT (argv[1]):
+#   compute:N  the N-th iteration of this process is dispatched, not yet fetched (mid-iteration)
+#   half:N     half of iteration N's metrics row is written (a write cut short)
+#   rewrite    the resume's truncated metrics.jsonl is written beside it, not yet renamed
+#   tmp:N      checkpoint N's items are written in N.orbax-checkpoint-tmp, it is not finalized
+#   commit:N   checkpoint N's commit_success.txt is written, the directory not yet renamed
+#   delete:N   checkpoint N is finalized; the retention deleting an old step is half done
+#   eval       the final evaluation has begun
+DRIVER = r"""
+import os, signal, sys
+point, argv = sys.argv[1], sys.argv[2:]
+kind, _, n = point.partition(":")
+n = int(n or 0)
+die = lambda: os.kill(os.getpid(), signal.SIGKILL)
+import jax
+from orbax.checkpoint._src.path import atomicity, deleter
+from uav_rl import train
+from uav_rl.ppo import runner
+if kind == "half":
+    append = runner.append_jsonl
+    def hook(path, rec):
+        if int(rec["iteration"]) == n:
+            with open(path, "a") as f:
+                f.write(runner.json.dumps({k: runner._json_value(v) for k, v in rec.items()})[:40])
+            die()
+        append(path, rec)
+    runner.append_jsonl = hook
+elif kind == "compute":
+    get, seen = jax.device_get, [0]
+    def hook(x):
+        if isinstance(x, dict) and "iteration" in x:
+            seen[0] += 1
+            if seen[0] == n:
+                die()
+        return get(x)
+    jax.device_get = hook
+elif kind == "rewrite":
+    write = runner.write_atomic
+    def hook(path, text):
+        if path.name == "metrics.jsonl":
+            path.with_name(path.name + ".tmp").write_text(text)
+            die()
+        write(path, text)
+    runner.write_atomic = hook
+elif kind in ("tmp", "commit"):
+    finalize = atomicity.AtomicRenameTemporaryPath.finalize
+    async def hook(self, *a, **k):
+        if self.get_final().name == str(n):
+            if kind == "commit":
+                (self.get() / "commit_success.txt").write_text("committed")
+            die()
+        return await finalize(self, *a, **k)
+    atomicity.AtomicRenameTemporaryPath.finalize = hook
+elif kind == "delete":
+    import shutil
+    delete = deleter.StandardCheckpointDeleter.delete
+    def hook(self, step):
+        if not (self._directory / str(n)).is_dir():
+            return delete(self, step)
+        shutil.rmtree(self._directory / str(step) / "state")
+        die()
+    deleter.StandardCheckpointDeleter.delete = hook
+elif kind == "eval":
+    def hook(*a, **k):
+        die()
+    runner.evaluate_params = hook
+train.main(argv)
+raise SystemExit("the kill point was never reached")
+"""
+
+CHAIN = [
+    "compute:1",  # before the first checkpoint: the resume starts afresh
+    "half:2",
+    "rewrite",
+    "tmp:3",
+    "commit:4",
+    "delete:6",
+    "external:8",  # this test's SIGKILL as soon as iteration 8's row is on disk
+    "eval",
+]
+
+
+def rows(path):
+    """metrics.jsonl's complete rows without the volatile keys."""
+    if not path.exists():
+        return []
+    text = path.read_text()
+    complete = text[: text.rfind("\n") + 1]
+    return [
+        {k: v for k, v in json.loads(line).items() if k not in VOLATILE_METRICS}
+        for line in complete.splitlines()
+    ]
+
+
+def stable(x):
+    """eval.json without its volatile keys."""
+    if isinstance(x, dict):
+        return {k: stable(v) for k, v in x.items() if k not in VOLATILE_EVAL}
+    if isinstance(x, list):
+        return [stable(v) for v in x]
+    return x
+
+
+def steps_on_disk(run):
+    ckpts = run / "checkpoints"
+    return sorted(p.name for p in ckpts.iterdir()) if ckpts.is_dir() else []
+
+
+def train_cmd(*args):
+    return [sys.executable, "-m", "uav_rl.train", *map(str, args)]
+
+
+def driver_cmd(point, *args):
+    return [sys.executable, "-c", DRIVER, point, *map(str, args)]
+
+
+@pytest.fixture(scope="module")
+def cache_env(tmp_path_factory):
+    """A persistent XLA cache, so that only the reference run compiles."""
+    cache = tmp_path_factory.mktemp("xla_cache")
+    return {
+        **os.environ,
+        "JAX_COMPILATION_CACHE_DIR": str(cache),
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+        "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
+    }
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, cache_env):
+    out = tmp_path_factory.mktemp("ref") / "run"
+    proc = subprocess.run(
+        train_cmd("--out", out, *TINY), capture_output=True, text=True, env=cache_env
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out
+
+
+def kill_externally(cmd, run, env, iteration):
+    """Runs `cmd` and SIGKILLs it once `iteration` complete metrics rows are on disk."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+    while proc.poll() is None:
+        if len(rows(run / "metrics.jsonl")) >= iteration:
+            proc.send_signal(signal.SIGKILL)
+            break
+        time.sleep(0.002)
+    _, err = proc.communicate()
+    return proc.returncode, err.decode()
+
+
+def check_litter(point, run, ref_rows):
+    """The run directory after a kill at `point`: complete rows are the reference's; the
+    point's own litter is there (so the kill happened where it was meant to)."""
+    text = (run / "metrics.jsonl").read_text() if (run / "metrics.jsonl").exists() else ""
+    done = rows(run / "metrics.jsonl")
+    assert done == ref_rows[: len(done)], point
+    assert [r["iteration"] for r in done] == list(range(1, len(done) + 1)), point
+    names = steps_on_disk(run)
+    kind, _, n = point.partition(":")
+    if kind == "half":
+        assert not text.endswith("\n") and len(done) == int(n) - 1
+    elif kind == "rewrite":
+        assert (run / "metrics.jsonl.tmp").exists()
+    elif kind in ("tmp", "commit"):
+        tmp = run / "checkpoints" / (n + checkpoint.TMP_SUFFIX)
+        assert tmp.is_dir() and n not in names, names
+        assert (tmp / "commit_success.txt").exists() == (kind == "commit")
+    elif kind == "delete":
+        assert n in names and len([s for s in names if s.isdigit()]) == 3, names
+    elif kind == "compute":
+        assert str(len(done) + 1) not in names
+    elif kind == "eval":
+        assert not (run / "eval.json").exists() and len(done) == len(ref_rows)
+
+
+@pytest.mark.slow
+def test_kill_anywhere_then_resume_is_exact(reference, cache_env, tmp_path):
+    run = tmp_path / "run"
+    ref_rows = rows(reference / "metrics.jsonl")
+    assert [r["iteration"] for r in ref_rows] == list(range(1, 9))
+    tried = []
+    for i, point in enumerate(CHAIN):
+        args = ["--out", run, *TINY] if i == 0 else ["--resume", run]
+        if point.startswith("external:"):
+            rc, err = kill_externally(train_cmd(*args), run, cache_env, int(point.split(":")[1]))
+        else:
+            proc = subprocess.run(
+                driver_cmd(point, *args), capture_output=True, text=True, env=cache_env
+            )
+            rc, err = proc.returncode, proc.stderr
+        assert rc == -signal.SIGKILL, (point, rc, err[-3000:])
+        check_litter(point, run, ref_rows)
+        tried.append(point)
+    proc = subprocess.run(train_cmd("--resume", run), capture_output=True, text=True, env=cache_env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+
+    # The same rows, once each, whole; the same checkpoints (bitwise), nothing left over.
+    assert rows(run / "metrics.jsonl") == ref_rows
+    assert (run / "metrics.jsonl").read_text().endswith("\n")
+    assert steps_on_disk(run) == steps_on_disk(reference) == ["7", "8"]
+    assert not (run / "metrics.jsonl.tmp").exists()
+    for step in (7, 8):
+        a = checkpoint.restore_arrays(run / "checkpoints", step)
+        b = checkpoint.restore_arrays(reference / "checkpoints", step)
+        assert a.keys() == b.keys()
+        for k in a:
+            assert a[k].dtype == b[k].dtype and np.array_equal(a[k], b[k]), (step, k)
+    ev = json.loads((run / "eval.json").read_text())
+    assert stable(ev) == stable(json.loads((reference / "eval.json").read_text()))
+    # Every segment's rows were the reference's (check_litter) and so is the end: all exact.
+    print(f"kill points tried {len(tried)}, resumed exactly {len(tried)}: {', '.join(tried)}")
