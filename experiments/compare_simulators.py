@@ -271,10 +271,18 @@ def main(argv: list[str] | None = None) -> None:
     cf_sections = [s for s in args.sections if s.startswith("cf_")]
     scene_path = None
     if cf_sections:
-        crazyflow, stub = import_crazyflow()
-        result["crazyflow"] = importlib.metadata.version("crazyflow")
-        result["casadi_stub"] = stub
-        scene_path = crazyflow_scene(env.config.layout)
+        try:
+            _, result["casadi_stub"] = import_crazyflow()
+            scene_path = crazyflow_scene(env.config.layout)
+        except Exception as e:  # e.g. an old scipy: our rows are still measured
+            result["crazyflow_error"] = f"{type(e).__name__}: {str(e)[:500]}"
+            print(f"crazyflow unavailable: {result['crazyflow_error']}", flush=True)
+            args.sections = [s for s in args.sections if not s.startswith("cf_")]
+    for name in ("crazyflow", "scipy", "casadi", "gymnasium"):
+        try:
+            result["versions"][name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            pass
     out = args.out or os.path.join(RESULTS, f"compare_simulators_{provenance.device_slug()}.json")
     os.makedirs(os.path.dirname(out), exist_ok=True)
     try:
@@ -316,7 +324,9 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def _fmt(v) -> str:
-    return "-" if v is None else f"{v / 1e6:.3f} M/s"
+    if v is None:
+        return "-"
+    return f"{v / 1e6:.2f} M/s" if v >= 1e6 else f"{v:,.0f}/s"
 
 
 def table(result: dict) -> str:
