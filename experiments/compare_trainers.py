@@ -56,6 +56,7 @@ import psutil  # noqa: E402
 from uav_rl import evaluation, planner, provenance  # noqa: E402
 from uav_rl.config import EnvConfig  # noqa: E402
 from uav_rl.env import Env, make_env  # noqa: E402
+from uav_rl.ppo import networks  # noqa: E402
 from uav_rl.ppo.runner import EVAL_KEY  # noqa: E402  (the test episodes of every uav_rl run)
 
 TRAINERS = ("ours-paper", "ours-fast", "brax", "rllib", "sb3")
@@ -226,9 +227,7 @@ def host_act_fn(logits_fn: Callable[[np.ndarray], np.ndarray], env: Env, determi
     `logits_fn(obs (B, D) float32) -> logits (B, A)`, called through `jax.pure_callback`. The
     sampled action is the inverse CDF of the softmax at a uniform drawn from `key`, so it is
     reproducible."""
-    from uav_rl.brax_env import flatten_obs
-
-    config = env.config
+    scale_m = 2 * env.config.layout.half_extent_m  # = brax_env.flatten_obs, without brax
 
     def host(obs, u):
         obs = np.asarray(obs, np.float32)
@@ -243,7 +242,7 @@ def host_act_fn(logits_fn: Callable[[np.ndarray], np.ndarray], env: Env, determi
         return a.astype(np.int32).reshape(batch)
 
     def act(state, key):
-        x = flatten_obs(state.obs, config)
+        x = networks.flatten_obs(state.obs, scale_m)
         u = jax.random.uniform(key)
         out = jax.ShapeDtypeStruct((), jp.int32)
         return jax.pure_callback(host, out, x, u, vmap_method="expand_dims")
