@@ -14,6 +14,8 @@ from uav_rl.config import is_real
 
 BATCH_MODES = ("complete_episodes", "truncate_episodes")
 PRESETS = ("paper", "fast")
+PROCESS_FIELDS = ("coordinator_address", "num_processes", "process_id")
+"""`TrainConfig` fields that place this process in a multi-host job (`ppo/distributed.py`)."""
 
 
 class ConfigError(ValueError):
@@ -142,6 +144,18 @@ class TrainConfig:
     eval_sampled: bool = True
     """Also evaluate the sampling policy (RLlib's `compute_action` default, so likely the
     paper's), besides the argmax one."""
+    devices: int | None = None
+    """Local devices of each process that the envs and each SGD minibatch are split over (data
+    parallel, `ppo/distributed.py`); None for all. num_envs and ppo.minibatch_size must be
+    multiples of devices x processes."""
+    coordinator_address: str | None = None
+    """Multi-host: host:port of process 0's `jax.distributed` coordinator; None for
+    $UAV_RL_COORDINATOR, else $JAX_COORDINATOR_ADDRESS, else a single process."""
+    num_processes: int | None = None
+    """Multi-host: processes in the job; None for $UAV_RL_NUM_PROCESSES or $JAX_NUM_PROCESSES."""
+    process_id: int | None = None
+    """Multi-host: this process's index in [0, num_processes) (process 0 writes the run
+    directory); None for $UAV_RL_PROCESS_ID or $JAX_PROCESS_ID."""
 
     def __post_init__(self):
         owner = "TrainConfig"
@@ -186,6 +200,26 @@ class TrainConfig:
                     f"a multiple of num_envs={self.num_envs} with truncate_episodes",
                     self.train_batch_size,
                 )
+        for name in ("devices", "num_processes"):
+            v = getattr(self, name)
+            if v is not None and not (_is_int(v) and v > 0):
+                raise ConfigError(owner, name, "None or an int > 0", v)
+        pid, procs = self.process_id, self.num_processes
+        if pid is not None and not (_is_int(pid) and 0 <= pid < (procs or pid + 1)):
+            allowed = f"an int in [0, {procs})" if procs else "an int >= 0"
+            raise ConfigError(owner, "process_id", f"None or {allowed}", pid)
+        addr = self.coordinator_address
+        if addr is not None and not (
+            isinstance(addr, str) and addr.rpartition(":")[0] and addr.rpartition(":")[2].isdigit()
+        ):
+            raise ConfigError(owner, "coordinator_address", "None or 'host:port'", addr)
+        if self.devices is not None:
+            total = self.devices * (procs or 1)
+            where = f"a multiple of devices x processes = {total}"
+            if self.num_envs % total:
+                raise ConfigError(owner, "num_envs", where, self.num_envs)
+            if self.ppo.minibatch_size % total:
+                raise ConfigError(owner, "ppo.minibatch_size", where, self.ppo.minibatch_size)
         if self.ppo.minibatch_size > self.train_batch_size:
             raise ConfigError(
                 owner,
@@ -203,8 +237,10 @@ class TrainConfig:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
-        """JSON-able form (`from_dict` inverts it)."""
-        return dataclasses.asdict(self)
+        """JSON-able form (`from_dict` inverts it) without `PROCESS_FIELDS`: where a process
+        sits in a job is not part of the run, so a resumed process takes its own."""
+        d = dataclasses.asdict(self)
+        return {k: v for k, v in d.items() if k not in PROCESS_FIELDS}
 
     @classmethod
     def from_dict(cls, d: dict) -> TrainConfig:

@@ -28,9 +28,9 @@ import numpy as np
 from uav_rl import evaluation, planner
 from uav_rl.env import make_env
 from uav_rl.policy import load_config, make_policy
-from uav_rl.ppo import checkpoint, curves
+from uav_rl.ppo import checkpoint, curves, distributed
 from uav_rl.ppo.config import TrainConfig
-from uav_rl.ppo.train import STOP_REASONS, Trainer, make_trainer, stop_code_for
+from uav_rl.ppo.train import STOP_REASONS, Trainer, make_trainer, state_sharding, stop_code_for
 from uav_rl.provenance import provenance
 
 EVAL_KEY = 0
@@ -98,15 +98,24 @@ def check_finite(metrics: dict[str, Any], params: Any, seed0: int) -> None:
 
 
 def _seed_fns(trainer: Trainer, num_seeds: int):
-    """(init(keys [S]) -> state [S], step(state [S]) -> (state, metrics [S])), both jitted."""
-    init = jax.jit(jax.vmap(trainer.init))
+    """(init(keys [S]) -> state [S], step(state [S]) -> (state, metrics [S])), both jitted; with
+    `trainer.mesh`, states laid out by `state_sharding` and metrics replicated."""
+    init = jax.vmap(trainer.init)
     if num_seeds == 1:
         add = lambda t: jax.tree.map(lambda x: x[None], t)
         drop = lambda t: jax.tree.map(lambda x: x[0], t)
-        step = jax.jit(lambda ts: add(trainer.iteration(drop(ts))), donate_argnums=0)
+        step = lambda ts: add(trainer.iteration(drop(ts)))
     else:
-        step = jax.jit(jax.vmap(trainer.guarded_iteration), donate_argnums=0)
-    return init, step
+        step = jax.vmap(trainer.guarded_iteration)
+    if trainer.mesh is None:
+        return jax.jit(init), jax.jit(step, donate_argnums=0)
+    keys = jax.ShapeDtypeStruct((num_seeds, 2), jp.uint32)
+    shard = state_sharding(jax.eval_shape(init, keys), trainer.mesh, lead=1)
+    rep = distributed.replicated(trainer.mesh)
+    return (
+        jax.jit(init, in_shardings=rep, out_shardings=shard),
+        jax.jit(step, in_shardings=(shard,), out_shardings=(shard, rep), donate_argnums=0),
+    )
 
 
 def _seed_keys(config: TrainConfig) -> jax.Array:
@@ -133,13 +142,18 @@ def train_run(
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Trains (or, with `resume`, continues the run in `out` from its newest checkpoint), then
-    evaluates on the test split. Returns eval.json's content."""
+    evaluates on the test split. Returns eval.json's content. The envs are split over
+    `config.devices` of every process of a `jax.distributed` job (`distributed.py`); only
+    process 0 logs and writes files other than checkpoints."""
+    mesh = distributed.setup(config)
+    main = distributed.is_main_process()
+    log = log if main else lambda _: None
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
     env = make_env()
-    trainer = make_trainer(config, env)
+    trainer = make_trainer(config, env, mesh)
     init, step = _seed_fns(trainer, config.num_seeds)
-    keys = _seed_keys(config)
+    keys = distributed.place(_seed_keys(config), distributed.replicated(mesh))
     ckpt_dir = out / "checkpoints"
     metrics_path = out / "metrics.jsonl"
     wall0 = 0.0
@@ -147,23 +161,27 @@ def train_run(
         abstract = jax.eval_shape(init, keys)
         ts, meta, ckpt_step = checkpoint.restore(ckpt_dir, abstract, config=config)
         wall0 = float(meta["wall_s"])
-        kept = [r for r in read_jsonl(metrics_path) if r["iteration"] <= ckpt_step]
-        write_atomic(metrics_path, "".join(json.dumps(r) + "\n" for r in kept))
+        if main:
+            kept = [r for r in read_jsonl(metrics_path) if r["iteration"] <= ckpt_step]
+            write_atomic(metrics_path, "".join(json.dumps(r) + "\n" for r in kept))
+            # The limits of `config` (e.g. a larger max_iterations) apply to the resumed run.
+            saved = json.loads((out / "config.json").read_text())
+            write_config(out, config, saved.get("preset"), env)
         log(f"resumed {out} at iteration {ckpt_step}")
-        # The limits of `config` (e.g. a larger max_iterations) apply to the resumed run.
-        saved = json.loads((out / "config.json").read_text())
-        write_config(out, config, saved.get("preset"), env)
         ts = ts.replace(
             stop_code=jax.vmap(lambda i, e, k: stop_code_for(config, i, e, k))(
                 ts.iteration, ts.env_steps, ts.streak
             )
         )
+        ts = distributed.place(ts, state_sharding(abstract, mesh, lead=1))
     else:
-        if metrics_path.exists():
+        if main and metrics_path.exists():
             metrics_path.unlink()
-        write_config(out, config, preset_name, env)
+        if main:
+            write_config(out, config, preset_name, env)
         ts = init(keys)
-    writer = _tensorboard_writer(out) if tensorboard else None
+    writer = _tensorboard_writer(out) if tensorboard and main else None
+    history = []  # this process's records (process 0 reads metrics.jsonl instead)
 
     t0 = time.perf_counter()
     compiled = step.lower(ts).compile()
@@ -188,9 +206,11 @@ def train_run(
             rec["stop_reason"] = STOP_REASONS[int(rec["stop_code"])] if rec["stop_code"] else None
             del rec["stop_code"]
             records.append(rec)
-            append_jsonl(metrics_path, rec)
+            if main:
+                append_jsonl(metrics_path, rec)
             if writer is not None:
                 _tensorboard_add(writer, rec)
+        history.extend(records)
         log(_line(records, config.num_seeds))
         check_finite(m, ts.params, config.seed)  # before its checkpoint: the last stays good
         stopped = np.asarray(ts.stop_code) > 0
@@ -202,23 +222,28 @@ def train_run(
     if writer is not None:
         writer.close()
 
-    records = read_jsonl(metrics_path)
-    curves.plot(records, out / "curves.png")
+    records = read_jsonl(metrics_path) if main else history
+    if main:
+        curves.plot(records, out / "curves.png")
     training = _training_summary(records, config)
     for s in training["per_seed"]:
         log(f"seed {s['seed']}: stopped by {s['stop_reason']} after {s['iterations']} iterations")
     episodes = dict(num_episodes=config.eval_episodes, extra_episodes=config.extra_eval_episodes)
     if config.eval_episodes + config.extra_eval_episodes == 0:
         result = {"training": training}
-        write_eval(out, result)
+        if main:
+            write_eval(out, result)
         return result
-    result = evaluate_params(trainer, ts.params, **episodes, log=log)
+    # On the host: every process evaluates on its own device (in step, so none waits long).
+    params = jax.device_get(ts.params)
+    result = evaluate_params(trainer, params, **episodes, log=log)
     if config.eval_sampled:
         result["sampled"] = evaluate_params(
-            trainer, ts.params, **episodes, deterministic=False, log=log
+            trainer, params, **episodes, deterministic=False, log=log
         )
     result["training"] = training
-    write_eval(out, result)
+    if main:
+        write_eval(out, result)
     return result
 
 

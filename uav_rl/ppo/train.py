@@ -22,6 +22,12 @@ floor(valid / minibatch_size) minibatches (the remainder sits out that epoch, as
 multi-GPU optimizer). Advantages are standardised once over the whole batch. The loss
 statistics reported, and the KL that adapts `kl_coeff`, are the means over the last epoch's
 minibatches (what RLlib's learner stats held).
+
+Devices: with a `mesh` (`distributed.make_mesh`), the env axis N of the env state, the buffer
+and the carry is split over the mesh's devices, the flat batch is gathered onto every device
+for SGD, and each minibatch is split over the devices again (its gradient mean is then an
+all-reduce); params and counters are replicated (`state_sharding`). The minibatches are the
+same as without a mesh, so the result is the one-device result up to float summation order.
 """
 
 from __future__ import annotations
@@ -34,11 +40,14 @@ import jax
 import jax.numpy as jp
 import optax
 from flax import struct
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 
 from uav_rl.env import AutoReset, Env, State, make_env
 from uav_rl.ppo import losses
 from uav_rl.ppo import networks as nets
 from uav_rl.ppo.config import TrainConfig
+from uav_rl.ppo.distributed import AXIS
 from uav_rl.ppo.gae import compute_gae
 
 STOP_REASONS = ("running", "goal_rate", "max_iterations", "max_env_steps")
@@ -106,6 +115,7 @@ class Trainer(NamedTuple):
     config: TrainConfig
     buffer_rows: int  # R
     carry_rows: int  # C
+    mesh: Mesh | None = None  # the devices the envs are split over; None: no constraints
 
 
 def buffer_shape(config: TrainConfig, max_episode_steps: int) -> tuple[int, int, int]:
@@ -127,9 +137,23 @@ def make_optimizer(ppo) -> optax.GradientTransformation:
     return optax.chain(optax.clip_by_global_norm(ppo.grad_clip), adam)
 
 
-def make_trainer(config: TrainConfig, env: Env | None = None) -> Trainer:
+def state_sharding(state: TrainState, mesh: Mesh, lead: int = 0) -> TrainState:
+    """NamedShardings of `state` (concrete or abstract, with `lead` leading seed axes): the env
+    axis on `AXIS` (axis 0 of env_state's leaves, axis 1 of carry and carry_present), the rest
+    replicated."""
+    on = lambda axis: lambda _: NamedSharding(mesh, P(*(None,) * (lead + axis), AXIS))
+    out = jax.tree.map(lambda _: NamedSharding(mesh, P()), state)
+    return out.replace(
+        env_state=jax.tree.map(on(0), state.env_state),
+        carry=jax.tree.map(on(1), state.carry),
+        carry_present=on(1)(state.carry_present),
+    )
+
+
+def make_trainer(config: TrainConfig, env: Env | None = None, mesh: Mesh | None = None) -> Trainer:
     """The run's pure functions for `config` on `env` (default `make_env()`, the train split;
-    wrapped in `AutoReset` here)."""
+    wrapped in `AutoReset` here), with the env axis split over `mesh` (default: no sharding
+    constraints, wherever JAX puts the arrays)."""
     ppo = config.ppo
     base = env if env is not None else make_env()
     if isinstance(base, AutoReset):
@@ -146,6 +170,15 @@ def make_trainer(config: TrainConfig, env: Env | None = None) -> Trainer:
     optimizer = make_optimizer(ppo)
     flat = lambda obs: nets.flatten_obs(obs, ppo.distance_scale_m)
 
+    def on(spec: P, tree):
+        """`tree`'s leaves constrained to `spec` on the mesh (no-op without one)."""
+        if mesh is None:
+            return tree
+        return jax.lax.with_sharding_constraint(tree, NamedSharding(mesh, spec))
+
+    envs = lambda tree: on(P(AXIS), tree)  # leading env axis split over the devices
+    rows_envs = lambda tree: on(P(None, AXIS), tree)  # [rows, N]
+
     def empty_transitions(r: int) -> Transition:
         f = lambda *shape: jp.zeros((r, n, *shape), jp.float32)
         return Transition(
@@ -158,16 +191,16 @@ def make_trainer(config: TrainConfig, env: Env | None = None) -> Trainer:
     def init(key: jax.Array) -> TrainState:
         k_params, k_env, k_run = jax.random.split(key, 3)
         params = networks.init(k_params, obs_size)
-        env_state = jax.vmap(env.reset)(jax.random.split(k_env, n))
+        env_state = jax.vmap(env.reset)(envs(jax.random.split(k_env, n)))
         # Strong dtypes (reset leaves some weak-typed), so `iteration` compiles once.
-        env_state = jax.tree.map(lambda x: jp.asarray(x, x.dtype), env_state)
+        env_state = envs(jax.tree.map(lambda x: jp.asarray(x, x.dtype), env_state))
         i32 = lambda v: jp.asarray(v, jp.int32)
         return TrainState(
             params=params,
             opt_state=optimizer.init(params),
             env_state=env_state,
-            carry=empty_transitions(carry_rows),
-            carry_present=jp.zeros((carry_rows, n), bool),
+            carry=rows_envs(empty_transitions(carry_rows)),
+            carry_present=rows_envs(jp.zeros((carry_rows, n), bool)),
             rng=k_run,
             iteration=i32(0),
             env_steps=i32(0),
@@ -181,7 +214,7 @@ def make_trainer(config: TrainConfig, env: Env | None = None) -> Trainer:
         logits = networks.logits(params, x)
         value = networks.value(params, x)
         action = nets.sample_action(key, logits)
-        nxt = jax.vmap(env.step)(env_state, action)
+        nxt = envs(jax.vmap(env.step)(env_state, action))
         info, done = nxt.info, nxt.done
         if config.bootstrap_truncated:
             trunc_value = networks.value(params, flat(info["final_obs"])) * info["truncated"]
@@ -211,6 +244,7 @@ def make_trainer(config: TrainConfig, env: Env | None = None) -> Trainer:
 
     def rollout_complete(ts: TrainState, key: jax.Array) -> Rollout:
         buf = jax.tree.map(lambda z, c: z.at[:carry_rows].set(c), empty_transitions(rows), ts.carry)
+        buf = rows_envs(buf)
 
         def cond(c):
             _, _, t, valid, _ = c
@@ -223,7 +257,7 @@ def make_trainer(config: TrainConfig, env: Env | None = None) -> Trainer:
             buf = jax.tree.map(
                 lambda b, x: jax.lax.dynamic_update_slice_in_dim(b, x, carry_rows + t, 0),
                 buf,
-                chunk,
+                rows_envs(chunk),
             )
             # ep_length is the whole episode's length, carried steps included.
             valid = valid + jp.sum(chunk.ep_length).astype(jp.int32)
@@ -266,8 +300,8 @@ def make_trainer(config: TrainConfig, env: Env | None = None) -> Trainer:
 
             def minibatch(i, c):
                 params, opt_state, acc = c
-                idx = jax.lax.dynamic_slice_in_dim(order, i * mb, mb)
-                batch = jax.tree.map(lambda x: x[idx], data)
+                idx = on(P(AXIS), jax.lax.dynamic_slice_in_dim(order, i * mb, mb))
+                batch = on(P(AXIS), jax.tree.map(lambda x: x[idx], data))
                 (_, stats), grads = loss_fn(
                     params,
                     networks,
@@ -310,17 +344,21 @@ def make_trainer(config: TrainConfig, env: Env | None = None) -> Trainer:
         )
         adv = losses.standardize(adv, mask)
         flat_rows = lambda x: x.reshape((rows * n,) + x.shape[2:])
-        data = losses.Minibatch(
-            obs=flat_rows(buf.obs),
-            action=flat_rows(buf.action),
-            behaviour_logits=flat_rows(buf.logits),
-            value_old=flat_rows(buf.value),
-            advantage=flat_rows(adv),
-            value_target=flat_rows(targets),
+        # Replicated: every device gathers its part of any minibatch locally.
+        data = on(
+            P(),
+            losses.Minibatch(
+                obs=flat_rows(buf.obs),
+                action=flat_rows(buf.action),
+                behaviour_logits=flat_rows(buf.logits),
+                value_old=flat_rows(buf.value),
+                advantage=flat_rows(adv),
+                value_target=flat_rows(targets),
+            ),
         )
         num_valid = jp.sum(mask).astype(jp.int32)
         params, opt_state, stats = sgd(
-            ts.params, ts.opt_state, ts.kl_coeff, data, flat_rows(mask), num_valid, k_sgd
+            ts.params, ts.opt_state, ts.kl_coeff, data, on(P(), flat_rows(mask)), num_valid, k_sgd
         )
         if ppo.kl_coeff > 0:
             kl_coeff = losses.update_kl_coeff(ts.kl_coeff, stats["kl"], ppo.kl_target)
@@ -382,7 +420,17 @@ def make_trainer(config: TrainConfig, env: Env | None = None) -> Trainer:
         return jax.lax.scan(body, init(key), None, length=config.max_iterations)
 
     return Trainer(
-        init, iteration, guarded_iteration, train, rollout, networks, env, config, rows, carry_rows
+        init,
+        iteration,
+        guarded_iteration,
+        train,
+        rollout,
+        networks,
+        env,
+        config,
+        rows,
+        carry_rows,
+        mesh,
     )
 
 
@@ -419,6 +467,6 @@ def stop_code_for(config: TrainConfig, iteration: Any, env_steps: Any, streak: A
     return jp.where(goal, 1, jp.where(iters, 2, jp.where(steps, 3, 0))).astype(jp.int32)
 
 
-def make_train(config: TrainConfig, env: Env | None = None):
+def make_train(config: TrainConfig, env: Env | None = None, mesh: Mesh | None = None):
     """`train(key) -> (final TrainState, metrics)`, each metric stacked [max_iterations]."""
-    return make_trainer(config, env).train
+    return make_trainer(config, env, mesh).train
