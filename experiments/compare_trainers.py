@@ -51,7 +51,6 @@ from typing import Any  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jp  # noqa: E402
 import numpy as np  # noqa: E402
-import psutil  # noqa: E402
 
 from uav_rl import evaluation, planner, provenance  # noqa: E402
 from uav_rl.config import EnvConfig  # noqa: E402
@@ -71,6 +70,11 @@ def tree_cpu_s() -> float:
     """User + system CPU seconds of this process and all its live descendants (Ray's env runners
     included) and of its reaped children: a measure that other jobs on a shared machine do not
     inflate, unlike wall-clock."""
+    try:
+        import psutil
+    except ImportError:  # own and reaped children's CPU time only
+        t = os.times()
+        return t.user + t.system + t.children_user + t.children_system
     me = psutil.Process()
     total = 0.0
     for proc in [me, *me.children(recursive=True)]:
@@ -253,7 +257,7 @@ def host_act_fn(logits_fn: Callable[[np.ndarray], np.ndarray], env: Env, determi
 def evaluate_both(make_act: Callable[[bool], Any], args) -> dict[str, Any]:
     out = {}
     for name, det in (("test", True), ("test_sampled", False)):
-        if args.eval_episodes > 0:
+        if args.eval_episodes > 0 and (det or args.eval_sampled):
             out[name] = evaluate(make_act(det), args.eval_episodes, args.eval_batch)
     return out
 
@@ -659,10 +663,23 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--trainers", nargs="+", choices=TRAINERS, default=list(TRAINERS))
     p.add_argument("--budget-s", type=float, default=1200.0, help="wall-clock cap per trainer")
+    p.add_argument(
+        "--budget",
+        nargs="+",
+        default=[],
+        metavar="TRAINER=S",
+        help="per-trainer caps overriding --budget-s, e.g. brax=150 ours-fast=60",
+    )
     p.add_argument("--stop-goal-rate", type=float, default=0.8)
     p.add_argument("--stop-patience", type=int, default=5)
     p.add_argument("--eval-episodes", type=int, default=1000)
     p.add_argument("--eval-batch", type=int, default=250, help="episodes per evaluation batch")
+    p.add_argument(
+        "--eval-sampled",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="also evaluate the sampling policy (one more rollout compile per trainer)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--brax-max-iterations", type=int, default=2000)
     p.add_argument("--rllib-num-runners", type=int, default=2, help="RLlib's (and Ray 1.x's) 2")
@@ -672,6 +689,12 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--out", default=None)
     p.add_argument("--table", action="store_true", help="print the table of all result files")
     args = p.parse_args(argv)
+    budgets = {name: args.budget_s for name in TRAINERS}
+    for item in args.budget:
+        name, _, sec = item.partition("=")
+        if name not in TRAINERS or not sec:
+            p.error(f"--budget takes TRAINER=SECONDS with TRAINER in {TRAINERS}; got {item!r}")
+        budgets[name] = float(sec)
     if args.table:
         print(table(sorted(glob.glob(os.path.join(RESULTS, "compare_trainers_*.json")))))
         return
@@ -686,13 +709,13 @@ def main(argv: list[str] | None = None) -> None:
     result["stop_rule"] = {"goal_rate_above": args.stop_goal_rate, "patience": args.stop_patience}
     for name in args.trainers:
         log = lambda line, name=name: print(f"[{name}] {line}", flush=True)
-        progress = Progress(args.stop_goal_rate, args.stop_patience, args.budget_s, log)
+        progress = Progress(args.stop_goal_rate, args.stop_patience, budgets[name], log)
         try:
             record = RUNNERS[name](args, progress)
         except Exception as e:  # one failing peer must not lose the others' results
             traceback.print_exc()
             record = {"error": f"{type(e).__name__}: {e}", **progress.summary()}
-        record["budget_s"] = args.budget_s
+        record["budget_s"] = budgets[name]
         record["smoke"] = args.smoke
         record["provenance"] = {
             **provenance.provenance(),
