@@ -18,10 +18,11 @@ import subprocess
 import sys
 import time
 
+import jax
 import numpy as np
 import pytest
 
-from uav_rl.ppo import checkpoint
+from uav_rl.ppo import checkpoint, runner
 
 TINY = [
     "--num-envs", "4",
@@ -251,3 +252,40 @@ def test_kill_anywhere_then_resume_is_exact(reference, cache_env, tmp_path):
     assert stable(ev) == stable(json.loads((reference / "eval.json").read_text()))
     # Every segment's rows were the reference's (check_litter) and so is the end: all exact.
     print(f"kill points tried {len(tried)}, resumed exactly {len(tried)}: {', '.join(tried)}")
+
+
+def test_unfinished_steps_and_cut_short_rows_are_ignored(tmp_path, fake_complete):
+    ts = fake_complete.init(jax.random.PRNGKey(0))
+    mngr = checkpoint.manager(tmp_path, keep=2)
+    checkpoint.save(mngr, 1, ts, {"wall_s": 0.0})
+    mngr.close()
+    litter = tmp_path / ("2" + checkpoint.TMP_SUFFIX)
+    litter.mkdir()
+    (litter / "commit_success.txt").write_text("half")
+    assert checkpoint.latest_step(tmp_path) == 1
+    assert litter.exists()  # readers (evaluate, load_policy) never remove a save in progress
+    checkpoint.manager(tmp_path).close()  # the writer does
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["1"]
+
+    path = tmp_path / "m.jsonl"
+    runner.write_atomic(path, '{"iteration": 1}\n{"iteration": 2}\n{"iter')
+    assert [r["iteration"] for r in runner.read_jsonl(path)] == [1, 2]
+    assert not path.with_name("m.jsonl.tmp").exists()
+
+
+def test_checkpoint_of_another_config_is_refused(tmp_path, fake_complete, fake_truncate):
+    config = fake_complete.config
+    ts = fake_complete.init(jax.random.PRNGKey(0))
+    mngr = checkpoint.manager(tmp_path)
+    checkpoint.save(mngr, 1, ts, {"wall_s": 0.0}, config=config)
+    mngr.close()
+    abstract = jax.eval_shape(fake_complete.trainer.init, jax.random.PRNGKey(0))
+    more = config.replace(max_iterations=50, max_env_steps=10**6)  # limits may change
+    restored, meta, _ = checkpoint.restore(tmp_path, abstract, config=more)
+    assert meta["fingerprint"]["num_envs"] == config.num_envs
+    other = config.replace(ppo=config.ppo.__class__(**{**vars(config.ppo), "lr": 1e-3}))
+    with pytest.raises(checkpoint.IncompatibleCheckpoint, match=r"ppo\.lr=5e-05.*ppo\.lr=0\.001"):
+        checkpoint.restore(tmp_path, abstract, config=other)
+    wrong = jax.eval_shape(fake_truncate.trainer.init, jax.random.PRNGKey(0))
+    with pytest.raises(checkpoint.IncompatibleCheckpoint, match="does not fit"):
+        checkpoint.restore(tmp_path, wrong)
