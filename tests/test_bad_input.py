@@ -1,0 +1,224 @@
+"""Bad input never gives a traceback: every bad flag, config file or run directory exits with
+status 2 and one line that names it and what it allows. `CASES` is the table of what is tried
+(listed in docs/robustness.md)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import orbax.checkpoint as ocp
+import pytest
+
+from uav_rl import evaluate as eval_cli
+from uav_rl import train as train_cli
+from uav_rl.ppo import checkpoint
+from uav_rl.ppo.config import PPOConfig, TrainConfig
+
+SMALL = TrainConfig(ppo=PPOConfig(minibatch_size=64, hidden_sizes=(16,)), num_envs=4)
+
+# (argv of python -m uav_rl.train, fragments of its one error line). RUN is a run directory
+# with config.json (SMALL, preset paper) and no checkpoint; FILE a JSON file; DIR an empty
+# directory; the files of `files` below.
+CASES = [
+    # presets, unknown flags and stray values
+    (["--preset", "slow"], ["--preset", "paper", "fast", "'slow'"]),
+    (["--preset"], ["--preset needs a value"]),
+    (["--no-such-flag"], ["unknown flag --no-such-flag"]),
+    (["--nm-envs", "3"], ["unknown flag --nm-envs", "did you mean --num-envs?"]),
+    (["positional"], ["unexpected argument 'positional'"]),
+    (["--eval-sampled", "yes"], ["--eval-sampled takes no value", "--no-eval-sampled"]),
+    (["--bootstrap-truncated", "1"], ["--bootstrap-truncated takes no value"]),
+    (["--lr"], ["--lr", "Missing value"]),
+    # types
+    (["--num-envs", "4.5"], ["--num-envs must be an int; got '4.5'"]),
+    (["--num-envs", "many"], ["--num-envs must be an int; got 'many'"]),
+    (["--lr", "abc"], ["--lr must be a number; got 'abc'"]),
+    (["--max-env-steps", "abc"], ["--max-env-steps must be None or an int"]),
+    (["--grad-clip", "abc"], ["--grad-clip must be None or a number"]),
+    (["--hidden-sizes", "a"], ["--hidden-sizes must be one or more ints"]),
+    (["--batch-mode", "x"], ["--batch-mode", "complete_episodes", "truncate_episodes"]),
+    # ranges: PPOConfig
+    (["--lr", "-1"], ["--lr must be a finite number > 0"]),
+    (["--lr", "nan"], ["--lr must be a finite number > 0; got nan"]),
+    (["--lr", "inf"], ["--lr must be a finite number > 0; got inf"]),
+    (["--gamma", "1.5"], ["--gamma must be a number in [0, 1]"]),
+    (["--gae-lambda", "-0.1"], ["--gae-lambda must be a number in [0, 1]"]),
+    (["--clip-param", "0"], ["--clip-param must be a finite number > 0"]),
+    (["--num-sgd-epochs", "0"], ["--num-sgd-epochs must be an int > 0"]),
+    (["--minibatch-size", "20000"], ["--minibatch-size must be <= train_batch_size=10000"]),
+    (["--kl-coeff", "-0.1"], ["--kl-coeff must be a finite number >= 0"]),
+    (["--kl-target", "0"], ["--kl-target must be a finite number > 0"]),
+    (["--vf-clip-param", "-1"], ["--vf-clip-param must be a finite number > 0"]),
+    (["--vf-loss-coeff", "-1"], ["--vf-loss-coeff must be a finite number >= 0"]),
+    (["--entropy-coeff", "-1"], ["--entropy-coeff must be a finite number >= 0"]),
+    (["--grad-clip", "-1"], ["--grad-clip must be None or a finite number > 0"]),
+    (["--adam-eps", "0"], ["--adam-eps must be a finite number > 0"]),
+    (["--hidden-sizes"], ["--hidden-sizes must be a non-empty tuple of ints > 0"]),
+    (["--hidden-sizes", "64", "0"], ["--hidden-sizes must be a non-empty tuple of ints > 0"]),
+    (["--reward-scale", "0"], ["--reward-scale must be a finite number > 0"]),
+    (["--distance-scale-m", "-30"], ["--distance-scale-m must be a finite number > 0"]),
+    # ranges: TrainConfig
+    (["--seed", "-1"], ["--seed must be an int >= 0"]),
+    (["--seed", "99999999999"], ["--seed must be an int < 2**31"]),
+    (["--seed", "2147483640", "--num-seeds", "10"], ["--seed must be an int in [0, 2147483638]"]),
+    (["--num-seeds", "0"], ["--num-seeds must be an int > 0"]),
+    (["--num-envs", "-3"], ["--num-envs must be an int > 0"]),
+    (["--train-batch-size", "-1"], ["--train-batch-size must be an int > 0"]),
+    (["--train-batch-size", "99999999999"], ["--train-batch-size must be an int < 2**31"]),
+    (["--preset", "fast", "--num-envs", "1000"], ["--train-batch-size", "multiple of num_envs"]),
+    (["--chunk-steps", "0"], ["--chunk-steps must be an int > 0"]),
+    (["--max-iterations", "0"], ["--max-iterations must be an int > 0"]),
+    (["--max-iterations", "99999999999"], ["--max-iterations must be an int < 2**31"]),
+    (["--max-env-steps", "0"], ["--max-env-steps must be None or an int > 0"]),
+    (["--stop-goal-rate", "2"], ["--stop-goal-rate must be a number in [0, 1]"]),
+    (["--stop-patience", "-1"], ["--stop-patience must be an int >= 0"]),
+    (["--checkpoint-every", "0"], ["--checkpoint-every must be an int > 0"]),
+    (["--keep-checkpoints", "0"], ["--keep-checkpoints must be an int > 0"]),
+    (["--eval-episodes", "-1"], ["--eval-episodes must be an int >= 0"]),
+    (["--extra-eval-episodes", "-1"], ["--extra-eval-episodes must be an int >= 0"]),
+    # run directories
+    (["--out", "FILE"], ["--out must be a directory", "is a file"]),
+    (["--out", "RUN"], ["--out", "holds a run already", "--resume"]),
+    # config files
+    (["--config-file", "MISSING"], ["--config-file", "is missing"]),
+    (["--config-file", "HALF"], ["--config-file", "not complete JSON"]),
+    (["--config-file", "LIST"], ["--config-file", "must hold a JSON object"]),
+    (["--config-file", "UNKNOWN"], ["unknown key train.foo", "allowed: ppo, seed"]),
+    (["--config-file", "UNKNOWN_PPO"], ["unknown key ppo.lrr", "allowed: lr, gamma"]),
+    (["--config-file", "WRONG_TYPE"], ["num_envs must be an int > 0; got '4'"]),
+    (["--config-file", "BAD_PPO"], ["ppo.hidden_sizes must be a non-empty tuple"]),
+    (["--config-file", "RUN/config.json", "--preset", "fast"], ["give one of them"]),
+    # --resume
+    (["--resume", "MISSING"], ["--resume must be a run directory", "is missing"]),
+    (["--resume", "FILE"], ["--resume must be a run directory", "is a file"]),
+    (["--resume", "DIR"], ["--resume must be a run directory with config.json", "has none"]),
+    (["--resume", "HALF_RUN"], ["--resume", "not complete JSON (unfinished or corrupt)"]),
+    (["--resume", "UNKNOWN_RUN"], ["--resume", "unknown key train.foo"]),
+    (["--resume", "RUN", "--num-envs", "8"], ["--num-envs 8 does not match", "num_envs=4"]),
+    (["--resume", "RUN", "--lr", "1e-3"], ["--lr 0.001 does not match", "ppo.lr=5e-05"]),
+    (["--resume", "RUN", "--no-eval-sampled"], ["--eval-sampled False does not match"]),
+    (["--resume", "RUN", "--preset", "fast"], ["--preset fast does not match", "(paper)"]),
+    (["--resume", "RUN", "--out", "DIR"], ["name different run directories"]),
+    (["--resume", "RUN", "--config-file", "GOOD"], ["--config-file does not match the run"]),
+]
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    root = tmp_path_factory.mktemp("bad")
+    run = root / "run"
+    run.mkdir()
+    record = {"preset": "paper", "train": SMALL.to_dict(), "env": {}, "provenance": {}}
+    (run / "config.json").write_text(json.dumps(record))
+    texts = {
+        "FILE": "not a directory",
+        "HALF": '{"train": {"num_envs": 4',
+        "LIST": "[1, 2]",
+        "UNKNOWN": json.dumps({"train": {**SMALL.to_dict(), "foo": 1}}),
+        "UNKNOWN_PPO": json.dumps({"ppo": {"lrr": 1e-3}}),
+        "WRONG_TYPE": json.dumps({"num_envs": "4"}),
+        "BAD_PPO": json.dumps({"ppo": {"hidden_sizes": [0]}}),
+        "GOOD": json.dumps(SMALL.replace(seed=5).to_dict()),
+    }
+    out = {"RUN": run, "MISSING": root / "missing", "DIR": root / "empty"}
+    out["DIR"].mkdir()
+    for name, text in texts.items():
+        out[name] = root / f"{name.lower()}.json"
+        out[name].write_text(text)
+    for name, text in (("HALF_RUN", texts["HALF"]), ("UNKNOWN_RUN", texts["UNKNOWN"])):
+        out[name] = root / name.lower()
+        out[name].mkdir()
+        (out[name] / "config.json").write_text(text)
+    return out
+
+
+def substitute(argv, files):
+    out = []
+    for a in argv:
+        head, _, tail = a.partition("/")
+        out.append(str(files[head] / tail if tail else files[head]) if head in files else a)
+    return out
+
+
+def one_error_line(capsys, prog) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert err[0].startswith(f"python -m uav_rl.{prog}: error: "), err
+    assert "Traceback" not in err[0]
+    return err[0]
+
+
+@pytest.mark.parametrize(("argv", "fragments"), CASES, ids=[" ".join(a) for a, _ in CASES])
+def test_bad_train_input_exits_2_with_one_line(argv, fragments, files, capsys, monkeypatch):
+    def train_run(*args, **kwargs):
+        raise AssertionError("the bad input was let through")
+
+    monkeypatch.setattr(train_cli.runner, "train_run", train_run)
+    with pytest.raises(SystemExit) as e:
+        train_cli.main(substitute(argv, files))
+    assert e.value.code == 2
+    line = one_error_line(capsys, "train")
+    assert all(f in line for f in fragments), line
+
+
+def test_resume_from_checkpoint_of_another_config(files, capsys, tmp_path):
+    """A checkpoint whose fingerprint is not config.json's (the directory belongs to another
+    config): refused after the env is built, before anything is written."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text((files["RUN"] / "config.json").read_text())
+    other = SMALL.replace(num_envs=8)
+    with ocp.CheckpointManager(run / "checkpoints") as m:
+        m.save(
+            1,
+            args=ocp.args.Composite(
+                state=ocp.args.StandardSave({"x": np.zeros(2)}),
+                meta=ocp.args.JsonSave(
+                    {"wall_s": 0.0, "fingerprint": checkpoint.fingerprint(other)}
+                ),
+            ),
+        )
+    before = sorted(p.name for p in run.iterdir())
+    with pytest.raises(SystemExit) as e:
+        train_cli.main(["--resume", str(run)])
+    assert e.value.code == 2
+    line = one_error_line(capsys, "train")
+    assert "was written with num_envs=8; the run's config has num_envs=4" in line, line
+    assert sorted(p.name for p in run.iterdir()) == before
+
+
+EVAL_CASES = [
+    (["MISSING"], ["RUN_DIR must be a run directory with config.json"]),
+    (["DIR"], ["RUN_DIR must be a run directory with config.json"]),
+    (["HALF_RUN"], ["RUN_DIR", "not complete JSON"]),
+    (["UNKNOWN_RUN"], ["RUN_DIR", "unknown key train.foo"]),
+    (["RUN"], ["RUN_DIR must hold a finalized checkpoint"]),
+    (["RUN", "--episodes", "0"], ["--episodes must be an int in [1, 2**31)"]),
+    (["RUN", "--episodes", "many"], ["--episodes must be an int; got 'many'"]),
+    (["RUN", "--split", "val"], ["--split must be one of", "train", "test"]),
+    (["RUN", "--deterministic", "yes"], ["--deterministic takes no value"]),
+    (["RUN", "--episode", "5"], ["unknown flag --episode", "did you mean --episodes?"]),
+]
+
+
+@pytest.mark.parametrize(
+    ("argv", "fragments"), EVAL_CASES, ids=[" ".join(a) for a, _ in EVAL_CASES]
+)
+def test_bad_evaluate_input_exits_2_with_one_line(argv, fragments, files, capsys):
+    with pytest.raises(SystemExit) as e:
+        eval_cli.main(substitute(argv, files))
+    assert e.value.code == 2
+    line = one_error_line(capsys, "evaluate")
+    assert all(f in line for f in fragments), line
+
+
+def test_a_process_sees_one_line_and_status_2(files):
+    """The same through a real process (stdout a pipe: tyro then draws its box in ASCII)."""
+    for argv in (["--resume", str(files["MISSING"])], ["--num-envs", "4.5"]):
+        proc = subprocess.run(
+            [sys.executable, "-m", "uav_rl.train", *argv], capture_output=True, text=True
+        )
+        err = proc.stderr.strip().splitlines()
+        assert proc.returncode == 2 and "Traceback" not in proc.stderr
+        assert len(err) == 1 and err[0].startswith("python -m uav_rl.train: error: "), err
