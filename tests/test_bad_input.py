@@ -29,7 +29,7 @@ CASES = [
     (["positional"], ["unexpected argument 'positional'"]),
     (["--eval-sampled", "yes"], ["--eval-sampled takes no value", "--no-eval-sampled"]),
     (["--bootstrap-truncated", "1"], ["--bootstrap-truncated takes no value"]),
-    (["--lr"], ["--lr", "Missing value"]),
+    (["--lr"], ["--lr needs a value"]),
     # types
     (["--num-envs", "4.5"], ["--num-envs must be an int; got '4.5'"]),
     (["--num-envs", "many"], ["--num-envs must be an int; got 'many'"]),
@@ -37,7 +37,7 @@ CASES = [
     (["--max-env-steps", "abc"], ["--max-env-steps must be None or an int"]),
     (["--grad-clip", "abc"], ["--grad-clip must be None or a number"]),
     (["--hidden-sizes", "a"], ["--hidden-sizes must be one or more ints"]),
-    (["--batch-mode", "x"], ["--batch-mode", "complete_episodes", "truncate_episodes"]),
+    (["--batch-mode", "x"], ["--batch-mode must be one of", "truncate_episodes"]),
     # ranges: PPOConfig
     (["--lr", "-1"], ["--lr must be a finite number > 0"]),
     (["--lr", "nan"], ["--lr must be a finite number > 0; got nan"]),

@@ -71,6 +71,12 @@ def one_line(text: str, argv: Sequence[str] = (), flags: Sequence[str] = ()) -> 
         m = re.fullmatch(r"Error parsing (--[a-z0-9-]+): " + pattern, msg)
         if m:
             return f"{m.group(1)} must be {takes}; got {m.group(2)}"
+    m = re.fullmatch(r"Missing value for argument '(--[a-z0-9-]+)'\. Expected .*", msg)
+    if m:
+        return f"{m.group(1)} needs a value"
+    m = re.fullmatch(r"invalid choice (.*) for argument '(--[a-z0-9-]+)'\. Expected (.*?)\.?", msg)
+    if m:
+        return f"{m.group(2)} must be {m.group(3)}; got {m.group(1)}"
     m = re.fullmatch(r"Unrecognized options: (.*)", msg)
     if m:
         return _unrecognized(m.group(1).split(", ")[0], list(argv), list(flags)) or msg
