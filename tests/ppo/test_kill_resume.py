@@ -289,3 +289,26 @@ def test_checkpoint_of_another_config_is_refused(tmp_path, fake_complete, fake_t
     wrong = jax.eval_shape(fake_truncate.trainer.init, jax.random.PRNGKey(0))
     with pytest.raises(checkpoint.IncompatibleCheckpoint, match="does not fit"):
         checkpoint.restore(tmp_path, wrong)
+
+
+def test_same_seed_same_numbers(fake_complete):
+    """Determinism in one process (the kill chain above shows it across processes)."""
+
+    def run(seed):
+        ts = fake_complete.init(jax.random.PRNGKey(seed))
+        out = []
+        for _ in range(3):
+            ts, m = fake_complete.iteration(ts)
+            out.append(jax.device_get(m))
+        return ts, out
+
+    (ts_a, m_a), (ts_b, m_b), (_, m_c) = run(1), run(1), run(2)
+    assert all(
+        np.array_equal(x, y)
+        for x, y in zip(jax.tree.leaves(ts_a), jax.tree.leaves(ts_b), strict=True)
+    )
+    assert jax.tree.map(np.array_equal, m_a, m_b) == jax.tree.map(lambda _: True, m_a)
+    assert not all(
+        np.array_equal(x, y)
+        for x, y in zip(jax.tree.leaves(m_a), jax.tree.leaves(m_c), strict=True)
+    )
