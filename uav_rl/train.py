@@ -41,7 +41,8 @@ class Args:
     out: pathlib.Path | None = None
     """Run directory; default runs/<preset>__s<seed>__<time>."""
     resume: pathlib.Path | None = None
-    """Continue the run in this directory from its newest checkpoint."""
+    """Continue the run in this directory from its newest finalized checkpoint, with its own
+    config (only --max-iterations / --max-env-steps may change)."""
     tensorboard: bool = False
     """Also log every metric to RUN_DIR/tensorboard (needs tensorboardX)."""
 
@@ -49,13 +50,13 @@ class Args:
 PROG = "python -m uav_rl.train"
 
 
-def _value(argv: list[str], name: str) -> str | None:
+def _value(argv: list[str], name: str, allowed: str) -> str | None:
     """The value of flag `name` in argv (`--x v` or `--x=v`, the last one), or None."""
     value = None
     for i, a in enumerate(argv):
         if a == name:
             if i + 1 >= len(argv) or argv[i + 1].startswith("--"):
-                cli.fail(PROG, f"{name} needs a value")
+                cli.fail(PROG, f"{name} needs a value: {allowed}")
             value = argv[i + 1]
         elif a.startswith(name + "="):
             value = a.split("=", 1)[1]
@@ -64,10 +65,10 @@ def _value(argv: list[str], name: str) -> str | None:
 
 def _defaults(argv: list[str]) -> tuple[str, TrainConfig]:
     """(preset name, default config) from --preset or --config-file."""
-    name = _value(argv, "--preset") or "paper"
+    name = _value(argv, "--preset", f"one of {PRESETS}") or "paper"
     if name not in PRESETS:
         cli.fail(PROG, f"--preset must be one of {PRESETS}; got {name!r}")
-    file = _value(argv, "--config-file")
+    file = _value(argv, "--config-file", "a JSON config file")
     if file is None:
         return name, preset(name)
     if cli.given(argv, "--preset"):
