@@ -1,10 +1,11 @@
 """Multi-host training with `jax.distributed`: two processes on loopback, one CPU device each,
-train a tiny real-env run together, and resume it; where a process sits in the job comes from
-flags or the environment."""
+train a tiny real-env run together, and a second job resumes it exactly; where a process sits in
+the job comes from flags or the environment."""
 
 import json
 import os
 import pathlib
+import shutil
 import socket
 import subprocess
 import sys
@@ -21,6 +22,7 @@ TINY = C.TrainConfig(
     num_envs=4,
     batch_mode="truncate_episodes",
     train_batch_size=32,
+    max_iterations=3,
     checkpoint_every=1,
     eval_episodes=0,
     extra_eval_episodes=0,
@@ -30,14 +32,12 @@ TINY = C.TrainConfig(
 SUMMARY = ("stop_reason", "iterations", "env_steps")  # what every process must agree on
 
 
-def worker(out: str, port: str, process_id: str) -> None:
-    """One process of the job: two iterations, then a resume to a third (`python -c`)."""
+def worker(out: str, resume: str) -> None:
+    """One process of the job (`python -c`; where it sits comes from UAV_RL_* variables):
+    trains TINY for 3 iterations, or resumes it."""
     from uav_rl.ppo import runner
 
-    cfg = TINY.replace(
-        coordinator_address=f"127.0.0.1:{port}", num_processes=2, process_id=int(process_id)
-    )
-    mesh = distributed.setup(cfg)
+    mesh = distributed.setup(TINY)
     assert [d.process_index for d in mesh.devices.flat] == [0, 1]
     # mjx.put_model / make_data put the model on jax.devices()[0], which only process 0 can
     # address; until uav_rl/env.py passes device=jax.local_devices()[0], this does it for it.
@@ -48,12 +48,9 @@ def worker(out: str, port: str, process_id: str) -> None:
 
     for name in ("put_model", "make_data"):
         setattr(mjx, name, functools.partial(getattr(mjx, name), device=jax.local_devices()[0]))
-    first = runner.train_run(cfg.replace(max_iterations=2), out)
-    second = runner.train_run(cfg.replace(max_iterations=3), out, resume=True)
-    per_seed = [
-        {k: r["per_seed"][0][k] for k in SUMMARY} for r in (first["training"], second["training"])
-    ]
-    print("RESULT " + json.dumps(per_seed, default=runner._json_value), flush=True)
+    result = runner.train_run(TINY, out, resume=resume == "resume")
+    summary = {k: result["training"]["per_seed"][0][k] for k in SUMMARY}
+    print("RESULT " + json.dumps(summary, default=runner._json_value), flush=True)
 
 
 def _free_port() -> int:
@@ -62,22 +59,25 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.mark.slow
-def test_two_processes_train_and_resume_together(tmp_path):
-    out, port = tmp_path / "run", _free_port()
+def _job(out: pathlib.Path, resume: bool, cache: pathlib.Path) -> list[str]:
+    """Runs `worker` as 2 processes on a fresh loopback port; their stdouts."""
+    port = _free_port()
+    code = "import sys; from tests.ppo.test_distributed import worker; worker(*sys.argv[1:])"
     env = {
         **os.environ,
         "JAX_PLATFORMS": "cpu",
         "XLA_FLAGS": "",
-        "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "xla_cache"),
+        "JAX_COMPILATION_CACHE_DIR": str(cache),
         "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+        "UAV_RL_COORDINATOR": f"127.0.0.1:{port}",
+        "UAV_RL_NUM_PROCESSES": "2",
     }
-    code = "import sys; from tests.ppo.test_distributed import worker; worker(*sys.argv[1:])"
+    args = [sys.executable, "-c", code, str(out), "resume" if resume else "train"]
     procs = [
         subprocess.Popen(
-            [sys.executable, "-c", code, str(out), str(port), str(i)],
+            args,
             cwd=ROOT,
-            env=env,
+            env={**env, "UAV_RL_PROCESS_ID": str(i)},
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
@@ -91,21 +91,38 @@ def test_two_processes_train_and_resume_together(tmp_path):
             p.kill()
     for p, (_, err) in zip(procs, outputs, strict=True):
         assert p.returncode == 0, err[-3000:]
-    stdout = [o for o, _ in outputs]
+    return [o for o, _ in outputs]
+
+
+@pytest.mark.slow
+def test_two_processes_train_and_resume_together(tmp_path):
+    out, cache = tmp_path / "run", tmp_path / "xla_cache"
+    stdout = _job(out, False, cache)
     results = [json.loads(s.split("RESULT ", 1)[1]) for s in stdout]
     assert results[0] == results[1]  # both processes ran the same iterations
-    assert [r["iterations"] for r in results[0]] == [2, 3]
+    assert results[0]["iterations"] == 3 and results[0]["stop_reason"] == "max_iterations"
     # Process 0 alone logs and writes the run directory; the checkpoints are written together.
-    assert "resumed" in stdout[0] and "iter    3" in stdout[0]
-    assert "iter " not in stdout[1] and "resumed" not in stdout[1]
-    records = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+    assert "iter    3" in stdout[0] and "iter " not in stdout[1]
+    metrics = out / "metrics.jsonl"
+    records = [json.loads(x) for x in metrics.read_text().splitlines()]
     assert [r["iteration"] for r in records] == [1, 2, 3]
     assert [r["env_steps"] for r in records] == [32, 64, 96]  # 4 envs x 8 steps over 2 hosts
     saved = json.loads((out / "config.json").read_text())
     assert saved["provenance"]["device_count"] == 2
     assert not set(C.PROCESS_FIELDS) & set(saved["train"])
     steps = sorted(int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit())
-    assert steps[-1] == 3
+    assert steps == [1, 2, 3]
+
+    # A new job on the same topology, cut back to iteration 2, redoes iteration 3 exactly.
+    shutil.rmtree(out / "checkpoints" / "3")
+    metrics.write_text("".join(json.dumps(r) + "\n" for r in records[:2]))
+    stdout = _job(out, True, cache)
+    assert "resumed" in stdout[0] and "at iteration 2" in stdout[0] and "resumed" not in stdout[1]
+    again = [json.loads(x) for x in metrics.read_text().splitlines()]
+    volatile = {"sps", "wall_s"}
+    assert [{k: v for k, v in r.items() if k not in volatile} for r in again] == [
+        {k: v for k, v in r.items() if k not in volatile} for r in records
+    ]
 
 
 def test_process_fields_from_flags_then_environment():
