@@ -30,8 +30,15 @@ from uav_rl.ppo.config import preset  # noqa: E402
 IMPORT_S = time.perf_counter() - PROCESS_START  # interpreter start to uav_rl imported
 
 
-def bench_preset(name: str, num_seeds: int, overrides: dict, run_root: str) -> dict:
-    config = preset(name).replace(num_seeds=num_seeds, extra_eval_episodes=1000, **overrides)
+def bench_preset(
+    name: str, num_seeds: int, overrides: dict, run_root: str, process_start: float | None = None
+) -> dict:
+    """Trains and evaluates one preset into run_root/name; `process_start` (perf_counter) is the
+    caller's start, for the process-start-to-trained time (default: this module's import)."""
+    import_s = IMPORT_S if process_start is None else time.perf_counter() - process_start
+    config = preset(name).replace(
+        **{"num_seeds": num_seeds, "extra_eval_episodes": 1000, **overrides}
+    )
     lines: list[str] = []
     trained_at: list[float] = []  # when the runner logged the first "stopped by" line
 
@@ -51,7 +58,7 @@ def bench_preset(name: str, num_seeds: int, overrides: dict, run_root: str) -> d
     )
     training = result["training"]
     per_seed_eval = result.get("per_seed", [result])
-    first = [r["sets"]["first"]["goal_rate"] for r in per_seed_eval]
+    first = [r["sets"]["first"] for r in per_seed_eval]
     extra = [r["sets"]["extra"] for r in per_seed_eval]
     return {
         "preset": name,
@@ -61,11 +68,15 @@ def bench_preset(name: str, num_seeds: int, overrides: dict, run_root: str) -> d
         "train_wall_s": training["wall_s"],  # compile excluded, all seeds together
         "preset_total_s": total,  # env build + compile + training + evaluation
         # as if this preset ran alone in its own process: imports, env build, compile, training
-        "process_start_to_trained_s": IMPORT_S + trained_at[0] - t0,
+        "process_start_to_trained_s": import_s + trained_at[0] - t0,
         "per_seed": [
             {
                 **s,
-                "test_goal_rate_100": g,
+                "test_goal_rate_100": g["goal_rate"],
+                "test_goal_rate_100_ci95": g["goal_rate_ci95"],
+                "test_collision_rate_100": g["collision_rate"],
+                "num_episodes_first": g["num_episodes"],
+                "num_episodes_extra": e["num_episodes"],
                 "test_goal_rate_1000": e["goal_rate"],
                 "test_goal_rate_1000_ci95": e["goal_rate_ci95"],
                 "test_collision_rate_1000": e["collision_rate"],

@@ -1,0 +1,265 @@
+"""Writes experiments/REPORT.md from the result files in experiments/results/.
+
+    python experiments/report.py
+
+Every number in the report is read from a JSON file in results/ (device, versions, command and
+commit inside it); the curve figure is redrawn from the reproduction JSON. Sections whose result
+file is missing say so.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+HERE = pathlib.Path(__file__).resolve().parent
+RESULTS = HERE / "results"
+REPORT = HERE / "REPORT.md"
+PRESET_LABEL = {
+    "paper": "`paper` (RLlib 1.x defaults, 10k-step complete episodes)",
+    "fast": "`fast`",
+}
+
+
+def _load(pattern: str) -> list[tuple[pathlib.Path, dict[str, Any]]]:
+    return [(p, json.loads(p.read_text())) for p in sorted(RESULTS.glob(pattern))]
+
+
+def _ci(ci) -> str:
+    return f"[{ci[0]:.3f}, {ci[1]:.3f}]"
+
+
+def _prov(r: dict) -> str:
+    v = r.get("versions", {})
+    commit = str(r.get("commit", "unknown"))[:7]
+    return (
+        f"{r.get('device', '?')}, jax {v.get('jax', '?')}, mujoco-mjx {v.get('mujoco-mjx', '?')}, "
+        f"commit `{commit}`, command `{r.get('command', '?')}`"
+    )
+
+
+def curves_figure(result: dict, path: pathlib.Path) -> pathlib.Path:
+    """Mean return (the paper's Fig. 3) and goal rate (Fig. 4) per iteration for each preset:
+    the mean over seeds with the min-max band of the seeds still training at that iteration."""
+    presets = list(result["presets"])
+    fig, axes = plt.subplots(2, len(presets), figsize=(5.5 * len(presets), 6.5), squeeze=False)
+    for col, name in enumerate(presets):
+        curves = result["presets"][name]["curves"]
+        n_iter = max(len(c["iteration"]) for c in curves.values())
+        for row, key in enumerate(("mean_return", "goal_rate")):
+            ax = axes[row, col]
+            table = np.full((len(curves), n_iter), np.nan)
+            for i, c in enumerate(curves.values()):
+                vals = [np.nan if v is None else float(v) for v in c[key]]
+                table[i, : len(vals)] = vals
+            it = np.arange(1, n_iter + 1)
+            for i in range(len(table)):
+                ax.plot(it, table[i], lw=0.6, alpha=0.35, color="tab:blue")
+            with np.errstate(all="ignore"), _quiet():
+                ax.fill_between(
+                    it, np.nanmin(table, 0), np.nanmax(table, 0), color="tab:blue", alpha=0.15
+                )
+                ax.plot(it, np.nanmean(table, 0), color="tab:blue", lw=1.8, label="mean of seeds")
+            if key == "goal_rate":
+                ax.axhline(0.8, color="k", ls=":", lw=1, label="stopping threshold 0.8")
+                ax.set_ylim(-0.02, 1.02)
+            if name == "paper":
+                ax.axvline(54, color="tab:red", ls="--", lw=1, label="paper: stopped at 54")
+            ax.set_xlabel("iteration")
+            ax.set_ylabel({"mean_return": "mean return", "goal_rate": "goal rate"}[key])
+            ax.set_title(f"{name} preset, {len(curves)} seeds")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+class _quiet:
+    """Silences numpy's all-NaN-slice warnings (columns past every seed's end)."""
+
+    def __enter__(self):
+        import warnings
+
+        self._w = warnings.catch_warnings()
+        self._w.__enter__()
+        warnings.simplefilter("ignore", RuntimeWarning)
+
+    def __exit__(self, *exc):
+        self._w.__exit__(*exc)
+
+
+def reproduction_table(result: dict) -> str:
+    """Markdown: the paper's numbers beside ours, per preset and baseline."""
+    paper = result["paper"]
+    rows = [
+        "| run | seeds | iterations to stop | env steps to stop | train s (all seeds) "
+        "| test goals, first 100 | test goals, 1,000 more (pooled, 95% CI) | collisions (1,000) "
+        "| SPL |",
+        "|---|---:|---|---|---:|---|---|---|---:|",
+        f"| paper (Kim et al.) | 1 | {paper['iterations_to_stop']} | "
+        f"{paper['iterations_to_stop'] * paper['train_batch_size']:,} (>=) | hours (real time) "
+        f"| {paper['test_goals_of_100']}/100 | - | - | - |",
+    ]
+    for name, rec in result["presets"].items():
+        s = rec["summary"]
+        iters = s["iterations_to_stop"]
+        rule = sum(s["stopped_by_goal_rule"])
+        g100, g1k, c1k = (
+            s["test_goal_rate_100"],
+            s["test_goal_rate_1000"],
+            s["test_collision_rate_1000"],
+        )
+        steps = np.array(s["env_steps_to_stop"]) / 1e6
+        rows.append(
+            f"| ours, {name} | {len(iters)} | {' / '.join(map(str, iters))} "
+            f"({rule}/{len(iters)} by the goal rule) | {steps.mean():.2f} M "
+            f"({steps.min():.2f}-{steps.max():.2f}) | {rec['train_wall_s']:.0f} "
+            f"| {g100['mean_over_seeds'] * 100:.1f}/100 mean "
+            f"({g100['min_over_seeds'] * 100:.0f}-{g100['max_over_seeds'] * 100:.0f}) "
+            f"| {g1k['pooled']:.3f} {_ci(g1k['pooled_ci95'])}, seeds "
+            f"{g1k['min_over_seeds']:.3f}-{g1k['max_over_seeds']:.3f} "
+            f"| {c1k['pooled']:.3f} | {s['spl_1000_mean_over_seeds']:.3f} |"
+        )
+    for name, b in result.get("baselines", {}).items():
+        first, extra = b["first"], b["extra"]
+        rows.append(
+            f"| {name} baseline | - | - | - | - | {first['goal_rate'] * 100:.0f}/100 "
+            f"| {extra['goal_rate']:.3f} {_ci(extra['goal_rate_ci95'])} "
+            f"| {extra['collision_rate']:.3f} | {extra['spl']:.3f} |"
+        )
+    return "\n".join(rows)
+
+
+def _section_reproduction() -> list[str]:
+    out = ["## Reproducing the paper (`reproduce_paper.py`)", ""]
+    files = _load("paper_*.json")
+    if not files:
+        return out + ["Not run yet: `python experiments/reproduce_paper.py`.", ""]
+    for path, r in files:
+        curves = curves_figure(r, RESULTS / "figures" / f"{path.stem}_curves.png")
+        out += [
+            f"From `results/{path.name}`: {_prov(r)}.",
+            "",
+            reproduction_table(r),
+            "",
+            "Test split (start/goal rectangles never seen in training), argmax policy; episode i "
+            "has the same start and goal for every policy. Pooled intervals are Wilson intervals "
+            "over all seeds' episodes together; the per-seed range shows the spread between "
+            "seeds.",
+            "",
+            f"![Mean return and goal rate per iteration](results/figures/{curves.name})",
+            "",
+        ]
+        figs = r.get("figures", {})
+        cells = [
+            f"![{k}](results/{figs[k]})"
+            for k in ("trajectories_paper", "trajectories_fast", "trajectories_oracle")
+            if k in figs and (RESULTS / figs[k]).exists()
+        ]
+        if cells:
+            out += [
+                "Test trajectories of seed 0 (the paper's 100 test episodes; green: goal, red: "
+                "collision, orange: timeout; train rectangles red, test rectangles blue):",
+                "",
+                "| " + " | ".join(c.split("](")[0][2:] for c in cells) + " |",
+                "|" + "---|" * len(cells),
+                "| " + " | ".join(cells) + " |",
+                "",
+            ]
+    return out
+
+
+def _section_bench_train() -> list[str]:
+    out = ["## Time to train (`bench_train.py`)", ""]
+    files = _load("bench_train_*.json")
+    if not files:
+        return out + ["Not run yet: `python experiments/bench_train.py`.", ""]
+    for path, r in files:
+        out += [
+            f"From `results/{path.name}`: {_prov(r)}.",
+            "",
+            "| preset | seeds (vmapped) | compile s | training s | process start to trained s "
+            "| iterations | stopped by | test goal rate (1,000) | collisions |",
+            "|---|---:|---:|---:|---:|---|---|---|---|",
+        ]
+        for p in r["presets"]:
+            seeds = p["per_seed"]
+            out.append(
+                f"| {p['preset']} | {p['num_seeds']} | {p['compile_s']:.1f} "
+                f"| {p['train_wall_s']:.1f} | {p['process_start_to_trained_s']:.1f} "
+                f"| {' / '.join(str(s['iterations']) for s in seeds)} "
+                f"| {' / '.join(str(s['stop_reason']) for s in seeds)} "
+                f"| {_joined(seeds, 'test_goal_rate_1000')} "
+                f"| {_joined(seeds, 'test_collision_rate_1000')} |"
+            )
+        out.append("")
+    return out
+
+
+def _joined(seeds: list[dict], key: str) -> str:
+    return " / ".join(f"{s[key]:.3f}" for s in seeds)
+
+
+def _section_bench_env() -> list[str]:
+    out = ["## Env throughput (`bench_env.py`)", ""]
+    files = _load("bench_env_*.json")
+    if not files:
+        return out + ["Not run yet.", ""]
+    for path, r in files:
+        out += [f"`results/{path.name}`: {_prov(r)}. Tables in `README.md` of this folder.", ""]
+    return out
+
+
+def _section_markdown(title: str, pattern: str, hint: str) -> list[str]:
+    """Sections whose script writes its own markdown table next to its JSON."""
+    out = [f"## {title}", ""]
+    mds = sorted(HERE.glob(pattern))
+    if not mds:
+        return out + [f"Not run yet: `{hint}`.", ""]
+    for md in mds:
+        out += [md.read_text().strip(), ""]
+    return out
+
+
+def build() -> str:
+    lines = [
+        "# Report",
+        "",
+        "Generated by `python experiments/report.py` from the JSON files in `results/`; do not "
+        "edit by hand. Each section names the file, device, versions, commit and command.",
+        "",
+    ]
+    lines += _section_reproduction()
+    lines += _section_bench_train()
+    lines += _section_bench_env()
+    lines += _section_markdown(
+        "Against other trainers", "compare_trainers*.md", "python experiments/compare_trainers.py"
+    )
+    lines += _section_markdown(
+        "Against other simulators",
+        "compare_simulators*.md",
+        "python experiments/compare_simulators.py",
+    )
+    lines += _section_markdown(
+        "Scaling over devices", "bench_scale*.md", "python experiments/bench_scale.py"
+    )
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def main() -> None:
+    REPORT.write_text(build())
+    print(f"wrote {REPORT}")
+
+
+if __name__ == "__main__":
+    main()
