@@ -68,7 +68,15 @@ def curves_figure(result: dict, path: pathlib.Path) -> pathlib.Path:
                 )
                 ax.plot(it, np.nanmean(table, 0), color="tab:blue", lw=1.8, label="mean of seeds")
             if key == "goal_rate":
-                ax.axhline(0.8, color="k", ls=":", lw=1, label="stopping threshold 0.8")
+                cfg = result["presets"][name]["config"]
+                thr = cfg["stop_goal_rate"]
+                ax.axhline(
+                    thr,
+                    color="k",
+                    ls=":",
+                    lw=1,
+                    label=f"stop: > {thr} in {cfg['stop_patience']} consecutive iterations",
+                )
                 ax.set_ylim(-0.02, 1.02)
             if name == "paper":
                 ax.axvline(54, color="tab:red", ls="--", lw=1, label="paper: stopped at 54")
