@@ -41,7 +41,10 @@ class Env:
     def __init__(self, config: EnvConfig | None = None):
         self.config = cfg = config if config is not None else EnvConfig()
         self.mj_model = scene.build_model(cfg)
-        self.mjx_model = mjx.put_model(self.mj_model)
+        # this process's own first device: in a multi-host job, jax.devices()[0] (MJX's default)
+        # belongs to process 0 and other processes cannot reach it
+        device = jax.local_devices()[0]
+        self.mjx_model = mjx.put_model(self.mj_model, device=device)
         self.geometry = sensor.geometry_from_model(self.mj_model)
         self.camera = sensor.camera_from_model(
             self.mj_model, scene.DEPTH_CAMERA, cfg.image_rows, cfg.image_cols, cfg.max_range_m
@@ -52,7 +55,7 @@ class Env:
         self._rects = jp.asarray(np.stack([r.as_array() for r in cfg.layout.rects(cfg.split)]))
         fwd, yaw = np.meshgrid(cfg.forward_speeds_m_s, cfg.yaw_rates_rad_s, indexing="ij")
         self._action_table = jp.asarray(np.stack([fwd.ravel(), yaw.ravel()], -1), jp.float32)
-        self._data0 = mjx.make_data(self.mjx_model)
+        self._data0 = mjx.make_data(self.mjx_model, device=device)
 
     @property
     def num_actions(self) -> int:

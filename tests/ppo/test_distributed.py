@@ -39,15 +39,6 @@ def worker(out: str, resume: str) -> None:
 
     mesh = distributed.setup(TINY)
     assert [d.process_index for d in mesh.devices.flat] == [0, 1]
-    # mjx.put_model / make_data put the model on jax.devices()[0], which only process 0 can
-    # address; until uav_rl/env.py passes device=jax.local_devices()[0], this does it for it.
-    import functools
-
-    import jax
-    from mujoco import mjx
-
-    for name in ("put_model", "make_data"):
-        setattr(mjx, name, functools.partial(getattr(mjx, name), device=jax.local_devices()[0]))
     result = runner.train_run(TINY, out, resume=resume == "resume")
     summary = {k: result["training"]["per_seed"][0][k] for k in SUMMARY}
     print("RESULT " + json.dumps(summary, default=runner._json_value), flush=True)
