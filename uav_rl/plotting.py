@@ -4,14 +4,11 @@ from __future__ import annotations
 
 import pathlib
 
-import matplotlib
+import matplotlib.patches as mpatches
+import matplotlib.pyplot as plt  # the backend is the user's (inline in Jupyter, Agg headless)
+import numpy as np
 
-matplotlib.use("Agg")  # files only; no display needed
-import matplotlib.patches as mpatches  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from uav_rl.layout import Layout  # noqa: E402
+from uav_rl.layout import Layout
 
 OUTCOME_STYLE = {  # outcome -> (colour, label)
     "goal": ("tab:green", "goal reached"),

@@ -5,15 +5,14 @@ from __future__ import annotations
 import pathlib
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.figure import Figure  # no pyplot: no backend or global figure state needed
 
 
-def plot(records: list[dict[str, Any]], path: str | pathlib.Path) -> None:
-    """Writes a two-panel PNG from metrics.jsonl records, one line per seed."""
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)
+def plot(records: list[dict[str, Any]], path: str | pathlib.Path | None = None) -> Figure:
+    """A two-panel figure from metrics.jsonl records, one line per seed; written to `path`
+    (PNG) when given. Returns the figure (Jupyter shows it)."""
+    fig = Figure(figsize=(10, 3.8), layout="constrained")
+    axes = fig.subplots(1, 2)
     seeds = sorted({r["seed"] for r in records})
     for seed in seeds:
         rs = [r for r in records if r["seed"] == seed]
@@ -32,5 +31,6 @@ def plot(records: list[dict[str, Any]], path: str | pathlib.Path) -> None:
         ax.grid(alpha=0.3)
     if len(seeds) > 1:
         axes[1].legend()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    if path is not None:
+        fig.savefig(path, dpi=120)
+    return fig
