@@ -5,12 +5,15 @@
     python experiments/determinism.py --num-envs 64 --train-batch-size 2048 --minibatch-size 512
 
 Runs (each with `uav_rl.ppo.runner.train_run`, what `python -m uav_rl.train` runs, in one process):
-`a` and `b` train `--iterations` iterations from scratch; `c` trains half of them, then resumes
-from its checkpoint to the end (`--resume`). `a` vs `b` measures repeatability, `a` vs `c` the
-exactness of a resume. For each pair: every metrics.jsonl key but the clock's (max |difference|
-over the iterations, equal or not), every array of the final checkpoint's state (params,
-optimizer state, RNG, env states; max |difference|, bitwise equal or not) and eval.json (test
-split, argmax). Writes experiments/results/determinism_<device>.json (or --out) with provenance.
+`a` and `b` train `--iterations` iterations from scratch; `c` does too, then loses every
+checkpoint after the middle one (as if killed there) and resumes to the end (`--resume`). `a` vs
+`b` measures repeatability, `a` vs `c` the exactness of a resume. For each pair: every
+metrics.jsonl key but the clock's (max |difference| over the iterations, equal or not), every
+array of the final checkpoint's state (params, optimizer state, RNG, env states; max
+|difference|, bitwise equal or not) and eval.json (test split, argmax). Writes
+experiments/results/determinism_<device>.json (or --out) with provenance.
+Runs b and c load a's compiled programs from a persistent cache, so the comparison is of
+executions of the same programs (`--recompile` compiles each run afresh).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import dataclasses
 import json
 import os
 import pathlib
+import shutil
 import sys
 import tempfile
 
@@ -40,6 +44,11 @@ def parse(argv: list[str]) -> argparse.Namespace:
         "--deterministic-ops",
         action="store_true",
         help="set XLA_FLAGS=--xla_gpu_deterministic_ops=true before JAX starts",
+    )
+    p.add_argument(
+        "--recompile",
+        action="store_true",
+        help="compile every run afresh (default: runs b and c load a's programs from a cache)",
     )
     p.add_argument("--out", help="result JSON (default experiments/results/determinism_<dev>.json)")
     args = p.parse_args(argv)
@@ -77,7 +86,7 @@ def compare_metrics(rows_a: list[dict], rows_b: list[dict]) -> dict:
         }
     return {
         "rows": [len(rows_a), len(rows_b)],
-        "all_equal": rows_a == rows_b,
+        "all_equal": len(rows_a) == len(rows_b) and all(v["equal"] for v in out.values()),
         "keys": out,
     }
 
@@ -116,6 +125,11 @@ def main(argv: list[str] | None = None) -> dict:
     if args.deterministic_ops:
         flags = os.environ.get("XLA_FLAGS", "")
         os.environ["XLA_FLAGS"] = f"{flags} --xla_gpu_deterministic_ops=true".strip()
+    cache = tempfile.TemporaryDirectory()
+    if not args.recompile:  # before JAX starts: b and c then run a's executables
+        os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", cache.name)
+        os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+        os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
     from uav_rl import provenance
     from uav_rl.ppo import checkpoint, runner
@@ -125,7 +139,7 @@ def main(argv: list[str] | None = None) -> dict:
         "seed": args.seed,
         "max_iterations": args.iterations,
         "checkpoint_every": 1,
-        "keep_checkpoints": 2,
+        "keep_checkpoints": args.iterations,  # run c resumes from the middle one
         "stop_patience": 0,  # the same number of iterations in every run
         "eval_episodes": args.eval_episodes,
         "extra_eval_episodes": 0,
@@ -134,11 +148,10 @@ def main(argv: list[str] | None = None) -> dict:
     for k in ("num_envs", "train_batch_size"):
         if getattr(args, k) is not None:
             changes[k] = getattr(args, k)
-    config = preset(args.preset).replace(**changes)
+    base = preset(args.preset)
     if args.minibatch_size is not None:
-        config = config.replace(
-            ppo=dataclasses.replace(config.ppo, minibatch_size=args.minibatch_size)
-        )
+        changes["ppo"] = dataclasses.replace(base.ppo, minibatch_size=args.minibatch_size)
+    config = base.replace(**changes)
 
     log = lambda line: print(line, flush=True)
     with tempfile.TemporaryDirectory() as root:
@@ -147,10 +160,12 @@ def main(argv: list[str] | None = None) -> dict:
             print(f"== run {name}: {args.iterations} iterations", flush=True)
             runner.train_run(config, runs[name], preset_name=args.preset, log=log)
         half = args.iterations // 2
-        print(f"== run c: {half} iterations, then resumed to {args.iterations}", flush=True)
-        runner.train_run(
-            config.replace(max_iterations=half), runs["c"], preset_name=args.preset, log=log
-        )
+        print(f"== run c: trained, cut back to checkpoint {half}, resumed", flush=True)
+        runner.train_run(config, runs["c"], preset_name=args.preset, log=log)
+        for step in runs["c"].joinpath("checkpoints").iterdir():
+            if step.name.isdigit() and int(step.name) > half:  # as if killed after `half`
+                shutil.rmtree(step)
+        (runs["c"] / "eval.json").unlink()
         runner.train_run(config, runs["c"], preset_name=args.preset, resume=True, log=log)
 
         read = {n: runner.read_jsonl(d / "metrics.jsonl") for n, d in runs.items()}
@@ -162,6 +177,7 @@ def main(argv: list[str] | None = None) -> dict:
         "preset": args.preset,
         "iterations": args.iterations,
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "recompiled": args.recompile,
         "volatile_keys_ignored": list(VOLATILE),
         "provenance": provenance.provenance(),
     }
