@@ -264,6 +264,7 @@ def main(argv: list[str] | None = None) -> None:
         default=["ours_full", "ours_depth", "cf_physics", "cf_depth", "cf_step_depth"],
     )
     p.add_argument("--out", default=None)
+    p.add_argument("--out-dir", default=RESULTS, help="where compare_simulators_<device>.json goes")
     args = p.parse_args(argv)
 
     env = uav_rl.make_env()
@@ -283,7 +284,8 @@ def main(argv: list[str] | None = None) -> None:
             result["versions"][name] = importlib.metadata.version(name)
         except importlib.metadata.PackageNotFoundError:
             pass
-    out = args.out or os.path.join(RESULTS, f"compare_simulators_{provenance.device_slug()}.json")
+    name = f"compare_simulators_{provenance.device_slug()}.json"
+    out = args.out or os.path.join(args.out_dir, name)
     os.makedirs(os.path.dirname(out), exist_ok=True)
     try:
         for n in args.num_envs:

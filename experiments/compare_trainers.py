@@ -687,6 +687,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--sb3-num-envs", type=int, default=1, help="SB3's default: one env")
     p.add_argument("--smoke", action="store_true", help="tiny batches: checks the code paths")
     p.add_argument("--out", default=None)
+    p.add_argument("--out-dir", default=RESULTS, help="where compare_trainers_<device>.json goes")
     p.add_argument("--table", action="store_true", help="print the table of all result files")
     args = p.parse_args(argv)
     budgets = {name: args.budget_s for name in TRAINERS}
@@ -699,7 +700,9 @@ def main(argv: list[str] | None = None) -> None:
         print(table(sorted(glob.glob(os.path.join(RESULTS, "compare_trainers_*.json")))))
         return
 
-    out = args.out or os.path.join(RESULTS, f"compare_trainers_{provenance.device_slug()}.json")
+    out = args.out or os.path.join(
+        args.out_dir, f"compare_trainers_{provenance.device_slug()}.json"
+    )
     result = {"trainers": {}}
     if os.path.exists(out):
         with open(out) as f:
