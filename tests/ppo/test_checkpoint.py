@@ -45,3 +45,40 @@ def test_keeps_newest(tmp_path, fake_complete):
     assert sorted(int(p.name) for p in tmp_path.iterdir() if p.name.isdigit()) == [2, 3]
     assert checkpoint.latest_step(tmp_path) == 3
     assert checkpoint.latest_step(tmp_path / "missing") is None
+
+
+SAVE_ON_TWO_DEVICES = """
+import jax, jax.numpy as jp, numpy as np, orbax.checkpoint as ocp, sys
+from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+from uav_rl.ppo import checkpoint
+mesh = Mesh(np.array(jax.devices()), ("data",))
+x = jax.device_put(jp.arange(8.0).reshape(4, 2), NamedSharding(mesh, P("data")))
+w = jax.device_put(jp.ones(3), NamedSharding(mesh, P()))
+m = checkpoint.manager(sys.argv[1])
+m.save(1, args=ocp.args.Composite(state=ocp.args.StandardSave({"x": x}),
+       params=ocp.args.StandardSave({"w": w, "x": x}), meta=ocp.args.JsonSave({"wall_s": 0})))
+m.wait_until_finished()
+m.close()
+"""
+
+
+def test_restores_on_another_device_count(tmp_path):
+    """Params saved sharded over 2 devices load whole on this 1-device process (a policy
+    trained on several GPUs, evaluated on a laptop)."""
+    import os
+    import subprocess
+    import sys
+
+    import numpy as np
+
+    env = {
+        **os.environ,
+        "JAX_PLATFORMS": "cpu",
+        "XLA_FLAGS": "--xla_force_host_platform_device_count=2",
+    }
+    ckpt = tmp_path / "ckpt"
+    subprocess.run([sys.executable, "-c", SAVE_ON_TWO_DEVICES, str(ckpt)], env=env, check=True)
+    params, _ = checkpoint.restore_params(ckpt)
+    np.testing.assert_array_equal(params["x"], np.arange(8.0).reshape(4, 2))
+    np.testing.assert_array_equal(params["w"], np.ones(3))
+    assert checkpoint.restore_arrays(ckpt)["x"].shape == (4, 2)

@@ -193,12 +193,28 @@ def restore(
     return _unflat(out["state"], abstract_state), meta, step
 
 
+def _local_target(m: ocp.CheckpointManager, step: int, item: str) -> Any:
+    """A restore target for checkpoint item `item`: its saved shapes and dtypes, every array
+    whole on this process's first local device. Restoring without a target uses the saved
+    shardings, which fails (orbax: "Topology mismatch") on another device count than the one
+    that saved, e.g. a policy trained on 2 GPUs loaded on a laptop."""
+    device = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+    path = pathlib.Path(m.directory) / str(step) / item
+    tree = ocp.StandardCheckpointer().metadata(path).item_metadata.tree
+    return jax.tree.map(
+        lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=device),
+        tree,
+        is_leaf=lambda a: hasattr(a, "shape") and hasattr(a, "dtype"),
+    )
+
+
 def restore_arrays(directory: str | pathlib.Path, step: int | None = None) -> dict[str, Any]:
     """{key path: numpy array} of the whole state saved as checkpoint `step` (default the
     newest), without an abstract state: for comparing two runs leaf by leaf."""
     with _reader(directory) as m:
         step = _step_or_raise(m, directory, step)
-        out = m.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore()))
+        target = _local_target(m, step, "state")
+        out = m.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target)))
     return {k: np.asarray(v) for k, v in out["state"].items()}
 
 
@@ -208,8 +224,11 @@ def restore_params(
     """(params, meta) of checkpoint `step` (default the newest), as nested dicts of arrays."""
     with _reader(directory) as m:
         step = _step_or_raise(m, directory, step)
+        target = _local_target(m, step, "params")
         out = m.restore(
             step,
-            args=ocp.args.Composite(params=ocp.args.StandardRestore(), meta=ocp.args.JsonRestore()),
+            args=ocp.args.Composite(
+                params=ocp.args.StandardRestore(target), meta=ocp.args.JsonRestore()
+            ),
         )
     return jax.tree.map(jax.numpy.asarray, out["params"]), out["meta"]
