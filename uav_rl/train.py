@@ -26,7 +26,7 @@ import time
 import tyro
 
 from uav_rl.ppo import checkpoint, cli, runner
-from uav_rl.ppo.config import PRESETS, TrainConfig, preset
+from uav_rl.ppo.config import PRESETS, PROCESS_FIELDS, ConfigError, TrainConfig, preset
 
 
 @dataclasses.dataclass(frozen=True)
@@ -151,7 +151,9 @@ def _resumed(args: Args, argv: list[str]) -> tuple[TrainConfig, str | None]:
         for f in checkpoint.RESUMABLE_LIMITS
         if cli.given(argv, cli.flag(f))
     }
-    return saved.replace(**limits), record.get("preset")
+    # where this process sits in a job is this process's, not the run's (not in config.json)
+    place = {f: getattr(args.config, f) for f in PROCESS_FIELDS}
+    return saved.replace(**limits, **place), record.get("preset")
 
 
 def _field(config: TrainConfig, dotted: str):
@@ -197,6 +199,8 @@ def main(argv: list[str] | None = None) -> None:
         )
     except checkpoint.IncompatibleCheckpoint as e:
         cli.fail(PROG, f"--resume {out}: {e}")
+    except ConfigError as e:  # found at start-up against the machine, e.g. --devices 2 on 1
+        cli.fail(PROG, f"{cli.flag(e.field)} must be {e.allowed}; got {e.value!r}")
     except runner.NonFiniteError as e:
         last = checkpoint.latest_step(out / "checkpoints")
         good = f"checkpoint {last} is the last good one" if last else "no checkpoint was written"
