@@ -26,14 +26,14 @@ part() {  # part NAME TIMEOUT_S COMMAND...
   grep -v "iter .*|\|warp" "$OUT/logs/$name.log" | tail -14
 }
 
-part reproduce 250 python experiments/reproduce_paper.py --out-dir "$R"
-part trainers 110 python experiments/compare_trainers.py --trainers ours-fast brax \
-  --budget-s 45 --no-eval-sampled --out "$R/compare_trainers_$slug.json"
-part scale 50 python experiments/bench_scale.py --devices 1 --presets fast --max-seconds 20 \
+part reproduce 210 python experiments/reproduce_paper.py --out-dir "$R"
+part trainers 85 python experiments/compare_trainers.py --trainers ours-fast brax \
+  --budget-s 40 --no-eval-sampled --out "$R/compare_trainers_$slug.json"
+part scale 40 python experiments/bench_scale.py --devices 1 --presets fast --max-seconds 20 \
   --out "$R/bench_scale_${slug}_x1.json"
 # determinism's three runs compile one program: a cache (for this part only, so that no timed
 # part above gets another's compile for free)
-part determinism 35 env JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_jax_cache \
+part determinism 25 env JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_jax_cache \
   python experiments/determinism.py --iterations 2 \
   --out "$R/determinism_$slug.json"
 part simulators 35 python experiments/compare_simulators.py --num-envs 16384 --reps 3 \
