@@ -234,8 +234,10 @@ def _section_markdown(title: str, pattern: str, hint: str) -> list[str]:
     mds = sorted(HERE.glob(pattern))
     if not mds:
         return out + [f"Not run yet: `{hint}`.", ""]
-    for md in mds:
-        out += [md.read_text().strip(), ""]
+    for md in mds:  # its headings one level down, under this section's
+        text = md.read_text().strip()
+        text = "\n".join("#" + ln if ln.startswith("#") else ln for ln in text.splitlines())
+        out += [f"From `{md.name}`:", "", text, ""]
     return out
 
 
@@ -251,12 +253,9 @@ def build() -> str:
     lines += _section_bench_train()
     lines += _section_bench_env()
     lines += _section_markdown(
-        "Against other trainers", "compare_trainers*.md", "python experiments/compare_trainers.py"
-    )
-    lines += _section_markdown(
-        "Against other simulators",
-        "compare_simulators*.md",
-        "python experiments/compare_simulators.py",
+        "Against other trainers and simulators",
+        "compare_trainers*.md",
+        "python experiments/compare_trainers.py",
     )
     lines += _section_markdown(
         "Scaling over devices", "bench_scale*.md", "python experiments/bench_scale.py"
