@@ -604,12 +604,8 @@ RUNNERS = {
 
 
 def peer_versions() -> dict[str, str]:
-    out = {}
-    for name in PEER_PACKAGES:
-        try:
-            out[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            pass
+    out = provenance.versions(PEER_PACKAGES)
+    del out["python"]
     return out
 
 

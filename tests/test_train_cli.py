@@ -2,7 +2,6 @@
 run directory, resuming, evaluating, loading the policy; bad flags exit 2 with one line."""
 
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -41,18 +40,6 @@ def run_module(module, *args, env=None, timeout=600):
         timeout=timeout,
         env=env,
     )
-
-
-@pytest.fixture(scope="module")
-def cache_env(tmp_path_factory):
-    """Subprocesses share a persistent XLA cache, so the resumed run need not recompile."""
-    cache = tmp_path_factory.mktemp("xla_cache")
-    return {
-        **os.environ,
-        "JAX_COMPILATION_CACHE_DIR": str(cache),
-        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
-        "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
-    }
 
 
 @pytest.fixture(scope="module")

@@ -27,9 +27,10 @@ def device_slug() -> str:
     return match.group(1) if match else re.sub(r"[^a-z0-9]+", "_", kind).strip("_")
 
 
-def versions() -> dict[str, str]:
+def versions(packages: tuple[str, ...] = _PACKAGES) -> dict[str, str]:
+    """Installed versions of `packages` (those installed), and Python's."""
     out = {"python": sys.version.split()[0]}
-    for name in _PACKAGES:
+    for name in packages:
         try:
             out[name] = importlib.metadata.version(name)
         except importlib.metadata.PackageNotFoundError:

@@ -12,7 +12,6 @@ next resume must ignore and clean. `docs/robustness.md` tabulates the points.
 """
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -155,18 +154,6 @@ def train_cmd(*args):
 
 def driver_cmd(point, *args):
     return [sys.executable, "-c", DRIVER, point, *map(str, args)]
-
-
-@pytest.fixture(scope="module")
-def cache_env(tmp_path_factory):
-    """A persistent XLA cache, so that only the reference run compiles."""
-    cache = tmp_path_factory.mktemp("xla_cache")
-    return {
-        **os.environ,
-        "JAX_COMPILATION_CACHE_DIR": str(cache),
-        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
-        "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
-    }
 
 
 @pytest.fixture(scope="module")
