@@ -6,6 +6,10 @@
 #   OUT=/tmp/gpu bash experiments/gpu_suite.sh            # on the GPU machine
 #   (parts: reproduce trainers scale determinism simulators; PARTS="scale" picks some)
 #
+# All parts together need ~13 minutes, more than one call's 10: run it as two calls,
+#   PARTS="reproduce trainers"  (~8 min)   and   PARTS="scale determinism simulators" (~5 min).
+# The second needs the crazyflow wheels of .whl-peers/ carried and installed as well.
+#
 # Results land in $OUT/results/ with the layout of experiments/results/ (copy them over), the
 # logs in $OUT/logs/, and everything once more in $OUT/results.tgz.
 set -u
@@ -26,16 +30,16 @@ part() {  # part NAME TIMEOUT_S COMMAND...
   grep -v "iter .*|\|warp" "$OUT/logs/$name.log" | tail -14
 }
 
-part reproduce 210 python experiments/reproduce_paper.py --out-dir "$R"
-part trainers 85 python experiments/compare_trainers.py --trainers ours-fast brax \
-  --budget-s 40 --no-eval-sampled --out "$R/compare_trainers_$slug.json"
-part scale 40 python experiments/bench_scale.py --devices 1 --presets fast --max-seconds 20 \
+part reproduce 300 python experiments/reproduce_paper.py --out-dir "$R"
+part trainers 170 python experiments/compare_trainers.py --trainers ours-fast brax \
+  --budget-s 60 --no-eval-sampled --out "$R/compare_trainers_$slug.json"
+part scale 150 python experiments/bench_scale.py --devices 1 --max-seconds 60 \
   --out "$R/bench_scale_${slug}_x1.json"
 # determinism's three runs compile one program: a cache (for this part only, so that no timed
 # part above gets another's compile for free)
-part determinism 25 env JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_jax_cache \
-  python experiments/determinism.py --iterations 2 \
+part determinism 60 env JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_jax_cache \
+  python experiments/determinism.py --iterations 4 \
   --out "$R/determinism_$slug.json"
-part simulators 35 python experiments/compare_simulators.py --num-envs 16384 --reps 3 \
+part simulators 90 python experiments/compare_simulators.py --num-envs 1024 16384 --reps 3 \
   --out "$R/compare_simulators_$slug.json"
 tar -czf "$OUT/results.tgz" -C "$OUT" results logs
