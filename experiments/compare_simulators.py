@@ -54,56 +54,23 @@ import jax.numpy as jp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import uav_rl  # noqa: E402
-from uav_rl import provenance, sensor  # noqa: E402
+from uav_rl import provenance  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import bench_env  # noqa: E402
+from bench_env import timeit  # noqa: E402
 
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 CF_PHYSICS_HZ = 500
 CF_STATE_HZ = 100
 
 
-def timeit(fn, *args, reps: int) -> float:
-    jax.block_until_ready(fn(*args))  # compile + warm-up
-    times = []
-    for _ in range(reps):
-        t = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t)
-    return float(np.median(times))
-
-
 # --------------------------------------------------------------------------- ours
 
 
-def bench_ours_full(env, n: int, steps: int, reps: int) -> float:
-    wrapped = uav_rl.AutoReset(env)
-    state = jax.jit(jax.vmap(wrapped.reset))(jax.random.split(jax.random.PRNGKey(0), n))
-
-    @jax.jit
-    def run(state, key):
-        def body(s, k):
-            a = jax.random.randint(k, (n,), 0, env.num_actions)
-            return jax.vmap(wrapped.step)(s, a), None
-
-        return jax.lax.scan(body, state, jax.random.split(key, steps))[0]
-
-    return n * steps / timeit(run, state, jax.random.PRNGKey(1), reps=reps)
-
-
-def bench_ours_depth(env, n: int, steps: int, reps: int) -> float:
-    data = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), n)).data
-
-    @jax.jit
-    def run(qpos):
-        def body(c, i):
-            q = qpos.at[:, 0].add(0.01 * i)  # new poses each step: nothing to hoist
-            img = jax.vmap(
-                lambda qp: sensor.depth_image(env.geometry, env.camera, qp[:3], qp[3:7])
-            )(q)
-            return c + img.sum(), None
-
-        return jax.lax.scan(body, 0.0, jp.arange(steps))[0]
-
-    return n * steps / timeit(run, data.qpos, reps=reps)
+# bench_env.py's measurements: the same functions as its `full` and `sensor` rows
+bench_ours_full = bench_env.bench_full
+bench_ours_depth = bench_env.bench_sensor
 
 
 # --------------------------------------------------------------------------- crazyflow
