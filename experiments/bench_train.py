@@ -60,6 +60,12 @@ def bench_preset(
     per_seed_eval = result.get("per_seed", [result])
     first = [r["sets"]["first"] for r in per_seed_eval]
     extra = [r["sets"]["extra"] for r in per_seed_eval]
+    sampled = result.get("sampled")  # the sampling policy's evaluation, when the config asks
+    sampled_extra = (
+        [r["sets"]["extra"] for r in sampled.get("per_seed", [sampled])]
+        if sampled
+        else [None] * len(extra)
+    )
     return {
         "preset": name,
         "config": config.to_dict(),
@@ -82,8 +88,16 @@ def bench_preset(
                 "test_collision_rate_1000": e["collision_rate"],
                 "test_timeout_rate_1000": e["timeout_rate"],
                 "spl_1000": e.get("spl"),
+                **(
+                    {
+                        "test_goal_rate_1000_sampled": x["goal_rate"],
+                        "test_goal_rate_1000_sampled_ci95": x["goal_rate_ci95"],
+                    }
+                    if x
+                    else {}
+                ),
             }
-            for s, g, e in zip(training["per_seed"], first, extra, strict=True)
+            for s, g, e, x in zip(training["per_seed"], first, extra, sampled_extra, strict=True)
         ],
         "test_goal_rate_1000_mean": sum(e["goal_rate"] for e in extra) / len(extra),
         "test_collision_rate_1000_mean": sum(e["collision_rate"] for e in extra) / len(extra),

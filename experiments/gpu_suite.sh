@@ -1,20 +1,26 @@
 #!/usr/bin/env bash
-# Every GPU figure of the report in one device call (the device tool runs one command at a
-# time, 10 minutes at most): each part under its own timeout, most important first, its JSON
-# written as it goes; a part cut off by its timeout keeps what it wrote.
+# Every GPU figure of the report in device calls of at most 10 minutes each: each part under its
+# own timeout, its JSON written as it goes; a part cut off by its timeout keeps what it wrote.
 #
-#   OUT=/tmp/gpu bash experiments/gpu_suite.sh            # on the GPU machine
-#   (parts: reproduce trainers scale determinism simulators; PARTS="scale" picks some)
+#   OUT=/tmp/gpu PARTS="reproduce-paper" bash experiments/gpu_suite.sh     # on the GPU machine
 #
-# All parts together need ~13 minutes, more than one call's 10: run it as two calls,
-#   PARTS="reproduce trainers"  (~8 min)   and   PARTS="scale determinism simulators" (~5 min).
-# The second needs the crazyflow wheels of .whl-peers/ carried and installed as well.
+# Parts and what they took on one H100 (commit b30068f; timeouts leave ~30% margin):
+#   reproduce-paper  paper preset, 5 seeds vmapped, up to 300 iterations (~1.05 s each) + evals
+#   reproduce-fast   fast preset, 5 seeds + greedy / oracle baselines: 181 s; merged (--merge)
+#                    into the results/paper_<device>.json of the tree when there is one
+#   trainers         ours-fast and brax to the paper's rule or 150 s each: ~250 s
+#   simulators       ours vs crazyflow at 16,384 envs (1,024 took ~50 s with compiles)
+#   scale            bench_scale.py on 1 device (its env part compiled for 165 s on the H100)
+#   determinism      two runs + a resume of 4 fast iterations: ~90 s
+# Three calls fit in a session's 30 device-minutes: "reproduce-paper", "reproduce-fast
+# trainers", "simulators determinism". The simulators part needs the crazyflow wheels of
+# .whl-peers/ carried and installed as well.
 #
 # Results land in $OUT/results/ with the layout of experiments/results/ (copy them over), the
 # logs in $OUT/logs/, and everything once more in $OUT/results.tgz.
 set -u
 OUT=${OUT:?set OUT to a directory}
-PARTS=${PARTS:-"reproduce trainers scale determinism simulators"}
+PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism}
 R=$OUT/results
 mkdir -p "$R/figures" "$OUT/logs"
 export PYTHONUNBUFFERED=1
@@ -30,16 +36,21 @@ part() {  # part NAME TIMEOUT_S COMMAND...
   grep -v "iter .*|\|warp" "$OUT/logs/$name.log" | tail -14
 }
 
-part reproduce 300 python experiments/reproduce_paper.py --out-dir "$R"
-part trainers 170 python experiments/compare_trainers.py --trainers ours-fast brax \
-  --budget-s 60 --no-eval-sampled --out "$R/compare_trainers_$slug.json"
-part scale 150 python experiments/bench_scale.py --devices 1 --max-seconds 60 \
+part reproduce-paper 560 python experiments/reproduce_paper.py --presets paper --no-baselines \
+  --out-dir "$R"
+[ -f "experiments/results/paper_$slug.json" ] && [ ! -f "$R/paper_$slug.json" ] &&
+  case " $PARTS " in *" reproduce-fast "*) cp "experiments/results/paper_$slug.json" "$R/" ;; esac
+part reproduce-fast 240 python experiments/reproduce_paper.py --presets fast --merge \
+  --out-dir "$R"
+part trainers 330 python experiments/compare_trainers.py --trainers ours-fast brax \
+  --budget-s 150 --no-eval-sampled --out "$R/compare_trainers_$slug.json"
+part simulators 200 python experiments/compare_simulators.py --num-envs 16384 --reps 3 \
+  --out "$R/compare_simulators_${slug}_16k.json"
+part scale 300 python experiments/bench_scale.py --devices 1 --max-seconds 60 \
   --out "$R/bench_scale_${slug}_x1.json"
 # determinism's three runs compile one program: a cache (for this part only, so that no timed
 # part above gets another's compile for free)
-part determinism 60 env JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_jax_cache \
+part determinism 150 env JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_jax_cache \
   python experiments/determinism.py --iterations 4 \
   --out "$R/determinism_$slug.json"
-part simulators 90 python experiments/compare_simulators.py --num-envs 1024 16384 --reps 3 \
-  --out "$R/compare_simulators_$slug.json"
 tar -czf "$OUT/results.tgz" -C "$OUT" results logs

@@ -112,11 +112,11 @@ def reproduction_table(result: dict) -> str:
     rows = [
         "| run | seeds | iterations to stop | env steps to stop | train s (all seeds) "
         "| test goals, first 100 | test goals, 1,000 more (pooled, 95% CI) | collisions (1,000) "
-        "| SPL |",
-        "|---|---:|---|---|---:|---|---|---|---:|",
+        "| SPL | sampled policy, 1,000 (pooled, 95% CI) |",
+        "|---|---:|---|---|---:|---|---|---|---:|---|",
         f"| paper (Kim et al.) | 1 | {paper['iterations_to_stop']} | "
         f"{paper['iterations_to_stop'] * paper['train_batch_size']:,} (>=) | hours (real time) "
-        f"| {paper['test_goals_of_100']}/100 | - | - | - |",
+        f"| {paper['test_goals_of_100']}/100 | - | - | - | - |",
     ]
     for name, rec in result["presets"].items():
         s = rec["summary"]
@@ -128,6 +128,8 @@ def reproduction_table(result: dict) -> str:
             s["test_collision_rate_1000"],
         )
         steps = np.array(s["env_steps_to_stop"]) / 1e6
+        smp = s.get("test_goal_rate_1000_sampled")
+        sampled = f"{smp['pooled']:.3f} {_ci(smp['pooled_ci95'])}" if smp else "-"
         rows.append(
             f"| ours, {name} | {len(iters)} | {' / '.join(map(str, iters))} "
             f"({rule}/{len(iters)} by the goal rule) | {steps.mean():.2f} M "
@@ -136,14 +138,14 @@ def reproduction_table(result: dict) -> str:
             f"({g100['min_over_seeds'] * 100:.0f}-{g100['max_over_seeds'] * 100:.0f}) "
             f"| {g1k['pooled']:.3f} {_ci(g1k['pooled_ci95'])}, seeds "
             f"{g1k['min_over_seeds']:.3f}-{g1k['max_over_seeds']:.3f} "
-            f"| {c1k['pooled']:.3f} | {s['spl_1000_mean_over_seeds']:.3f} |"
+            f"| {c1k['pooled']:.3f} | {s['spl_1000_mean_over_seeds']:.3f} | {sampled} |"
         )
     for name, b in result.get("baselines", {}).items():
         first, extra = b["first"], b["extra"]
         rows.append(
             f"| {name} baseline | - | - | - | - | {first['goal_rate'] * 100:.0f}/100 "
             f"| {extra['goal_rate']:.3f} {_ci(extra['goal_rate_ci95'])} "
-            f"| {extra['collision_rate']:.3f} | {extra['spl']:.3f} |"
+            f"| {extra['collision_rate']:.3f} | {extra['spl']:.3f} | - |"
         )
     return "\n".join(rows)
 

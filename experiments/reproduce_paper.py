@@ -9,8 +9,20 @@ For each preset (`paper`, `fast`) it trains `--num-seeds` seeds vmapped in one p
 iterations and env steps to the stopping rule (paper: 54), the mean return and goal rate of every
 iteration (the paper's Figs. 3 and 4), and the test split's goal / collision / timeout rates
 over the paper's 100 episodes and over 1,000 more, with 95% Wilson intervals, and SPL (argmax
-policy). The greedy and oracle baselines fly the same test episodes. Timings as
-`bench_train.py` (compile apart).
+policy), and the sampling policy's goal rate over the 1,000 (RLlib 1.x's `compute_action`
+sampled by default: the paper does not say which its test used). The greedy and oracle
+baselines fly the same test episodes. Timings as `bench_train.py` (compile apart).
+
+The paper's run had no iteration cap: it trained until the rule held. The `paper` preset's
+cap of 100 iterations exists so that `python -m uav_rl.train` ends within 15 minutes on 2 CPU
+cores, and it cuts seeds that would stop at 100-200 (one seed on the CPU stopped after 143), so
+here the `paper` preset runs up to `PAPER_PROTOCOL_MAX_ITERATIONS` (300) unless
+`--max-iterations` says otherwise; the `fast` preset keeps its own cap (150).
+
+`--merge` keeps the presets and baselines that the existing `paper_<device>.json` holds and
+this run does not redo (same device, versions and commit, else it refuses), for a protocol
+split over several calls of a time-limited machine: `--presets paper --no-baselines`, then
+`--presets fast --merge`.
 
 Writes `<out-dir>/paper_<device>.json` (provenance inside) and the figures
 `<out-dir>/figures/paper_<device>_{curves,trajectories_paper,trajectories_fast,
@@ -51,6 +63,10 @@ PAPER = {  # Kim et al., Sec. 4: what the paper reports
     "train_batch_size": 10_000,
 }
 CURVE_KEYS = ("iteration", "env_steps", "mean_return", "goal_rate", "collision_rate")
+PAPER_PROTOCOL_MAX_ITERATIONS = 300
+"""The `paper` preset's cap here: the paper trained until its rule held, with no cap."""
+SAME_RUN_KEYS = ("device", "platform", "device_count", "versions", "commit")
+"""What a merged file's parts must share."""
 
 
 def curves_per_seed(metrics_path: pathlib.Path) -> dict[str, dict[str, list]]:
@@ -67,8 +83,10 @@ def run_preset(name: str, args, run_root: pathlib.Path) -> dict:
     overrides = {}
     if args.max_iterations is not None:
         overrides["max_iterations"] = args.max_iterations
+    elif name == "paper":
+        overrides["max_iterations"] = PAPER_PROTOCOL_MAX_ITERATIONS
     overrides["extra_eval_episodes"] = args.extra_episodes
-    overrides["eval_sampled"] = False  # the argmax policy is the one reported
+    overrides["eval_sampled"] = True  # argmax is the one reported; sampled beside it
     for field in ("num_envs", "train_batch_size"):
         if getattr(args, field) is not None:
             overrides[field] = getattr(args, field)
@@ -139,7 +157,42 @@ def summarize_preset(rec: dict) -> dict:
         "test_collision_rate_1000": pooled(seeds, "test_collision_rate_1000"),
         "test_timeout_rate_1000": pooled(seeds, "test_timeout_rate_1000"),
         "spl_1000_mean_over_seeds": float(np.mean([s["spl_1000"] for s in seeds])),
+        **(
+            {"test_goal_rate_1000_sampled": pooled(seeds, "test_goal_rate_1000_sampled")}
+            if all("test_goal_rate_1000_sampled" in s for s in seeds)
+            else {}
+        ),
     }
+
+
+def merge_base(old: dict, new: dict, args, error) -> dict:
+    """The existing result `old` as the base of this run's `new`: its presets, baselines and
+    figures kept unless this run redoes them; refused (`error`) unless both come from the same
+    device, versions and commit and the same seed count."""
+    for key in (*SAME_RUN_KEYS, "num_seeds"):
+        if old.get(key) != new.get(key):
+            error(
+                f"--merge: the existing file's {key} is {old.get(key)!r}, this run's "
+                f"{new.get(key)!r}; merge only parts of one protocol (move the old file away)"
+            )
+    kept = {k: v for k, v in old["presets"].items() if k not in args.presets}
+    merged = {
+        **new,
+        "presets": kept,
+        "baselines": {} if not args.no_baselines else old["baselines"],
+    }
+    merged["figures"] = {
+        k: v
+        for k, v in old.get("figures", {}).items()
+        if not any(k == f"trajectories_{n}" for n in args.presets)
+        and (args.no_baselines or k != "trajectories_oracle")
+    }
+    merged["parts"] = [
+        *old.get("parts", [{"command": old["command"]}]),
+        {"command": new["command"]},
+    ]
+    merged["command"] = " ; ".join(part["command"] for part in merged["parts"])
+    return merged
 
 
 def main() -> None:
@@ -152,6 +205,10 @@ def main() -> None:
     p.add_argument("--extra-episodes", type=int, default=1000, help="test episodes after the 100")
     p.add_argument("--out-dir", type=pathlib.Path, default=HERE / "results")
     p.add_argument("--keep-runs", type=pathlib.Path, default=None, help="keep run directories")
+    p.add_argument("--no-baselines", action="store_true", help="skip the greedy / oracle runs")
+    p.add_argument(
+        "--merge", action="store_true", help="keep what the existing result file holds (above)"
+    )
     args = p.parse_args()
     if args.num_seeds < 1 or args.extra_episodes < 1:
         p.error("--num-seeds and --extra-episodes must be >= 1")
@@ -168,28 +225,33 @@ def main() -> None:
         "baselines": {},
         "figures": {},
     }
+    if args.merge and out.exists():
+        result = merge_base(json.loads(out.read_text()), result, args, p.error)
 
     def save():
         tmp = out.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(result, indent=2, default=str) + "\n")
         os.replace(tmp, out)  # after each part: a cut-off run keeps what it finished
 
+    result_command = provenance.provenance()["command"]
     run_root = pathlib.Path(tempfile.mkdtemp(prefix="reproduce_"))
     try:
         for name in args.presets:
             rec = run_preset(name, args, run_root)
             rec["summary"] = summarize_preset(rec)
+            rec["command"] = result_command
             result["presets"][name] = rec
             fig = fig_dir / f"paper_{slug}_trajectories_{name}.png"
             plotting.trajectories_figure(run_root / name, fig, episodes=100)
             result["figures"][f"trajectories_{name}"] = str(fig.relative_to(args.out_dir))
             save()
-        for name in ("greedy", "oracle"):
-            result["baselines"][name] = baseline(name, 100, args.extra_episodes)
-            save()
-        fig = fig_dir / f"paper_{slug}_trajectories_oracle.png"
-        plotting.trajectories_figure("oracle", fig, episodes=100)
-        result["figures"]["trajectories_oracle"] = str(fig.relative_to(args.out_dir))
+        if not args.no_baselines:
+            for name in ("greedy", "oracle"):
+                result["baselines"][name] = baseline(name, 100, args.extra_episodes)
+                save()
+            fig = fig_dir / f"paper_{slug}_trajectories_oracle.png"
+            plotting.trajectories_figure("oracle", fig, episodes=100)
+            result["figures"]["trajectories_oracle"] = str(fig.relative_to(args.out_dir))
         result["figures"]["curves"] = str(
             report.curves_figure(result, fig_dir / f"paper_{slug}_curves.png").relative_to(
                 args.out_dir
