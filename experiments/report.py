@@ -150,6 +150,21 @@ def reproduction_table(result: dict) -> str:
     return "\n".join(rows)
 
 
+def _cap_notes(result: dict) -> list[str]:
+    """A line per preset with seeds that stopped at the iteration cap, not by the rule."""
+    out = []
+    for name, rec in result["presets"].items():
+        capped = [s["seed"] for s in rec["per_seed"] if s["stop_reason"] == "max_iterations"]
+        if capped:
+            cap = rec["config"]["max_iterations"]
+            out.append(
+                f"`{name}`: {len(capped)} of {len(rec['per_seed'])} seeds stopped at the cap of "
+                f"{cap} iterations, not by the goal-rate rule (seeds {capped}); the paper's run "
+                "had no cap."
+            )
+    return out + [""] if out else []
+
+
 def _section_reproduction() -> list[str]:
     out = ["## Reproducing the paper (`reproduce_paper.py`)", ""]
     files = _load("paper_*.json")
@@ -167,6 +182,7 @@ def _section_reproduction() -> list[str]:
             "over all seeds' episodes together; the per-seed range shows the spread between "
             "seeds.",
             "",
+            *_cap_notes(r),
             f"![Mean return and goal rate per iteration](results/figures/{curves.name})",
             "",
         ]
@@ -236,9 +252,9 @@ def _section_markdown(title: str, pattern: str, hint: str) -> list[str]:
     mds = sorted(HERE.glob(pattern))
     if not mds:
         return out + [f"Not run yet: `{hint}`.", ""]
-    for md in mds:  # its headings one level down, under this section's
+    for md in mds:  # its headings two levels down, under this section's
         text = md.read_text().strip()
-        text = "\n".join("#" + ln if ln.startswith("#") else ln for ln in text.splitlines())
+        text = "\n".join("##" + ln if ln.startswith("#") else ln for ln in text.splitlines())
         out += [f"From `{md.name}`:", "", text, ""]
     return out
 
