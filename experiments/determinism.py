@@ -13,7 +13,12 @@ array of the final checkpoint's state (params, optimizer state, RNG, env states;
 |difference|, bitwise equal or not) and eval.json (test split, argmax). Writes
 experiments/results/determinism_<device>.json (or --out) with provenance.
 Runs b and c load a's compiled programs from a persistent cache, so the comparison is of
-executions of the same programs (`--recompile` compiles each run afresh).
+executions of the same programs (`--recompile` compiles each run afresh, in this process).
+`--fresh-process` runs b instead as `python -m uav_rl.train --config-file A/config.json` in a
+new process with no compilation cache: a compile of its own, with XLA's GPU autotuning run
+again, as when a user runs the same command twice (on the H100 such runs differed from
+iteration 3: docs/robustness.md). `--autotune-level N` sets `--xla_gpu_autotune_level=N`
+(0: no autotuning) for every run.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import json
 import os
 import pathlib
 import shutil
+import subprocess
 import sys
 import tempfile
 
@@ -49,6 +55,18 @@ def parse(argv: list[str]) -> argparse.Namespace:
         "--recompile",
         action="store_true",
         help="compile every run afresh (default: runs b and c load a's programs from a cache)",
+    )
+    p.add_argument(
+        "--fresh-process",
+        action="store_true",
+        help="run b in a new process that compiles afresh (no cache shared with a)",
+    )
+    p.add_argument(
+        "--autotune-level",
+        type=int,
+        choices=range(5),
+        metavar="{0..4}",
+        help="set XLA_FLAGS=--xla_gpu_autotune_level=N for every run (0: off)",
     )
     p.add_argument("--out", help="result JSON (default experiments/results/determinism_<dev>.json)")
     args = p.parse_args(argv)
@@ -120,11 +138,23 @@ def stable(x):
     return x
 
 
+def fresh_process_run(config_file: pathlib.Path, out: pathlib.Path) -> None:
+    """`python -m uav_rl.train --config-file config_file --out out` in a new process that
+    shares no compilation cache with this one (XLA_FLAGS are inherited)."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_PERSISTENT_CACHE")}
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    cmd = [sys.executable, "-m", "uav_rl.train", "--config-file", str(config_file)]
+    subprocess.run([*cmd, "--out", str(out)], env=env, check=True)
+
+
 def main(argv: list[str] | None = None) -> dict:
     args = parse(sys.argv[1:] if argv is None else argv)
     if args.deterministic_ops:
         flags = os.environ.get("XLA_FLAGS", "")
         os.environ["XLA_FLAGS"] = f"{flags} --xla_gpu_deterministic_ops=true".strip()
+    if args.autotune_level is not None:
+        flags = os.environ.get("XLA_FLAGS", "")
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_gpu_autotune_level={args.autotune_level}".strip()
     cache = tempfile.TemporaryDirectory()
     if not args.recompile:  # before JAX starts: b and c then run a's executables
         os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", cache.name)
@@ -158,7 +188,10 @@ def main(argv: list[str] | None = None) -> dict:
         runs = {name: pathlib.Path(root) / name for name in "abc"}
         for name in "ab":
             print(f"== run {name}: {args.iterations} iterations", flush=True)
-            runner.train_run(config, runs[name], preset_name=args.preset, log=log)
+            if name == "b" and args.fresh_process:
+                fresh_process_run(runs["a"] / "config.json", runs["b"])
+            else:
+                runner.train_run(config, runs[name], preset_name=args.preset, log=log)
         half = args.iterations // 2
         print(f"== run c: trained, cut back to checkpoint {half}, resumed", flush=True)
         runner.train_run(config, runs["c"], preset_name=args.preset, log=log)
@@ -178,6 +211,7 @@ def main(argv: list[str] | None = None) -> dict:
         "iterations": args.iterations,
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "recompiled": args.recompile,
+        "b_in_fresh_process": args.fresh_process,
         "volatile_keys_ignored": list(VOLATILE),
         "provenance": provenance.provenance(),
     }

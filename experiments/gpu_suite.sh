@@ -6,21 +6,23 @@
 #
 # Parts and what they took on one H100 (commit b30068f; timeouts leave ~30% margin):
 #   reproduce-paper  paper preset, 5 seeds vmapped, up to 300 iterations (~1.05 s each) + evals
-#   reproduce-fast   fast preset, 5 seeds + greedy / oracle baselines: 181 s; merged (--merge)
+#   reproduce-fast   fast preset, 5 seeds + greedy / oracle baselines: 178 s; merged (--merge)
 #                    into the results/paper_<device>.json of the tree when there is one
 #   trainers         ours-fast and brax to the paper's rule or 150 s each: ~250 s
 #   simulators       ours vs crazyflow at 16,384 envs (1,024 took ~50 s with compiles)
 #   scale            bench_scale.py on 1 device (its env part compiled for 165 s on the H100)
-#   determinism      two runs + a resume of 4 fast iterations: ~90 s
-# Three calls fit in a session's 30 device-minutes: "reproduce-paper", "reproduce-fast
-# trainers", "simulators determinism". The simulators part needs the crazyflow wheels of
-# .whl-peers/ carried and installed as well.
+#   determinism      two runs + a resume of 4 fast iterations: < 130 s
+#   determinism-fresh  the same with run b in a fresh process; then autotuning off (~5 min?)
+# A session's 30 device-minutes hold about three calls, in this order of value:
+# "reproduce-paper", "reproduce-fast trainers", "determinism-fresh"; then "simulators" if time
+# is left ("determinism" alone is measured: results/determinism_h100.json). The simulators part
+# needs the crazyflow wheels of .whl-peers/ carried and installed as well.
 #
 # Results land in $OUT/results/ with the layout of experiments/results/ (copy them over), the
 # logs in $OUT/logs/, and everything once more in $OUT/results.tgz.
 set -u
 OUT=${OUT:?set OUT to a directory}
-PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism}
+PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh}
 R=$OUT/results
 mkdir -p "$R/figures" "$OUT/logs"
 export PYTHONUNBUFFERED=1
@@ -53,4 +55,9 @@ part scale 300 python experiments/bench_scale.py --devices 1 --max-seconds 60 \
 part determinism 150 env JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_jax_cache \
   python experiments/determinism.py --iterations 4 \
   --out "$R/determinism_$slug.json"
+# the same command twice in two processes (each compiles, autotunes), then with autotuning off
+part determinism-fresh 400 bash -c "python experiments/determinism.py --iterations 4 \
+  --fresh-process --out $R/determinism_${slug}_fresh.json && \
+  python experiments/determinism.py --iterations 4 --fresh-process --autotune-level 0 \
+  --out $R/determinism_${slug}_fresh_autotune0.json"
 tar -czf "$OUT/results.tgz" -C "$OUT" results logs
