@@ -149,12 +149,14 @@ def fresh_process_run(config_file: pathlib.Path, out: pathlib.Path) -> None:
 
 def main(argv: list[str] | None = None) -> dict:
     args = parse(sys.argv[1:] if argv is None else argv)
+
+    def add_flag(flag: str) -> None:  # before JAX starts
+        os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {flag}".strip()
+
     if args.deterministic_ops:
-        flags = os.environ.get("XLA_FLAGS", "")
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_gpu_deterministic_ops=true".strip()
+        add_flag("--xla_gpu_deterministic_ops=true")
     if args.autotune_level is not None:
-        flags = os.environ.get("XLA_FLAGS", "")
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_gpu_autotune_level={args.autotune_level}".strip()
+        add_flag(f"--xla_gpu_autotune_level={args.autotune_level}")
     cache = tempfile.TemporaryDirectory()
     if not args.recompile:  # before JAX starts: b and c then run a's executables
         os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", cache.name)

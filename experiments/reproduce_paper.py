@@ -179,12 +179,12 @@ def merge_base(old: dict, new: dict, args, error) -> dict:
     merged = {
         **new,
         "presets": kept,
-        "baselines": {} if not args.no_baselines else old["baselines"],
+        "baselines": old["baselines"] if args.no_baselines else {},
     }
     merged["figures"] = {
         k: v
         for k, v in old.get("figures", {}).items()
-        if not any(k == f"trajectories_{n}" for n in args.presets)
+        if k not in {f"trajectories_{n}" for n in args.presets}
         and (args.no_baselines or k != "trajectories_oracle")
     }
     merged["parts"] = [
@@ -225,6 +225,7 @@ def main() -> None:
         "baselines": {},
         "figures": {},
     }
+    command = result["command"]  # this run's; a merged file's joins its parts'
     if args.merge and out.exists():
         result = merge_base(json.loads(out.read_text()), result, args, p.error)
 
@@ -233,13 +234,12 @@ def main() -> None:
         tmp.write_text(json.dumps(result, indent=2, default=str) + "\n")
         os.replace(tmp, out)  # after each part: a cut-off run keeps what it finished
 
-    result_command = provenance.provenance()["command"]
     run_root = pathlib.Path(tempfile.mkdtemp(prefix="reproduce_"))
     try:
         for name in args.presets:
             rec = run_preset(name, args, run_root)
             rec["summary"] = summarize_preset(rec)
-            rec["command"] = result_command
+            rec["command"] = command
             result["presets"][name] = rec
             fig = fig_dir / f"paper_{slug}_trajectories_{name}.png"
             plotting.trajectories_figure(run_root / name, fig, episodes=100)
