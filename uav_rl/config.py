@@ -8,6 +8,8 @@ import math
 import numpy as np
 
 from uav_rl.layout import DEFAULT_LAYOUT, Layout
+from uav_rl.validation import ConfigError, is_real
+from uav_rl.worlds import WorldConfig
 
 SPLITS = ("train", "test")
 
@@ -20,7 +22,10 @@ class EnvConfig:
     split: str = "train"
     """Which start/goal rectangles reset draws from: "train" (red, Fig. 2) or "test" (blue)."""
     layout: Layout = DEFAULT_LAYOUT
-    """The static world: arena, obstacles, rectangles."""
+    """The fixed world of the "paper" family: arena, obstacles, rectangles."""
+    world: WorldConfig = WorldConfig()
+    """Where episodes fly (`uav_rl/worlds.py`): family "paper" (default) is `layout` in every
+    episode; "random", "forest", "city" draw a new world every episode."""
 
     physics_dt_s: float = 0.01
     """MuJoCo timestep (s)."""
@@ -117,7 +122,23 @@ class EnvConfig:
             "3 finite numbers (m)",
             self.camera_offset_m,
         )
-        _check_layout(self)
+        _check(isinstance(self.world, WorldConfig), "world", "a WorldConfig", self.world)
+        if self.world.kind == "fixed":
+            _check_layout(self)
+        else:
+            need = self.start_clearance_m + 0.25
+            _check(
+                self.world.clearance_m >= need,
+                "world.clearance_m",
+                f">= start_clearance_m + 0.25 = {need} m (so that `worlds.to_layout` of a world "
+                "is a valid layout)",
+                self.world.clearance_m,
+            )
+
+    @property
+    def half_extent_m(self) -> float:
+        """The arena is |x|, |y| <= this (m): the layout's for "paper", else the world's."""
+        return self.layout.half_extent_m if self.world.kind == "fixed" else self.world.half_extent_m
 
     @property
     def substeps(self) -> int:
@@ -138,14 +159,12 @@ class EnvConfig:
         return dataclasses.replace(self, **changes)
 
 
-def is_real(v) -> bool:
-    """A finite int or float, not a bool."""
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+__all__ = ["SPLITS", "ConfigError", "EnvConfig", "WorldConfig", "is_real"]
 
 
 def _check(ok: bool, field: str, allowed: str, value) -> None:
     if not ok:
-        raise ValueError(f"EnvConfig.{field} must be {allowed}; got {value!r}")
+        raise ConfigError("EnvConfig", field, allowed, value)
 
 
 def _check_layout(cfg: EnvConfig) -> None:

@@ -16,7 +16,7 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
-from uav_rl import collision, scene, sensor, task
+from uav_rl import collision, scene, sensor, task, worlds
 from uav_rl.config import EnvConfig
 from uav_rl.quadrotor import GRAVITY_M_S2, MASS_KG, quat_to_mat, rotor_thrusts, yaw_of
 
@@ -31,8 +31,9 @@ class State:
     reward: jax.Array  # ()
     done: jax.Array  # () float32, 1.0 on the step that ends the episode
     info: dict[str, Any]
-    # info: goal (3,), start (3,), goal_reached, collision, truncated, nonfinite () float32;
-    # steps () int32; return (), path_length () of the episode so far; rng (2,) uint32.
+    # info: goal (3,), start (3,), world (`worlds.World`, the episode's), goal_reached,
+    # collision, truncated, nonfinite () float32; steps () int32; return (), path_length () of
+    # the episode so far; rng (2,) uint32.
 
 
 class Env:
@@ -45,14 +46,13 @@ class Env:
         # belongs to process 0 and other processes cannot reach it
         device = jax.local_devices()[0]
         self.mjx_model = mjx.put_model(self.mj_model, device=device)
-        self.geometry = sensor.geometry_from_model(self.mj_model)
+        self.worlds = worlds.Worlds(cfg, self.mj_model)
         self.camera = sensor.camera_from_model(
             self.mj_model, scene.DEPTH_CAMERA, cfg.image_rows, cfg.image_cols, cfg.max_range_m
         )
         if self.mj_model.nq != 7:  # the quad's free joint is the model's only joint
             raise ValueError(f"scene must have one free joint (nq=7); got nq={self.mj_model.nq}")
         self._qadr = 0
-        self._rects = jp.asarray(np.stack([r.as_array() for r in cfg.layout.rects(cfg.split)]))
         fwd, yaw = np.meshgrid(cfg.forward_speeds_m_s, cfg.yaw_rates_rad_s, indexing="ij")
         self._action_table = jp.asarray(np.stack([fwd.ravel(), yaw.ravel()], -1), jp.float32)
         self._data0 = mjx.make_data(self.mjx_model, device=device)
@@ -70,14 +70,30 @@ class Env:
         """Position (3,) and quaternion (4,) of the quad's free joint."""
         return data.qpos[self._qadr : self._qadr + 3], data.qpos[self._qadr + 3 : self._qadr + 7]
 
-    def depth_image(self, data: mjx.Data) -> jax.Array:
-        """(H, W) z-depth in metres seen by camera `depth` for an mjx.Data."""
-        return sensor.depth_image(self.geometry, self.camera, *self.quad_pose(data))
+    @property
+    def geometry(self) -> sensor.Geometry:
+        """The fixed layout's primitives (family "paper"); sampled families have one per world:
+        `env.worlds.geometry(state.info["world"])`."""
+        if not self.worlds.fixed:
+            raise AttributeError(
+                f"a {self.config.world.family!r} env has a geometry per world: "
+                'use env.worlds.geometry(state.info["world"])'
+            )
+        return self.worlds.geometry(None)
 
-    def _observe(self, data: mjx.Data, goal: jax.Array) -> dict[str, jax.Array]:
+    def depth_image(self, data: mjx.Data, world: worlds.World | None = None) -> jax.Array:
+        """(H, W) z-depth in metres seen by camera `depth` for an mjx.Data in `world` (the
+        episode's, `state.info["world"]`; may be left out for the fixed "paper" family)."""
+        if world is None and not self.worlds.fixed:
+            raise ValueError(f"a {self.config.world.family!r} env needs the world to render in")
+        geom = self.worlds.geometry(world)
+        return sensor.depth_image(geom, self.camera, *self.quad_pose(data))
+
+    def _observe(self, data: mjx.Data, info: dict[str, Any]) -> dict[str, jax.Array]:
         pos, quat = self.quad_pose(data)
+        goal = info["goal"]
         return {
-            "depth": self.depth_image(data) / self.config.max_range_m,
+            "depth": self.depth_image(data, info["world"]) / self.config.max_range_m,
             "heading": task.heading_error(pos, yaw_of(quat_to_mat(quat)), goal),
             "distance": jp.linalg.norm(goal - pos),
         }
@@ -86,7 +102,10 @@ class Env:
         """A fresh episode's physics state and info (everything of `reset` but the render)."""
         cfg = self.config
         k_task, k_yaw, k_next = jax.random.split(key, 3)
-        start, goal = task.sample_start_goal(k_task, self._rects, cfg.flight_altitude_m)
+        world = self.worlds.sample(k_task)
+        start, goal = (
+            jp.append(xy, jp.float32(cfg.flight_altitude_m)) for xy in (world.start, world.goal)
+        )
         yaw = jax.random.uniform(k_yaw, (), minval=-jp.pi, maxval=jp.pi)
         qpos = self._data0.qpos.at[self._qadr : self._qadr + 7].set(
             jp.concatenate([start, jp.array([jp.cos(yaw / 2), 0.0, 0.0, jp.sin(yaw / 2)])])
@@ -97,6 +116,7 @@ class Env:
         info = {
             "goal": goal,
             "start": start,
+            "world": world,
             **{k: zero for k in OUTCOMES},
             "steps": jp.zeros((), jp.int32),
             "return": zero,
@@ -108,12 +128,12 @@ class Env:
     def reset(self, key: jax.Array) -> State:
         data, info = self._initial(key)
         zero = jp.zeros((), jp.float32)
-        return State(data, self._observe(data, info["goal"]), zero, zero, info)
+        return State(data, self._observe(data, info), zero, zero, info)
 
     def _advance(self, state: State, action: jax.Array):
         """Physics, collisions, reward and termination of one control step; no render.
         Returns (data, reward (), done (), info)."""
-        cfg, geom = self.config, self.geometry
+        cfg, geom = self.config, self.worlds.geometry(state.info["world"])
         forward, yaw_rate = self.decode_action(action)
 
         def substep(carry, _):
@@ -155,15 +175,16 @@ class Env:
 
     def step(self, state: State, action: jax.Array) -> State:
         data, reward, done, info = self._advance(state, action)
-        return State(data, self._observe(data, info["goal"]), reward, done, info)
+        return State(data, self._observe(data, info), reward, done, info)
 
 
-_EPISODE_KEYS = ("goal", "start", "steps", "return", "path_length")
+_EPISODE_KEYS = ("goal", "start", "world", "steps", "return", "path_length")
 
 
 class AutoReset:
     """Auto-reset for batched training: on the step that ends an episode the returned state is a
-    fresh episode (new start and goal drawn from the state's own RNG, not a cached reset), while
+    fresh episode (new start, goal and world drawn from the state's own RNG, not a cached reset),
+    while
     `reward`, `done` and the outcome flags are those of the ending step. The finished episode's
     totals are in `info["final_return"]`, `info["final_steps"]`, `info["final_path_length"]`.
 
@@ -212,15 +233,27 @@ class AutoReset:
             "final_path_length": nxt["path_length"],
         }
         if self.final_obs:
-            info["final_obs"] = env._observe(data, nxt["goal"])
+            info["final_obs"] = env._observe(data, nxt)
         data = pick(fresh_data, data)
-        return State(data, env._observe(data, info["goal"]), reward, done, info)
+        return State(data, env._observe(data, info), reward, done, info)
 
 
-def make_env(config: EnvConfig | None = None, *, split: str | None = None, **overrides) -> Env:
-    """The env with the paper's defaults; `split="test"` for the test rectangles, any other
-    `EnvConfig` field as a keyword, or a whole `EnvConfig`."""
+def make_env(
+    config: EnvConfig | None = None,
+    *,
+    split: str | None = None,
+    world: str | worlds.WorldConfig | None = None,
+    **overrides,
+) -> Env:
+    """The env with the paper's defaults; `split="test"` for the test rectangles (or held-out
+    worlds), `world="random"` (a family of `worlds.FAMILIES` or a `WorldConfig`) for a new
+    world every episode, any other `EnvConfig` field as a keyword, or a whole `EnvConfig`.
+    A `layout=` given without `world=` makes a fixed-world ("paper" family) env of it."""
     cfg = config if config is not None else EnvConfig()
     if split is not None:
         overrides["split"] = split
+    if world is not None:
+        overrides["world"] = worlds.family(world)
+    elif "layout" in overrides:
+        overrides["world"] = worlds.FAMILIES["paper"]
     return Env(cfg.replace(**overrides) if overrides else cfg)

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jp
 import numpy as np
 
+from uav_rl import planner, worlds
 from uav_rl.env import Env, State
 
 ActFn = Callable[..., jax.Array]
@@ -84,14 +85,16 @@ def run_episodes(
     is padded with repeats, then cut).
 
     `act_params`, optional, is either a pytree of per-episode arrays with leading axis
-    `num_episodes`, or a host function `(start (B, 3), goal (B, 3)) -> pytree` with leading axis
-    B, called on each batch after its reset (e.g. to plan paths); a single env's slice is passed
-    to `act_fn(state, key, params)`. Compiled functions are cached per (env, act_fn), so keep the
+    `num_episodes`, or a host function `(start (B, 3), goal (B, 3), world) -> pytree` with
+    leading axis B (`world`: the batch's `worlds.World`, host arrays), called on each batch after
+    its reset (e.g. to plan paths); a single env's slice is passed to
+    `act_fn(state, key, params)`. Compiled functions are cached per (env, act_fn), so keep the
     same `act_fn` object across calls.
 
     Returns NumPy arrays with leading axis N = num_episodes: `goal_reached`, `collision`,
     `timeout`, `nonfinite` (bool, the outcome of the ending step), `length` (int, control steps),
-    `return`, `path_length` (m, horizontal), `start`, `goal` (N, 3) m; with `record_trajectory`
+    `return`, `path_length` (m, horizontal), `start`, `goal` (N, 3) m, `world_id` (N,) int
+    (`worlds.world_from_id`; -1 for the fixed layout); with `record_trajectory`
     also `xy` (N, T + 1, 2) m, positions after each step (frozen after the end), and `valid`
     (N, T + 1) bool, true up to and including the ending step.
     """
@@ -107,7 +110,11 @@ def run_episodes(
         idx = np.minimum(np.arange(first, first + batch), num_episodes - 1)
         state = _reset(env, reset_keys[idx])
         if callable(act_params):
-            params = act_params(np.asarray(state.info["start"]), np.asarray(state.info["goal"]))
+            params = act_params(
+                np.asarray(state.info["start"]),
+                np.asarray(state.info["goal"]),
+                jax.device_get(state.info["world"]),
+            )
         elif act_params is not None:
             params = jax.tree.map(lambda x, idx=idx: jp.asarray(x)[idx], act_params)
         else:
@@ -121,6 +128,7 @@ def run_episodes(
             path_length=info["path_length"],
             start=info["start"],
             goal=info["goal"],
+            world_id=info["world"].id,
         )
         if record_trajectory:
             out["xy"] = np.swapaxes(np.asarray(xy), 0, 1)
@@ -128,6 +136,30 @@ def run_episodes(
             out["valid"] = t[None] <= out["length"][:, None]
         chunks.append({k: v[: num_episodes - first] for k, v in out.items()})
     return {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
+
+
+def shortest_paths(env: Env, episodes: dict[str, Any], workers: int | None = None) -> np.ndarray:
+    """(N,) the SPL reference of each episode of `run_episodes`: the shortest horizontal path
+    (m) from its start to within the goal radius of its goal, among its own world's obstacles
+    inflated by the quad's radius (`planner`). Where no such path exists (obstacles that touch
+    can wall a goal in) the straight-line distance stands in, a lower bound of any path.
+    Sampled worlds are planned one by one, over `workers` processes when there are many."""
+    cfg = env.config
+    start, goal = np.asarray(episodes["start"])[:, :2], np.asarray(episodes["goal"])[:, :2]
+    if env.worlds.fixed:
+        lengths = planner.shortest_path_length(cfg.layout, start, goal, cfg.quad_radius_m)
+    else:
+        w = worlds.from_ids(episodes["world_id"], cfg.world)
+        layouts = [worlds.to_layout(worlds.index(w, i)) for i in range(len(start))]
+        paths = planner.plan_each(layouts, start, goal, cfg.quad_radius_m, 0.0, workers)
+        straight = np.linalg.norm(goal - start, axis=-1)
+        lengths = np.array(
+            [
+                planner.path_length(p) if p is not None else d
+                for p, d in zip(paths, straight, strict=True)
+            ]
+        )
+    return lengths - cfg.goal_radius_m
 
 
 def wilson_interval(successes: float, n: int, z: float = 1.96) -> tuple[float, float]:

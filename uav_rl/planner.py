@@ -19,10 +19,15 @@ a query only tests start and goal against the vertices.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import functools
+import multiprocessing
+import os
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra as _csgraph_dijkstra
 from scipy.sparse.csgraph import shortest_path as _csgraph_shortest_path
 from scipy.spatial import ConvexHull
 
@@ -43,11 +48,14 @@ class Graph:
     """A path keeps |x|, |y| <= bound_m (m)."""
     normals: np.ndarray  # (P, E, 2) outward unit normals of the polygon edges
     offsets: np.ndarray  # (P, E) inside a polygon: normals @ x < offsets for every edge
+    bounds: np.ndarray  # (P, 4) each polygon's bounding box: x_min, x_max, y_min, y_max (m)
     nodes: np.ndarray  # (V, 2) polygon vertices outside every other polygon, inside the bound (m)
     prev: np.ndarray  # (V, 2) each node's neighbour before it on its own polygon (m)
     next: np.ndarray  # (V, 2) each node's neighbour after it on its own polygon (m)
-    dist: np.ndarray  # (V, V) shortest-path length between nodes (m), inf if disconnected
-    pred: np.ndarray  # (V, V) int, predecessor of j on the shortest path from i (-9999: none)
+    edges: csr_matrix  # (V, V) visibility edges' lengths (m), upper triangle
+    dist: np.ndarray | None  # (V, V) shortest-path length between nodes (m), inf if disconnected
+    pred: np.ndarray | None  # (V, V) int, predecessor of j on the shortest path from i (-9999)
+    # dist and pred are None for a graph built for one query (`build_graph(all_pairs=False)`)
 
 
 def _circumscribed(radius_m: float, sides: int, phase_rad: float) -> np.ndarray:
@@ -86,19 +94,39 @@ def _half_planes(polys: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return normals, offsets
 
 
-def segments_free(normals: np.ndarray, offsets: np.ndarray, a: np.ndarray, b: np.ndarray):
+def _bounds(polys: list[np.ndarray]) -> np.ndarray:
+    return np.array([[p[:, 0].min(), p[:, 0].max(), p[:, 1].min(), p[:, 1].max()] for p in polys])
+
+
+def segments_free(
+    normals: np.ndarray,
+    offsets: np.ndarray,
+    a: np.ndarray,
+    b: np.ndarray,
+    bounds: np.ndarray | None = None,
+):
     """(N,) bool: whether each segment a[i] -> b[i] ((N, 2) each, m) misses the interior of every
-    polygon given as half-planes (P, E, 2), (P, E) (Cyrus-Beck clipping)."""
-    d = b - a
-    num = offsets[None] - np.einsum("pei,ni->npe", normals, a)  # (N, P, E)
-    den = np.einsum("pei,ni->npe", normals, d)
+    polygon given as half-planes (P, E, 2), (P, E) (Cyrus-Beck clipping). With the polygons'
+    bounding boxes `bounds` (P, 4), only the pairs whose boxes overlap are clipped (the same
+    answer; in dense worlds most pairs are far apart)."""
+    if bounds is None:
+        pairs = np.indices((len(a), len(normals))).reshape(2, -1)
+    else:
+        lo, hi = np.minimum(a, b), np.maximum(a, b)  # (N, 2)
+        near = (lo[:, None, 0] <= bounds[None, :, 1]) & (hi[:, None, 0] >= bounds[None, :, 0])
+        near &= (lo[:, None, 1] <= bounds[None, :, 3]) & (hi[:, None, 1] >= bounds[None, :, 2])
+        pairs = np.nonzero(near)
+    n, q = pairs
+    d = b[n] - a[n]  # (K, 2) for the K pairs
+    num = offsets[q] - np.einsum("kei,ki->ke", normals[q], a[n])  # (K, E)
+    den = np.einsum("kei,ki->ke", normals[q], d)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = num / den
-    t_in = np.max(np.where(den < 0, t, 0.0), axis=-1)  # (N, P)
+    t_in = np.max(np.where(den < 0, t, 0.0), axis=-1)  # (K,)
     t_out = np.min(np.where(den > 0, t, 1.0), axis=-1)
     parallel_out = np.any((den == 0) & (num <= 0), axis=-1)
     hit = (t_in < t_out) & ~parallel_out
-    return ~np.any(hit, axis=-1)
+    return np.bincount(n[hit], minlength=len(a)) == 0
 
 
 def _inside_any(normals: np.ndarray, offsets: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -127,7 +155,9 @@ def _visible(graph: Graph, xy: np.ndarray) -> np.ndarray:
     free = np.zeros(len(q), bool)
     for k in range(0, len(q), _CHUNK):
         s = slice(k, k + _CHUNK)
-        free[s] = segments_free(graph.normals, graph.offsets, xy[q[s]], graph.nodes[v[s]])
+        free[s] = segments_free(
+            graph.normals, graph.offsets, xy[q[s]], graph.nodes[v[s]], graph.bounds
+        )
     out = np.zeros(cand.shape, bool)
     out[q[free], v[free]] = True
     return out
@@ -135,14 +165,22 @@ def _visible(graph: Graph, xy: np.ndarray) -> np.ndarray:
 
 @functools.lru_cache(maxsize=8)
 def build_graph(
-    layout: Layout, clearance_m: float, border_m: float = 0.0, sides: int = 16
+    layout: Layout,
+    clearance_m: float,
+    border_m: float = 0.0,
+    sides: int = 16,
+    all_pairs: bool = True,
 ) -> Graph:
     """The (reduced) visibility graph of `layout` with obstacles inflated by `clearance_m` (m),
     paths kept `border_m` (m) inside the arena's edge (the env ends an episode when the quad's
     centre leaves the arena, so 0 is the physical limit). Only edges tangent to the polygons at
-    both ends are kept (the others are on no shortest path). Cached: layouts are hashable."""
+    both ends are kept (the others are on no shortest path). Cached: layouts are hashable.
+
+    With `all_pairs` (for many queries on one layout) the shortest paths between all nodes are
+    solved once; without, `plan` runs one Dijkstra per query (for a world flown once)."""
     polys = obstacle_polygons(layout, clearance_m, sides)
     normals, offsets = _half_planes(polys)
+    bounds = _bounds(polys)
     bound = layout.half_extent_m - border_m
     nodes = np.concatenate(polys)
     prev = np.concatenate([np.roll(p, 1, axis=0) for p in polys])
@@ -155,11 +193,35 @@ def build_graph(
     free = np.zeros(len(i), bool)
     for k in range(0, len(i), _CHUNK):
         s = slice(k, k + _CHUNK)
-        free[s] = segments_free(normals, offsets, nodes[i[s]], nodes[j[s]])
-    w = np.zeros((v, v))
-    w[i[free], j[free]] = np.linalg.norm(nodes[i[free]] - nodes[j[free]], axis=-1)
-    dist, pred = _csgraph_shortest_path(w, method="D", directed=False, return_predecessors=True)
-    return Graph(float(clearance_m), float(bound), normals, offsets, nodes, prev, nxt, dist, pred)
+        free[s] = segments_free(normals, offsets, nodes[i[s]], nodes[j[s]], bounds)
+    i, j = i[free], j[free]
+    length = np.linalg.norm(nodes[i] - nodes[j], axis=-1)
+    keep_edge = length > 0  # as a dense matrix's zeros: no edge
+    w = csr_matrix((length[keep_edge], (i[keep_edge], j[keep_edge])), shape=(v, v))
+    dist = pred = None
+    if all_pairs:
+        dist, pred = _csgraph_shortest_path(w, method="D", directed=False, return_predecessors=True)
+    return Graph(
+        float(clearance_m), float(bound), normals, offsets, bounds, nodes, prev, nxt, w, dist, pred
+    )
+
+
+def _one_query(graph: Graph, su, d_s, gv, d_g) -> list[int] | None:
+    """Node chain from a start (seeing nodes `su` at distances `d_s`) to a goal (seen from `gv`
+    at `d_g`), by one Dijkstra from a virtual start node V; None if unreachable."""
+    v = len(graph.nodes)
+    e = graph.edges.tocoo()
+    rows = np.concatenate([e.row, e.col, np.full(len(su), v), gv])
+    cols = np.concatenate([e.col, e.row, su, np.full(len(gv), v + 1)])
+    w = np.concatenate([e.data, e.data, np.maximum(d_s, 1e-12), np.maximum(d_g, 1e-12)])
+    g = csr_matrix((w, (rows, cols)), shape=(v + 2, v + 2))
+    dist, pred = _csgraph_dijkstra(g, directed=True, indices=v, return_predecessors=True)
+    if not np.isfinite(dist[v + 1]):
+        return None
+    chain = [int(pred[v + 1])]
+    while pred[chain[-1]] != v:
+        chain.append(int(pred[chain[-1]]))
+    return chain[::-1]
 
 
 def plan(graph: Graph, start_xy: np.ndarray, goal_xy: np.ndarray) -> list[np.ndarray]:
@@ -175,7 +237,7 @@ def plan(graph: Graph, start_xy: np.ndarray, goal_xy: np.ndarray) -> list[np.nda
             f"{int(bad.sum())} start/goal points lie within {graph.clearance_m} m of an obstacle "
             f"or outside |x|, |y| <= {graph.bound_m} m"
         )
-    direct = segments_free(graph.normals, graph.offsets, start_xy, goal_xy)
+    direct = segments_free(graph.normals, graph.offsets, start_xy, goal_xy, graph.bounds)
     vis_s, vis_g = _visible(graph, start_xy), _visible(graph, goal_xy)
     paths = []
     for n in range(len(start_xy)):
@@ -185,14 +247,20 @@ def plan(graph: Graph, start_xy: np.ndarray, goal_xy: np.ndarray) -> list[np.nda
         su, gv = np.flatnonzero(vis_s[n]), np.flatnonzero(vis_g[n])
         d_s = np.linalg.norm(graph.nodes[su] - start_xy[n], axis=-1)
         d_g = np.linalg.norm(graph.nodes[gv] - goal_xy[n], axis=-1)
-        total = d_s[:, None] + graph.dist[np.ix_(su, gv)] + d_g[None]
-        if not total.size or not np.isfinite(total.min()):
+        if graph.dist is None:
+            chain = _one_query(graph, su, d_s, gv, d_g) if len(su) and len(gv) else None
+        else:
+            total = d_s[:, None] + graph.dist[np.ix_(su, gv)] + d_g[None]
+            chain = None
+            if total.size and np.isfinite(total.min()):
+                a, b = np.unravel_index(np.argmin(total), total.shape)
+                u, chain = su[a], [gv[b]]
+                while chain[-1] != u:
+                    chain.append(graph.pred[u, chain[-1]])
+                chain = chain[::-1]
+        if chain is None:
             raise ValueError(f"no path from {start_xy[n]} to {goal_xy[n]}")
-        a, b = np.unravel_index(np.argmin(total), total.shape)
-        u, chain = su[a], [gv[b]]
-        while chain[-1] != u:
-            chain.append(graph.pred[u, chain[-1]])
-        inner = graph.nodes[chain[::-1]]
+        inner = graph.nodes[chain]
         paths.append(np.concatenate([start_xy[n : n + 1], inner, goal_xy[n : n + 1]]))
     return paths
 
@@ -222,3 +290,41 @@ def pad_paths(paths: list[np.ndarray], num_waypoints: int) -> np.ndarray:
         out[i, : len(p)] = p
         out[i, len(p) :] = p[-1]
     return out
+
+
+def _plan_one(layout: Layout, start_xy, goal_xy, clearance_m: float, border_m: float):
+    """The shortest path (k, 2) of one query in its own layout, or None if there is none."""
+    graph = build_graph(layout, clearance_m, border_m, all_pairs=False)
+    try:
+        return plan(graph, start_xy, goal_xy)[0]
+    except ValueError:
+        return None
+
+
+_PARALLEL_FROM = 64  # queries; below this a process pool costs more than it saves
+
+
+def plan_each(
+    layouts: list[Layout],
+    start_xy: np.ndarray,
+    goal_xy: np.ndarray,
+    clearance_m: float,
+    border_m: float = 0.0,
+    workers: int | None = None,
+) -> list[np.ndarray | None]:
+    """Query i (start_xy[i] -> goal_xy[i], (N, 2) m) in its own `layouts[i]` (one world per
+    episode): a list of N paths (k_i, 2), None where there is none. Spread over `workers`
+    processes (default: every core) when there are many."""
+    start_xy = np.asarray(start_xy, np.float64).reshape(-1, 2)
+    goal_xy = np.asarray(goal_xy, np.float64).reshape(-1, 2)
+    jobs = [
+        (lay, s, g, clearance_m, border_m)
+        for lay, s, g in zip(layouts, start_xy, goal_xy, strict=True)
+    ]
+    workers = os.cpu_count() if workers is None else workers
+    if workers <= 1 or len(jobs) < _PARALLEL_FROM:
+        return [_plan_one(*j) for j in jobs]
+    # spawn, not fork: the parent runs JAX's threads
+    ctx = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+        return list(pool.map(_plan_one, *zip(*jobs, strict=True), chunksize=8))

@@ -40,10 +40,11 @@ def build_spec(cfg: EnvConfig, contacts: bool = False) -> mujoco.MjSpec:
     ):
         spec.add_material(name=name, rgba=rgba)
     col = dict(contype=1 if contacts else 0, conaffinity=1 if contacts else 0)
-    lay = cfg.layout
+    # a sampled family's obstacles are per-episode arrays (`worlds.py`), not model geoms
+    lay = cfg.layout if cfg.world.kind == "fixed" else None
     world = spec.worldbody
     world.add_light(pos=[0, 0, 20], dir=[0, 0, -1], diffuse=[0.8, 0.8, 0.8])
-    size = lay.half_extent_m + cfg.max_range_m + 5.0  # every in-range ray from the arena hits it
+    size = cfg.half_extent_m + cfg.max_range_m + 5.0  # every in-range ray from the arena hits it
     world.add_geom(
         name=FLOOR_GEOM,
         type=mujoco.mjtGeom.mjGEOM_PLANE,
@@ -51,7 +52,7 @@ def build_spec(cfg: EnvConfig, contacts: bool = False) -> mujoco.MjSpec:
         material="floor",
         **col,
     )
-    for i, b in enumerate(lay.boxes):
+    for i, b in enumerate(lay.boxes if lay else ()):
         world.add_geom(
             name=f"box{i}",
             type=mujoco.mjtGeom.mjGEOM_BOX,
@@ -61,7 +62,7 @@ def build_spec(cfg: EnvConfig, contacts: bool = False) -> mujoco.MjSpec:
             material="obstacle",
             **col,
         )
-    for i, p in enumerate(lay.pillars):
+    for i, p in enumerate(lay.pillars if lay else ()):
         half = p.height_m / 2 - p.radius_m  # the capsule's top cap ends at height_m
         world.add_geom(
             name=f"pillar{i}",

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import jax
 import jax.numpy as jp
 
-from uav_rl.config import EnvConfig
+if TYPE_CHECKING:
+    from uav_rl.config import EnvConfig
 
 
 def sample_start_goal(key: jax.Array, rects: jax.Array, altitude_m: float):
@@ -56,4 +59,4 @@ def reward(
 
 def out_of_arena(cfg: EnvConfig, pos: jax.Array) -> jax.Array:
     """True () once the quad's centre leaves the arena's square (counts as a collision)."""
-    return jp.any(jp.abs(pos[:2]) > cfg.layout.half_extent_m)
+    return jp.any(jp.abs(pos[:2]) > cfg.half_extent_m)

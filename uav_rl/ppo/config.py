@@ -10,20 +10,12 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
-from uav_rl.config import is_real
+from uav_rl.validation import ConfigError, is_real
 
 BATCH_MODES = ("complete_episodes", "truncate_episodes")
 PRESETS = ("paper", "fast")
 PROCESS_FIELDS = ("coordinator_address", "num_processes", "process_id")
 """`TrainConfig` fields that place this process in a multi-host job (`ppo/distributed.py`)."""
-
-
-class ConfigError(ValueError):
-    """A bad config value; `field` is the dataclass field's name (e.g. `num_envs`)."""
-
-    def __init__(self, owner: str, field: str, allowed: str, value):
-        self.field, self.allowed, self.value = field, allowed, value
-        super().__init__(f"{owner}.{field} must be {allowed}; got {value!r}")
 
 
 def _is_int(v) -> bool:

@@ -1,0 +1,216 @@
+"""Worlds: the generator's guarantees, and the per-world sensor and collision test against
+MuJoCo's `mj_ray` and `mj_collision` on the model of `to_layout(world)`, over many worlds."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jp
+import mujoco
+import numpy as np
+import pytest
+
+import uav_rl
+from uav_rl import collision, scene, sensor, worlds
+from uav_rl.config import EnvConfig
+from uav_rl.validation import ConfigError
+from tests.test_sensor import _mj_depth
+
+SAMPLED = ("random", "forest", "city")
+
+
+@pytest.fixture(scope="module")
+def many_worlds():
+    """64 worlds of each sampled family (test-split ids), drawn on the device."""
+    ids = 2 * jp.arange(64) + 1
+    return {f: jax.jit(jax.vmap(lambda i, f=f: worlds.world_from_id(i, f)))(ids) for f in SAMPLED}
+
+
+@pytest.mark.parametrize("name", SAMPLED)
+def test_sampled_worlds_keep_their_promises(many_worlds, name):
+    c = worlds.FAMILIES[name]
+    w = jax.device_get(many_worlds[name])
+    a = c.half_extent_m - c.edge_margin_m
+    assert np.all(np.abs(w.start) <= a) and np.all(np.abs(w.goal) <= a)
+    assert np.all(np.linalg.norm(w.goal - w.start, axis=-1) >= c.min_start_goal_m - 1e-5)
+    assert w.box_xy.shape == (64, c.max_boxes, 2) and w.pillar_xy.shape == (64, c.max_pillars, 2)
+    counts = np.asarray(w.box_valid.sum(-1) + w.pillar_valid.sum(-1))
+    assert counts.min() > 0 and len(np.unique(counts)) > 3  # counts vary, shapes do not
+    for i in range(64):
+        lay = worlds.to_layout(worlds.index(w, i))
+        assert lay.num_obstacles == counts[i]
+        clear = lay.clearance(np.stack([w.start[i], w.goal[i]]))
+        assert clear.min() >= c.clearance_m - 1e-4, (name, i, clear)
+        # and the layout is a valid fixed world of the same obstacles
+        EnvConfig(layout=lay)
+
+
+def test_city_streets_keep_their_width(many_worlds):
+    c = worlds.FAMILIES["city"]
+    w = jax.device_get(many_worlds["city"])
+    n, cell = c.city_blocks, c.cell_m
+    centres = -c.half_extent_m + cell * (np.arange(n) + 0.5)
+    block = np.stack(np.meshgrid(centres, centres, indexing="ij"), -1).reshape(-1, 2)
+    # every building stays inside its block less half the narrowest street
+    inner = cell / 2 - c.city_street_m[0] / 2 + 1e-4
+    assert np.all(np.abs(w.box_xy - block) + w.box_half <= inner)
+
+
+def test_world_is_a_function_of_its_id():
+    a = worlds.world_from_id(41, "random")
+    b = jax.jit(worlds.world_from_id, static_argnums=1)(41, "random")
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(x, y)
+    c = worlds.world_from_id(43, "random")
+    assert not np.allclose(a.box_xy, c.box_xy)
+
+
+def _poses(rng, n, lay):
+    """Poses clear of the layout's obstacles, with roll and pitch, at all heights."""
+    out = []
+    while len(out) < n:
+        xy = rng.uniform(-lay.half_extent_m + 0.5, lay.half_extent_m - 0.5, 2)
+        if lay.num_obstacles and lay.clearance(xy[None])[0] < 0.35:
+            continue
+        quat = np.zeros(4)
+        euler = [rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), rng.uniform(-np.pi, np.pi)]
+        mujoco.mju_euler2Quat(quat, np.array(euler), "xyz")
+        out.append((np.array([*xy, rng.uniform(0.3, 3.5)]), quat))
+    return out
+
+
+@pytest.mark.parametrize("name", SAMPLED)
+def test_depth_matches_mj_ray_on_to_layout(many_worlds, name):
+    """The env's per-world depth image equals mj_ray on the model of make_env(layout=
+    to_layout(world)) within 1e-3 m on every pixel: 12 worlds x 4 poses per family."""
+    cfg = EnvConfig(world=worlds.FAMILIES[name])
+    model = scene.build_model(cfg)
+    room = worlds.Worlds(cfg, model)
+    cam = sensor.camera_from_model(
+        model, scene.DEPTH_CAMERA, cfg.image_rows, cfg.image_cols, cfg.max_range_m
+    )
+    depth = jax.jit(jax.vmap(lambda w, p, q: sensor.depth_image(room.geometry(w), cam, p, q)))
+    rng = np.random.default_rng(1)
+    worst = 0.0
+    for i in range(12):
+        w = worlds.index(many_worlds[name], i)
+        lay = worlds.to_layout(w)
+        poses = _poses(rng, 4, lay)
+        pos = jp.asarray(np.stack([p for p, _ in poses]), jp.float32)
+        quat = jp.asarray(np.stack([q for _, q in poses]), jp.float32)
+        ours = np.asarray(depth(jax.tree.map(lambda x: jp.stack([x] * 4), w), pos, quat))
+        m = scene.build_model(EnvConfig(layout=lay))
+        d = mujoco.MjData(m)
+        for k, (p, q) in enumerate(poses):
+            d.qpos[:3], d.qpos[3:7] = p, q
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_camlight(m, d)
+            ref = _mj_depth(m, d, cam, cfg.max_range_m)
+            worst = max(worst, float(np.abs(ours[k] - ref).max()))
+            assert (ref < cfg.max_range_m).any()
+    assert worst < 1e-3
+
+
+@pytest.mark.parametrize("name", SAMPLED)
+def test_collisions_match_mj_collision_on_to_layout(many_worlds, name):
+    cfg = EnvConfig(world=worlds.FAMILIES[name])
+    room = worlds.Worlds(cfg, scene.build_model(cfg))
+    clear = jax.jit(
+        jax.vmap(lambda w, c: collision.clearance(room.geometry(w), c, cfg.quad_radius_m))
+    )
+    rng = np.random.default_rng(2)
+    checked = hits = total = 0
+    for i in range(4):
+        w = worlds.index(many_worlds[name], i)
+        lay = worlds.to_layout(w)
+        # points near obstacle surfaces and the floor, where the answer is in doubt
+        near = lambda xy, s, k=8: np.c_[rng.normal(xy, s, (k, 2)), rng.uniform(0.1, 4.6, k)]
+        pts = [near([b.x_m, b.y_m], 1.2) for b in lay.boxes]
+        pts += [near([p.x_m, p.y_m], 0.8) for p in lay.pillars]
+        pts.append(np.c_[rng.uniform(-14, 14, (30, 2)), rng.uniform(0.0, 0.6, 30)])
+        pts = np.concatenate(pts)
+        ours = np.asarray(
+            clear(jax.tree.map(lambda x: jp.stack([x] * len(pts)), w), jp.asarray(pts, jp.float32))
+        )
+        m = scene.build_model(EnvConfig(layout=lay), contacts=True)
+        d = mujoco.MjData(m)
+        hull = m.geom(scene.HULL_GEOM).id
+        for p, c in zip(pts, ours, strict=True):
+            total += 1
+            if abs(c) < 1e-4:  # touching to float32 precision: either answer is right
+                continue
+            d.qpos[:3], d.qpos[3:7] = p, [1, 0, 0, 0]
+            mujoco.mj_forward(m, d)
+            touching = any(hull in (k.geom1, k.geom2) and k.dist < 0 for k in d.contact[: d.ncon])
+            assert touching == (c < 0), (name, i, p, c)
+            checked += 1
+            hits += touching
+    assert checked > 0.95 * total and 0.15 < hits / checked < 0.85
+
+
+def test_invalid_obstacles_are_invisible():
+    """An obstacle whose mask is cleared is neither seen nor hit, wherever its arrays put it."""
+    w = worlds.world_from_id(7, "random")
+    cfg = EnvConfig(world=worlds.FAMILIES["random"])
+    model = scene.build_model(cfg)
+    room = worlds.Worlds(cfg, model)
+    cam = sensor.camera_from_model(model, scene.DEPTH_CAMERA, 9, 12, 10.0)
+    pos, quat = jp.array([0.0, 0.0, 1.5]), jp.array([1.0, 0.0, 0.0, 0.0])
+    # a box right in front of the camera and one pillar around the quad: seen and hit ...
+    w = w.replace(
+        box_xy=w.box_xy.at[0].set(jp.array([2.0, 0.0])),
+        box_valid=w.box_valid.at[0].set(True),
+        pillar_xy=w.pillar_xy.at[0].set(jp.array([0.0, 0.0])),
+        pillar_valid=w.pillar_valid.at[0].set(True),
+    )
+    assert float(sensor.depth_image(room.geometry(w), cam, pos, quat).min()) < 2.0
+    assert bool(collision.collides(room.geometry(w), pos, 0.3))
+    # ... and with every mask cleared, only the floor is left
+    none = w.replace(box_valid=w.box_valid & False, pillar_valid=w.pillar_valid & False)
+    floor_only = EnvConfig(layout=dataclasses.replace(cfg.layout, boxes=(), pillars=()))
+    ref = sensor.depth_image(
+        sensor.geometry_from_model(scene.build_model(floor_only)), cam, pos, quat
+    )
+    np.testing.assert_allclose(sensor.depth_image(room.geometry(none), cam, pos, quat), ref)
+    assert not bool(collision.collides(room.geometry(none), pos, 0.3))
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        (dict(box_half_m=(-0.5, 1.0)), "box_half_m"),
+        (dict(pillar_radius_m=(0.5, 0.2)), "pillar_radius_m"),
+        (dict(num_pillars=(10, 5000)), "num_pillars"),
+        (dict(num_pillars=(2000, 3000), pillar_radius_m=(0.5, 0.6)), "num_pillars"),
+        (dict(min_start_goal_m=40.0), "min_start_goal_m"),
+        (dict(family="moon"), "family"),
+        (dict(edge_margin_m=0.0), "edge_margin_m"),
+        (dict(height_m=1.0, pillar_radius_m=(0.2, 0.7)), "height_m"),
+        (dict(family="city", city_street_m=(2.0, 6.0)), "city_street_m"),
+    ],
+)
+def test_bad_world_config_names_the_field(change, field):
+    with pytest.raises(ConfigError) as e:
+        worlds.FAMILIES["random"].replace(**change)
+    assert e.value.field == field
+    assert f"WorldConfig.{field} must be" in str(e.value)
+
+
+def test_unknown_family_name_names_world():
+    with pytest.raises(ConfigError, match="EnvConfig.world must be one of"):
+        uav_rl.make_env(world="moon")
+
+
+def test_paper_family_draws_as_before(env):
+    """The default env's start and goal are the split rectangles' draw from the same key as
+    before worlds existed (so every paper-world figure stands)."""
+    from uav_rl import task
+
+    key = jax.random.PRNGKey(3)
+    state = env.reset(key)
+    k_task = jax.random.split(key, 3)[0]
+    rects = jp.asarray(np.stack([r.as_array() for r in env.config.layout.train_rects]))
+    start, goal = task.sample_start_goal(k_task, rects, env.config.flight_altitude_m)
+    np.testing.assert_array_equal(state.info["start"], start)
+    np.testing.assert_array_equal(state.info["goal"], goal)
+    assert int(state.info["world"].id) == -1
+    assert state.info["world"].box_xy.shape == (len(env.config.layout.boxes), 2)

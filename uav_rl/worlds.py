@@ -1,0 +1,524 @@
+"""Worlds: the obstacle field and the start and goal of an episode, drawn on the device.
+
+A `World` is a pytree of fixed-size arrays (boxes, pillars, each with a validity mask, so the
+number of obstacles varies from world to world while every shape stays static), so a batch of
+envs holds one world each and `sample_world` is jit-able and vmappable. Families by name in
+`FAMILIES`:
+
+- `"paper"`: the fixed `EnvConfig.layout` (by default `DEFAULT_LAYOUT`, the paper's world) with
+  start and goal drawn from the split's rim rectangles, exactly as before worlds existed. Its
+  geometry is compiled into the MuJoCo model and the sensor reads it as constants.
+- `"random"`: a uniform scatter of boxes (random sizes and yaw) and capsule pillars over the
+  arena; the family the random-world policy trains on.
+- `"forest"`: dense pillars of mixed radii; held out (never trained on in the reported figures).
+- `"city"`: a jittered grid of blocks with streets between them; held out.
+
+For every sampled family, start and goal lie anywhere in the arena (`edge_margin_m` inside its
+edge), at least `min_start_goal_m` apart, and every obstacle that comes within `clearance_m` of
+either is dropped from the world (its mask cleared), so each episode starts and ends in the open.
+
+Train and test worlds never meet: an env draws a world id, an int whose lowest bit is its split
+(0 train, 1 test), and the world is a function of its id alone (`world_from_id`). A test-split
+env therefore only ever sees worlds that no training env can draw.
+
+`Worlds` is what an env holds: it draws an episode's world and hands the sensor and the
+collision test the episode's geometry. `to_layout` turns one world back into a host `Layout`,
+so that `make_env(layout=to_layout(world))` is a fixed-world env of that same world (scene,
+renderer, planner and plots all work on it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import TYPE_CHECKING
+
+import jax
+import jax.numpy as jp
+import numpy as np
+from flax import struct
+
+from uav_rl import sensor, task
+from uav_rl.layout import Box, Layout, Pillar, Rect
+from uav_rl.validation import check, is_int, is_real
+
+if TYPE_CHECKING:
+    import mujoco
+
+    from uav_rl.config import EnvConfig
+
+KINDS = {"paper": "fixed", "random": "scatter", "forest": "scatter", "city": "grid"}
+"""Family name -> its generator: the fixed layout, a uniform scatter, or a jittered grid."""
+
+_AWAY_M = 1000.0
+"""Depth below the floor (m) where an invalid obstacle is put for the sensor and the collision
+test: no ray within range and no hull above the floor can reach it, so they need no mask."""
+
+_CANDIDATES = 32  # goal candidates per world; the farthest corner if none is far enough
+
+
+@struct.dataclass
+class World:
+    """One episode's world (or a batch of them, with leading axes on every array)."""
+
+    box_xy: jax.Array  # (B, 2) m, centre
+    box_half: jax.Array  # (B, 2) m, half sizes along the box's own x and y
+    box_yaw: jax.Array  # (B,) rad
+    box_height: jax.Array  # (B,) m; boxes stand on the floor
+    box_valid: jax.Array  # (B,) bool
+    pillar_xy: jax.Array  # (P, 2) m
+    pillar_radius: jax.Array  # (P,) m
+    pillar_height: jax.Array  # (P,) m, top of the capsule
+    pillar_valid: jax.Array  # (P,) bool
+    start: jax.Array  # (2,) m, start xy
+    goal: jax.Array  # (2,) m, goal xy
+    id: jax.Array  # () int32: the world's id (`world_from_id`); -1 for a fixed layout
+    half_extent_m: float = struct.field(pytree_node=False, default=15.0)
+
+    @property
+    def num_obstacles(self) -> jax.Array:
+        """Valid obstacles (...,)."""
+        return jp.sum(self.box_valid, -1) + jp.sum(self.pillar_valid, -1)
+
+
+@dataclasses.dataclass(frozen=True)
+class WorldConfig:
+    """How a family's worlds are drawn. Ranges are (low, high), both inclusive; fields that a
+    family's generator does not use are ignored by it (`city_*` outside "city", counts and sizes
+    for "paper"). `FAMILIES` holds the documented defaults of each family."""
+
+    family: str = "paper"
+    """One of `KINDS`: "paper" (the fixed `EnvConfig.layout`), "random", "forest", "city"."""
+    half_extent_m: float = 15.0
+    """Sampled families: the arena is |x|, |y| <= this (m). "paper" uses its layout's."""
+    num_boxes: tuple[int, int] = (0, 0)
+    """Scatter: range of the number of boxes drawn (before those near start or goal drop)."""
+    num_pillars: tuple[int, int] = (0, 0)
+    """Scatter: range of the number of pillars drawn (before those near start or goal drop)."""
+    box_half_m: tuple[float, float] = (0.3, 1.5)
+    """Scatter: range of each half size of a box (m)."""
+    box_yaw: bool = True
+    """Scatter: boxes turned by a uniform yaw (True) or axis-aligned."""
+    pillar_radius_m: tuple[float, float] = (0.2, 0.7)
+    """Scatter: range of pillar radii (m)."""
+    height_m: float = 4.0
+    """Height of every obstacle (m): above the flight altitude, so the quad must go around."""
+    min_start_goal_m: float = 10.0
+    """Least straight-line distance between start and goal (m)."""
+    clearance_m: float = 1.5
+    """Obstacles whose surface comes closer than this (m) to the start or the goal are dropped."""
+    edge_margin_m: float = 1.5
+    """Start and goal keep this far (m) inside the arena's edge."""
+    city_blocks: int = 6
+    """City: blocks per side of the grid."""
+    city_street_m: tuple[float, float] = (2.0, 3.0)
+    """City: range of the street width (m), one width per world; streets never narrow below it."""
+    city_fill: float = 0.8
+    """City: probability that a block holds a building."""
+    city_jitter_m: float = 0.5
+    """City: largest shift (m) of a building inside its block (never into the street)."""
+
+    def __post_init__(self):
+        own = "WorldConfig"
+        check(own, self.family in KINDS, "family", f"one of {tuple(KINDS)}", self.family)
+        check(
+            own,
+            is_real(self.half_extent_m) and self.half_extent_m >= 10,
+            "half_extent_m",
+            ">= 10 (a 20 m x 20 m arena at least)",
+            self.half_extent_m,
+        )
+        for name in ("num_boxes", "num_pillars"):
+            v = getattr(self, name)
+            ok = isinstance(v, tuple) and len(v) == 2 and all(is_int(x) for x in v)
+            check(
+                own,
+                ok and 0 <= v[0] <= v[1] <= 4096,
+                name,
+                "(low, high) ints, 0 <= low <= high <= 4096",
+                v,
+            )
+        for name in ("box_half_m", "pillar_radius_m", "city_street_m"):
+            v = getattr(self, name)
+            ok = isinstance(v, tuple) and len(v) == 2 and all(is_real(x) for x in v)
+            check(own, ok and 0 < v[0] <= v[1], name, "(low, high) numbers, 0 < low <= high (m)", v)
+        check(own, isinstance(self.box_yaw, bool), "box_yaw", "a bool", self.box_yaw)
+        check(
+            own,
+            is_real(self.height_m) and self.height_m >= 2 * self.pillar_radius_m[1],
+            "height_m",
+            f"a number >= 2 x the largest pillar radius = {2 * self.pillar_radius_m[1]} m "
+            "(a capsule's caps fit in its height)",
+            self.height_m,
+        )
+        check(
+            own,
+            is_real(self.clearance_m) and self.clearance_m > 0,
+            "clearance_m",
+            "a number > 0 (m)",
+            self.clearance_m,
+        )
+        check(
+            own,
+            is_real(self.edge_margin_m) and 0.5 <= self.edge_margin_m < self.half_extent_m,
+            "edge_margin_m",
+            f"a number in [0.5, half_extent_m={self.half_extent_m}) (m)",
+            self.edge_margin_m,
+        )
+        reach = (self.half_extent_m - self.edge_margin_m) * math.sqrt(2)
+        check(
+            own,
+            is_real(self.min_start_goal_m) and 0 <= self.min_start_goal_m <= reach,
+            "min_start_goal_m",
+            f"a number in [0, {reach:.2f}] m (the arena, less its margins, from its centre to "
+            "a corner: a start anywhere can find a goal that far)",
+            self.min_start_goal_m,
+        )
+        side = 2 * self.half_extent_m
+        footprint = (
+            self.num_boxes[1] * 4 * self.box_half_m[0] ** 2
+            + self.num_pillars[1] * math.pi * self.pillar_radius_m[0] ** 2
+        )
+        check(
+            own,
+            self.kind != "scatter" or footprint <= 0.5 * side * side,
+            "num_pillars" if self.num_pillars[1] else "num_boxes",
+            f"few enough that the smallest obstacles cover at most half the arena "
+            f"({0.5 * side * side:.0f} m^2; these cover {footprint:.0f} m^2)",
+            self.num_pillars if self.num_pillars[1] else self.num_boxes,
+        )
+        check(
+            own,
+            is_int(self.city_blocks) and self.city_blocks >= 1,
+            "city_blocks",
+            "an int >= 1",
+            self.city_blocks,
+        )
+        check(
+            own,
+            self.kind != "grid" or self.city_street_m[1] < self.cell_m - 0.2,
+            "city_street_m",
+            f"streets narrower than a block less 0.2 m (block {self.cell_m:.2f} m for "
+            f"city_blocks={self.city_blocks})",
+            self.city_street_m,
+        )
+        check(
+            own,
+            is_real(self.city_fill) and 0 <= self.city_fill <= 1,
+            "city_fill",
+            "a number in [0, 1]",
+            self.city_fill,
+        )
+        check(
+            own,
+            is_real(self.city_jitter_m) and self.city_jitter_m >= 0,
+            "city_jitter_m",
+            "a number >= 0 (m)",
+            self.city_jitter_m,
+        )
+
+    @property
+    def kind(self) -> str:
+        """The family's generator: "fixed", "scatter" or "grid"."""
+        return KINDS[self.family]
+
+    @property
+    def cell_m(self) -> float:
+        """City: side of one block of the grid (m)."""
+        return 2 * self.half_extent_m / self.city_blocks
+
+    @property
+    def max_boxes(self) -> int:
+        """B of a sampled world's arrays."""
+        return self.city_blocks**2 if self.kind == "grid" else self.num_boxes[1]
+
+    @property
+    def max_pillars(self) -> int:
+        """P of a sampled world's arrays."""
+        return 0 if self.kind == "grid" else self.num_pillars[1]
+
+    def replace(self, **changes) -> WorldConfig:
+        return dataclasses.replace(self, **changes)
+
+
+FAMILIES: dict[str, WorldConfig] = {
+    "paper": WorldConfig(),
+    "random": WorldConfig(
+        family="random",
+        num_boxes=(8, 20),
+        num_pillars=(8, 20),
+        box_half_m=(0.3, 1.5),
+        pillar_radius_m=(0.2, 0.7),
+    ),
+    "forest": WorldConfig(
+        family="forest",
+        num_boxes=(0, 0),
+        num_pillars=(50, 80),
+        pillar_radius_m=(0.15, 0.5),
+    ),
+    "city": WorldConfig(family="city", box_yaw=False),
+}
+"""Each family's default config. The random-world policy trains on "random"; "forest" and
+"city" are held out for evaluation."""
+
+HELD_OUT = ("forest", "city")
+"""Families no policy trains on in the reported figures."""
+
+
+def family(name_or_config: str | WorldConfig) -> WorldConfig:
+    """The `WorldConfig` of a family name (its defaults), or the config itself."""
+    if isinstance(name_or_config, WorldConfig):
+        return name_or_config
+    check(
+        "EnvConfig",
+        name_or_config in FAMILIES,
+        "world",
+        f"one of {tuple(FAMILIES)} or a WorldConfig",
+        name_or_config,
+    )
+    return FAMILIES[name_or_config]
+
+
+# --- sampling ------------------------------------------------------------------------------
+
+
+def _box_clearance(xy, half, yaw, p):
+    """Horizontal distance (B,) from point p (2,) to each box's surface (negative inside)."""
+    c, s = jp.cos(yaw), jp.sin(yaw)
+    rel = p - xy
+    local = jp.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], -1)
+    q = jp.abs(local) - half
+    return jp.linalg.norm(jp.maximum(q, 0.0), axis=-1) + jp.minimum(jp.max(q, -1), 0.0)
+
+
+def _start_goal(key: jax.Array, c: WorldConfig):
+    """Start and goal (2,) each: uniform in the arena less its margins, at least
+    `min_start_goal_m` apart (the first far-enough of `_CANDIDATES` uniform goals; the corner
+    farthest from the start if none is)."""
+    k_start, k_goal = jax.random.split(key)
+    a = c.half_extent_m - c.edge_margin_m
+    start = jax.random.uniform(k_start, (2,), minval=-a, maxval=a)
+    cand = jax.random.uniform(k_goal, (_CANDIDATES, 2), minval=-a, maxval=a)
+    far = jp.linalg.norm(cand - start, axis=-1) >= c.min_start_goal_m
+    corner = jp.where(start >= 0, -a, a)
+    return start, jp.where(jp.any(far), cand[jp.argmax(far)], corner)
+
+
+def _scatter(key: jax.Array, c: WorldConfig):
+    """Boxes and pillars uniform over the arena: (box fields, pillar fields) before clearing."""
+    k = jax.random.split(key, 7)
+    b, p, h = c.max_boxes, c.max_pillars, c.half_extent_m
+    nb = jax.random.randint(k[0], (), c.num_boxes[0], c.num_boxes[1] + 1)
+    npl = jax.random.randint(k[1], (), c.num_pillars[0], c.num_pillars[1] + 1)
+    box_xy = jax.random.uniform(k[2], (b, 2), minval=-h, maxval=h)
+    box_half = jax.random.uniform(k[3], (b, 2), minval=c.box_half_m[0], maxval=c.box_half_m[1])
+    yaw = jax.random.uniform(k[4], (b,), minval=-jp.pi, maxval=jp.pi) * c.box_yaw
+    pil_xy = jax.random.uniform(k[5], (p, 2), minval=-h, maxval=h)
+    radius = jax.random.uniform(
+        k[6], (p,), minval=c.pillar_radius_m[0], maxval=c.pillar_radius_m[1]
+    )
+    return (box_xy, box_half, yaw, jp.arange(b) < nb), (pil_xy, radius, jp.arange(p) < npl)
+
+
+def _grid(key: jax.Array, c: WorldConfig):
+    """A building per block of a `city_blocks`^2 grid (each present with `city_fill`), sized and
+    shifted inside its block so that every street keeps this world's width."""
+    k_street, k_size, k_jit, k_fill = jax.random.split(key, 4)
+    n, cell = c.city_blocks, c.cell_m
+    centres = -c.half_extent_m + cell * (jp.arange(n) + 0.5)
+    cx, cy = jp.meshgrid(centres, centres, indexing="ij")
+    street = jax.random.uniform(k_street, (), minval=c.city_street_m[0], maxval=c.city_street_m[1])
+    room = (cell - street) / 2  # the largest half size that keeps the street
+    half = room * jax.random.uniform(k_size, (n * n, 2), minval=0.5, maxval=1.0)
+    shift = jax.random.uniform(k_jit, (n * n, 2), minval=-1.0, maxval=1.0)
+    xy = jp.stack([cx.ravel(), cy.ravel()], -1) + shift * jp.minimum(c.city_jitter_m, room - half)
+    present = jax.random.uniform(k_fill, (n * n,)) < c.city_fill
+    empty = jp.zeros((0, 2)), jp.zeros((0,)), jp.zeros((0,), bool)
+    return (xy, half, jp.zeros(n * n), present), empty
+
+
+def sample_world(key: jax.Array, config: WorldConfig | str) -> World:
+    """A world of a sampled family (not "paper", whose world is its fixed layout: `Worlds`)
+    drawn from `key`; jit-able and vmappable. Its `id` is -1: `world_from_id` draws a world
+    that records its id."""
+    c = family(config)
+    if c.kind == "fixed":
+        raise ValueError('sample_world draws sampled families; the "paper" world is its layout')
+    k_task, k_obstacles = jax.random.split(key)
+    start, goal = _start_goal(k_task, c)
+    make = _scatter if c.kind == "scatter" else _grid
+    (box_xy, box_half, yaw, box_ok), (pil_xy, radius, pil_ok) = make(k_obstacles, c)
+    for p in (start, goal):
+        box_ok &= _box_clearance(box_xy, box_half, yaw, p) >= c.clearance_m
+        pil_ok &= jp.linalg.norm(pil_xy - p, axis=-1) - radius >= c.clearance_m
+    f32 = lambda x: jp.asarray(x, jp.float32)
+    return World(
+        box_xy=f32(box_xy),
+        box_half=f32(box_half),
+        box_yaw=f32(yaw),
+        box_height=jp.full(box_ok.shape, c.height_m, jp.float32),
+        box_valid=box_ok,
+        pillar_xy=f32(pil_xy),
+        pillar_radius=f32(radius),
+        pillar_height=jp.full(pil_ok.shape, c.height_m, jp.float32),
+        pillar_valid=pil_ok,
+        start=f32(start),
+        goal=f32(goal),
+        id=jp.asarray(-1, jp.int32),
+        half_extent_m=float(c.half_extent_m),
+    )
+
+
+def world_from_id(world_id: jax.Array | int, config: WorldConfig | str) -> World:
+    """The world with id `world_id` (an int32 >= 0; its lowest bit is its split: 0 train,
+    1 test): what an env of that split draws when it draws that id."""
+    world_id = jp.asarray(world_id, jp.int32)
+    return sample_world(jax.random.PRNGKey(world_id), config).replace(id=world_id)
+
+
+def from_ids(ids, config: WorldConfig | str) -> World:
+    """The worlds (N,) of world ids (N,) (e.g. `run_episodes(...)["world_id"]`), on the host."""
+    c = family(config)
+    draw = jax.jit(jax.vmap(lambda i: world_from_id(i, c)))
+    return jax.device_get(draw(jp.asarray(np.asarray(ids), jp.int32)))
+
+
+def from_layout(layout: Layout, start: jax.Array, goal: jax.Array) -> World:
+    """The fixed layout as a `World` with the given start and goal (2,) each."""
+    boxes, pillars = layout.boxes, layout.pillars
+    f32 = lambda rows, n: jp.asarray(np.asarray(rows, np.float32).reshape(len(rows), *n))
+    return World(
+        box_xy=f32([(b.x_m, b.y_m) for b in boxes], (2,)),
+        box_half=f32([(b.half_x_m, b.half_y_m) for b in boxes], (2,)),
+        box_yaw=f32([b.yaw_rad for b in boxes], ()),
+        box_height=f32([b.height_m for b in boxes], ()),
+        box_valid=jp.ones(len(boxes), bool),
+        pillar_xy=f32([(p.x_m, p.y_m) for p in pillars], (2,)),
+        pillar_radius=f32([p.radius_m for p in pillars], ()),
+        pillar_height=f32([p.height_m for p in pillars], ()),
+        pillar_valid=jp.ones(len(pillars), bool),
+        start=jp.asarray(start, jp.float32),
+        goal=jp.asarray(goal, jp.float32),
+        id=jp.asarray(-1, jp.int32),
+        half_extent_m=float(layout.half_extent_m),
+    )
+
+
+# --- what the sensor and the collision test see -------------------------------------------
+
+
+def geometry(world: World, floor: sensor.Geometry) -> sensor.Geometry:
+    """The sensor's primitives of one world: its boxes and pillars (invalid ones moved
+    `_AWAY_M` below the floor) and the floor plane(s) of `floor`."""
+    away = lambda valid, z: jp.where(valid, z, -_AWAY_M)
+    c, s = jp.cos(world.box_yaw), jp.sin(world.box_yaw)
+    zero, one = jp.zeros_like(c), jp.ones_like(c)
+    box_rot = jp.stack(
+        [jp.stack([c, -s, zero], -1), jp.stack([s, c, zero], -1), jp.stack([zero, zero, one], -1)],
+        -2,
+    )  # (B, 3, 3) local-to-world
+    half_h = world.box_height / 2
+    cap_half = world.pillar_height / 2 - world.pillar_radius  # the top cap ends at the height
+    num_p = world.pillar_xy.shape[0]
+    return sensor.Geometry(
+        box_pos=jp.concatenate([world.box_xy, away(world.box_valid, half_h)[:, None]], -1),
+        box_rot=box_rot,
+        box_half=jp.concatenate([world.box_half, half_h[:, None]], -1),
+        cap_pos=jp.concatenate(
+            [world.pillar_xy, away(world.pillar_valid, world.pillar_height / 2)[:, None]], -1
+        ),
+        cap_rot=jp.broadcast_to(jp.eye(3), (num_p, 3, 3)),
+        cap_radius=world.pillar_radius,
+        cap_half=cap_half,
+        plane_pos=floor.plane_pos,
+        plane_rot=floor.plane_rot,
+        plane_half=floor.plane_half,
+        boxes_yaw_only=True,
+        capsules_upright=True,
+    )
+
+
+class Worlds:
+    """The worlds an env's episodes fly in: its `EnvConfig.world` on its split.
+
+    `sample(key) -> World` draws an episode's world (for "paper": the layout, with start and goal
+    from the split's rectangles, the same draw as before worlds existed); `geometry(world)` is
+    what the depth sensor and the collision test see of it.
+    """
+
+    def __init__(self, cfg: EnvConfig, model: mujoco.MjModel):
+        from uav_rl.config import SPLITS
+
+        self.config = cfg.world
+        self.fixed = cfg.world.kind == "fixed"
+        self._split_bit = SPLITS.index(cfg.split)
+        self._altitude_m = cfg.flight_altitude_m
+        # the model holds the fixed layout's obstacles (or none) and the floor
+        self._model_geometry = sensor.geometry_from_model(model)
+        if self.fixed:
+            self._layout = cfg.layout
+            self._rects = jp.asarray(np.stack([r.as_array() for r in cfg.layout.rects(cfg.split)]))
+
+    def sample(self, key: jax.Array) -> World:
+        """One episode's world drawn from `key`."""
+        if self.fixed:
+            start, goal = task.sample_start_goal(key, self._rects, self._altitude_m)
+            return from_layout(self._layout, start[:2], goal[:2])
+        draw = jax.random.randint(key, (), 0, 2**30, jp.int32)
+        return world_from_id(2 * draw + self._split_bit, self.config)
+
+    def geometry(self, world: World) -> sensor.Geometry:
+        """The primitives of `world` for `sensor.depth_image` and `collision.collides`. A fixed
+        layout's are the model's own geoms (constants to XLA; equal to the world's arrays)."""
+        if self.fixed:
+            return self._model_geometry
+        return geometry(world, self._model_geometry)
+
+
+# --- back to the host ----------------------------------------------------------------------
+
+_RECT_HALF_M = 0.05  # to_layout's start/goal rectangles: squares of 0.1 m
+_TEST_SHIFT_M = 0.15  # ... and their test twins, this far east (disjoint from the train ones)
+
+
+def to_layout(world: World) -> Layout:
+    """One world (no batch axes) as a host `Layout`: its valid obstacles, and 0.1 m training
+    rectangles centred on its start and its goal (test rectangles 0.15 m east of them), so
+    that `make_env(layout=to_layout(world))` is a fixed-world env of this world."""
+    w = jax.device_get(world)
+    if np.ndim(w.start) != 1:
+        raise ValueError(
+            f"to_layout takes one world; this one has batch axes {np.shape(w.start)[:-1]}: "
+            "index it first, e.g. jax.tree.map(lambda x: x[i], world)"
+        )
+    boxes = tuple(
+        Box(float(x), float(y), float(hx), float(hy), float(h), float(yaw))
+        for (x, y), (hx, hy), yaw, h, ok in zip(
+            w.box_xy, w.box_half, w.box_yaw, w.box_height, w.box_valid, strict=True
+        )
+        if ok
+    )
+    pillars = tuple(
+        Pillar(float(x), float(y), float(r), float(h))
+        for (x, y), r, h, ok in zip(
+            w.pillar_xy, w.pillar_radius, w.pillar_height, w.pillar_valid, strict=True
+        )
+        if ok
+    )
+
+    def square(xy, shift=0.0):
+        x, y = float(xy[0]) + shift, float(xy[1])
+        return Rect(x - _RECT_HALF_M, x + _RECT_HALF_M, y - _RECT_HALF_M, y + _RECT_HALF_M)
+
+    return Layout(
+        half_extent_m=float(w.half_extent_m),
+        boxes=boxes,
+        pillars=pillars,
+        train_rects=(square(w.start), square(w.goal)),
+        test_rects=(square(w.start, _TEST_SHIFT_M), square(w.goal, _TEST_SHIFT_M)),
+    )
+
+
+def index(world: World, i: int) -> World:
+    """World `i` of a batch of worlds (leading axis)."""
+    return jax.tree.map(lambda x: x[i], world)
