@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 import uav_rl
+from tests.test_sensor import _mj_depth
 from uav_rl import collision, scene, sensor, worlds
 from uav_rl.config import EnvConfig
 from uav_rl.validation import ConfigError
-from tests.test_sensor import _mj_depth
 
 SAMPLED = ("random", "forest", "city")
 
@@ -88,7 +88,9 @@ def test_depth_matches_mj_ray_on_to_layout(many_worlds, name):
     cam = sensor.camera_from_model(
         model, scene.DEPTH_CAMERA, cfg.image_rows, cfg.image_cols, cfg.max_range_m
     )
-    depth = jax.jit(jax.vmap(lambda w, p, q: sensor.depth_image(room.geometry(w), cam, p, q)))
+    depth = jax.jit(
+        jax.vmap(lambda w, p, q: sensor.depth_image(room.geometry(w), cam, p, q), (None, 0, 0))
+    )
     rng = np.random.default_rng(1)
     worst = 0.0
     for i in range(12):
@@ -97,7 +99,7 @@ def test_depth_matches_mj_ray_on_to_layout(many_worlds, name):
         poses = _poses(rng, 4, lay)
         pos = jp.asarray(np.stack([p for p, _ in poses]), jp.float32)
         quat = jp.asarray(np.stack([q for _, q in poses]), jp.float32)
-        ours = np.asarray(depth(jax.tree.map(lambda x: jp.stack([x] * 4), w), pos, quat))
+        ours = np.asarray(depth(w, pos, quat))
         m = scene.build_model(EnvConfig(layout=lay))
         d = mujoco.MjData(m)
         for k, (p, q) in enumerate(poses):
@@ -115,7 +117,9 @@ def test_collisions_match_mj_collision_on_to_layout(many_worlds, name):
     cfg = EnvConfig(world=worlds.FAMILIES[name])
     room = worlds.Worlds(cfg, scene.build_model(cfg))
     clear = jax.jit(
-        jax.vmap(lambda w, c: collision.clearance(room.geometry(w), c, cfg.quad_radius_m))
+        jax.vmap(
+            lambda w, c: collision.clearance(room.geometry(w), c, cfg.quad_radius_m), (None, 0)
+        )
     )
     rng = np.random.default_rng(2)
     checked = hits = total = 0
@@ -128,9 +132,7 @@ def test_collisions_match_mj_collision_on_to_layout(many_worlds, name):
         pts += [near([p.x_m, p.y_m], 0.8) for p in lay.pillars]
         pts.append(np.c_[rng.uniform(-14, 14, (30, 2)), rng.uniform(0.0, 0.6, 30)])
         pts = np.concatenate(pts)
-        ours = np.asarray(
-            clear(jax.tree.map(lambda x: jp.stack([x] * len(pts)), w), jp.asarray(pts, jp.float32))
-        )
+        ours = np.asarray(clear(w, jp.asarray(pts, jp.float32)))
         m = scene.build_model(EnvConfig(layout=lay), contacts=True)
         d = mujoco.MjData(m)
         hull = m.geom(scene.HULL_GEOM).id

@@ -71,7 +71,7 @@ class ActionMode(enum.StrEnum):
 def flatten_obs(obs: dict[str, jax.Array], config: EnvConfig) -> jax.Array:
     """(..., rows * cols + 2) float32: depth raveled, heading (rad), and distance (m) divided by
     the arena side (m): the trainer's own network input (`ppo.networks.flatten_obs`)."""
-    return networks.flatten_obs(obs, 2 * config.layout.half_extent_m)
+    return networks.flatten_obs(obs, 2 * config.half_extent_m)
 
 
 class BraxEnv(BraxBaseEnv):
@@ -112,7 +112,7 @@ class BraxEnv(BraxBaseEnv):
 
     @property
     def observation_size(self) -> int:
-        return self.config.image_rows * self.config.image_cols + 2
+        return self.config.obs_size
 
     @property
     def action_size(self) -> int:

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from uav_rl.layout import DEFAULT_LAYOUT, Layout
+from uav_rl.layout import DEFAULT_LAYOUT, Box, Layout, Pillar, Rect
 from uav_rl.validation import ConfigError, is_real
 from uav_rl.worlds import WorldConfig
 
@@ -69,6 +69,11 @@ class EnvConfig:
     step_reward: float = -1.0
     """Reward every step."""
 
+    obs_prev_action: bool = False
+    """Add the previous action, one-hot (num_actions,), to the observation as
+    `obs["prev_action"]` (zeros on an episode's first step): a step of memory for worlds where
+    what left the camera's view still matters. The paper's observation leaves it out."""
+
     def __post_init__(self):
         _check(self.split in SPLITS, "split", f"one of {SPLITS}", self.split)
         for name in (
@@ -114,6 +119,12 @@ class EnvConfig:
                 "a non-empty tuple of finite numbers",
                 v,
             )
+        _check(
+            isinstance(self.obs_prev_action, bool),
+            "obs_prev_action",
+            "a bool",
+            self.obs_prev_action,
+        )
         for name in ("goal_reward", "collision_reward", "step_reward"):
             _check(is_real(getattr(self, name)), name, "a finite number", getattr(self, name))
         _check(
@@ -141,6 +152,12 @@ class EnvConfig:
         return self.layout.half_extent_m if self.world.kind == "fixed" else self.world.half_extent_m
 
     @property
+    def obs_size(self) -> int:
+        """Length of the flat observation (`ppo.networks.flatten_obs`)."""
+        extra = self.num_actions if self.obs_prev_action else 0
+        return self.image_rows * self.image_cols + 2 + extra
+
+    @property
     def substeps(self) -> int:
         """Physics steps per control step."""
         return round(self.control_dt_s / self.physics_dt_s)
@@ -158,8 +175,51 @@ class EnvConfig:
     def replace(self, **changes) -> EnvConfig:
         return dataclasses.replace(self, **changes)
 
+    def to_dict(self) -> dict:
+        """JSON-able form; `from_dict` inverts it."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> EnvConfig:
+        """The config of `to_dict` (a run's config.json "env"); keys left out take their
+        defaults. ConfigError naming the key for an unknown key or a bad value."""
+        _known(cls, d, "")
+        d = dict(d)
+        if "layout" in d:
+            lay = dict(d["layout"])
+            _known(Layout, lay, "layout.")
+            for key, kind in (("boxes", Box), ("pillars", Pillar)):
+                lay[key] = tuple(
+                    kind(**_known(kind, x, f"layout.{key}.")) for x in lay.get(key, ())
+                )
+            for key in ("train_rects", "test_rects"):
+                lay[key] = tuple(
+                    Rect(**_known(Rect, x, f"layout.{key}.")) for x in lay.get(key, ())
+                )
+            d["layout"] = dataclasses.replace(DEFAULT_LAYOUT, **lay)
+        if "world" in d:
+            w = _known(WorldConfig, d["world"], "world.")
+            d["world"] = WorldConfig(
+                **{k: tuple(v) if isinstance(v, list) else v for k, v in w.items()}
+            )
+        for key, value in d.items():
+            if isinstance(value, list):
+                d[key] = tuple(value)
+        return cls(**d)
+
 
 __all__ = ["SPLITS", "ConfigError", "EnvConfig", "WorldConfig", "is_real"]
+
+
+def _known(cls, d, prefix: str) -> dict:
+    """`d` itself if it is a dict whose keys are all fields of `cls`, else ConfigError."""
+    names = [f.name for f in dataclasses.fields(cls)]
+    if not isinstance(d, dict):
+        raise ConfigError("EnvConfig", prefix.rstrip(".") or "env", "a JSON object", d)
+    for key in d:
+        if key not in names:
+            raise ConfigError("EnvConfig", prefix + key, f"a known key ({', '.join(names)})", key)
+    return d
 
 
 def _check(ok: bool, field: str, allowed: str, value) -> None:

@@ -32,8 +32,8 @@ class State:
     done: jax.Array  # () float32, 1.0 on the step that ends the episode
     info: dict[str, Any]
     # info: goal (3,), start (3,), world (`worlds.World`, the episode's), goal_reached,
-    # collision, truncated, nonfinite () float32; steps () int32; return (), path_length () of
-    # the episode so far; rng (2,) uint32.
+    # collision, truncated, nonfinite () float32; steps () int32; prev_action () int32 (-1
+    # before the first); return (), path_length () of the episode so far; rng (2,) uint32.
 
 
 class Env:
@@ -92,11 +92,14 @@ class Env:
     def _observe(self, data: mjx.Data, info: dict[str, Any]) -> dict[str, jax.Array]:
         pos, quat = self.quad_pose(data)
         goal = info["goal"]
-        return {
+        obs = {
             "depth": self.depth_image(data, info["world"]) / self.config.max_range_m,
             "heading": task.heading_error(pos, yaw_of(quat_to_mat(quat)), goal),
             "distance": jp.linalg.norm(goal - pos),
         }
+        if self.config.obs_prev_action:  # one_hot(-1) is all zeros
+            obs["prev_action"] = jax.nn.one_hot(info["prev_action"], self.num_actions)
+        return obs
 
     def _initial(self, key: jax.Array) -> tuple[mjx.Data, dict[str, Any]]:
         """A fresh episode's physics state and info (everything of `reset` but the render)."""
@@ -119,6 +122,7 @@ class Env:
             "world": world,
             **{k: zero for k in OUTCOMES},
             "steps": jp.zeros((), jp.int32),
+            "prev_action": jp.full((), -1, jp.int32),
             "return": zero,
             "path_length": zero,
             "rng": k_next,
@@ -168,6 +172,7 @@ class Env:
             "truncated": f32(truncated),
             "nonfinite": f32(~finite),
             "steps": steps,
+            "prev_action": jp.asarray(action, jp.int32),
             "return": state.info["return"] + reward,
             "path_length": state.info["path_length"] + jp.linalg.norm(pos[:2] - prev_pos[:2]),
         }
@@ -178,7 +183,7 @@ class Env:
         return State(data, self._observe(data, info), reward, done, info)
 
 
-_EPISODE_KEYS = ("goal", "start", "world", "steps", "return", "path_length")
+_EPISODE_KEYS = ("goal", "start", "world", "steps", "prev_action", "return", "path_length")
 
 
 class AutoReset:
@@ -238,6 +243,24 @@ class AutoReset:
         return State(data, env._observe(data, info), reward, done, info)
 
 
+def make_config(
+    config: EnvConfig | None = None,
+    *,
+    split: str | None = None,
+    world: str | worlds.WorldConfig | None = None,
+    **overrides,
+) -> EnvConfig:
+    """The `EnvConfig` that `make_env` with the same arguments builds its env from."""
+    cfg = config if config is not None else EnvConfig()
+    if split is not None:
+        overrides["split"] = split
+    if world is not None:
+        overrides["world"] = worlds.family(world)
+    elif "layout" in overrides:
+        overrides["world"] = worlds.FAMILIES["paper"]
+    return cfg.replace(**overrides) if overrides else cfg
+
+
 def make_env(
     config: EnvConfig | None = None,
     *,
@@ -249,11 +272,4 @@ def make_env(
     worlds), `world="random"` (a family of `worlds.FAMILIES` or a `WorldConfig`) for a new
     world every episode, any other `EnvConfig` field as a keyword, or a whole `EnvConfig`.
     A `layout=` given without `world=` makes a fixed-world ("paper" family) env of it."""
-    cfg = config if config is not None else EnvConfig()
-    if split is not None:
-        overrides["split"] = split
-    if world is not None:
-        overrides["world"] = worlds.family(world)
-    elif "layout" in overrides:
-        overrides["world"] = worlds.FAMILIES["paper"]
-    return Env(cfg.replace(**overrides) if overrides else cfg)
+    return Env(make_config(config, split=split, world=world, **overrides))

@@ -1,6 +1,8 @@
 """Evaluate a trained run: `python -m uav_rl.evaluate RUN_DIR [--episodes 100] [--split test]
-[--deterministic | --stochastic]`. Writes RUN_DIR/eval.json (rates with 95 % Wilson intervals,
-SPL) for the newest checkpoint; episode i's start and goal are the same for every run."""
+[--world forest] [--deterministic | --stochastic] [--out FILE.json]`. Writes RUN_DIR/eval.json
+(or --out: rates with 95 % Wilson intervals, SPL) for the newest checkpoint, on the env the run
+trained on or on another world family; episode i's start, goal and world are the same for
+every run. Test-split worlds are never drawn in training (`uav_rl/worlds.py`)."""
 
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ from typing import Annotated
 
 import tyro
 
+from uav_rl import worlds
 from uav_rl.config import SPLITS
 from uav_rl.ppo import checkpoint, cli, runner
 
@@ -25,6 +28,10 @@ class Args:
     """Start/goal rectangles: test or train."""
     deterministic: bool = True
     """Argmax actions (--deterministic) or sampled ones (--stochastic, RLlib's default)."""
+    world: str | None = None
+    """World family to fly (paper, random, forest, city); default the run's own."""
+    out: pathlib.Path | None = None
+    """Where to write the result (JSON); default RUN_DIR/eval.json."""
 
 
 PROG = "python -m uav_rl.evaluate"
@@ -37,8 +44,12 @@ def parse(argv: list[str]) -> Args:
         PROG,
         lambda: tyro.cli(Args, args=argv, prog=PROG),
         argv,
-        ["--episodes", "--split", "--deterministic", "--stochastic"],
+        ["--episodes", "--split", "--world", "--out", "--deterministic", "--stochastic"],
     )
+    if args.world is not None and args.world not in worlds.FAMILIES:
+        cli.fail(PROG, f"--world must be one of {tuple(worlds.FAMILIES)}; got {args.world!r}")
+    if args.out is not None and args.out.is_dir():
+        cli.fail(PROG, f"--out must be a file path; {args.out} is a directory")
     if not 0 < args.episodes < 2**31:
         cli.fail(PROG, f"--episodes must be an int in [1, 2**31); got {args.episodes}")
     if args.split not in SPLITS:
@@ -58,10 +69,16 @@ def parse(argv: list[str]) -> Args:
 
 def main(argv: list[str] | None = None) -> None:
     args = parse(sys.argv[1:] if argv is None else list(argv))
+    out = args.out if args.out is not None else args.run_dir / "eval.json"
     runner.evaluate_run(
-        args.run_dir, episodes=args.episodes, split=args.split, deterministic=args.deterministic
+        args.run_dir,
+        episodes=args.episodes,
+        split=args.split,
+        deterministic=args.deterministic,
+        world=args.world,
+        out=out,
     )
-    print(f"wrote {args.run_dir / 'eval.json'}")
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":

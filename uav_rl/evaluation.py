@@ -49,11 +49,21 @@ def _reset(env: Env, keys: jax.Array) -> State:
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
 def _rollout(
-    env: Env, act_fn: ActFn, record: bool, state: State, act_keys: jax.Array, params: Any
+    env: Env,
+    act_fn: ActFn,
+    record: bool,
+    state: State,
+    act_keys: jax.Array,
+    params: Any,
+    shared: Any,
 ) -> tuple[State, jax.Array]:
     """Runs the batch (B,) to the end of every episode. Returns the frozen final states and, when
     `record`, the xy positions (T + 1, B, 2) after each step (zeros (0, B, 2) otherwise)."""
-    batched_act = jax.vmap(act_fn if params is not None else lambda s, k, _: act_fn(s, k))
+    if shared is not None:  # one pytree for every episode: not batched
+        one = lambda s, k, _: act_fn(s, k, shared)
+    else:
+        one = act_fn if params is not None else lambda s, k, _: act_fn(s, k)
+    batched_act = jax.vmap(one)
     step = jax.vmap(env.step)
     xy = lambda s: jax.vmap(lambda d: env.quad_pose(d)[0][:2])(s.data)  # (B, 2)
 
@@ -79,6 +89,7 @@ def run_episodes(
     record_trajectory: bool = False,
     *,
     act_params: Any = None,
+    policy_params: Any = None,
     batch_size: int = 250,
 ) -> dict[str, np.ndarray]:
     """Runs exactly `num_episodes` episodes of `act_fn`, `batch_size` at a time (the last batch
@@ -88,8 +99,10 @@ def run_episodes(
     `num_episodes`, or a host function `(start (B, 3), goal (B, 3), world) -> pytree` with
     leading axis B (`world`: the batch's `worlds.World`, host arrays), called on each batch after
     its reset (e.g. to plan paths); a single env's slice is passed to
-    `act_fn(state, key, params)`. Compiled functions are cached per (env, act_fn), so keep the
-    same `act_fn` object across calls.
+    `act_fn(state, key, params)`. `policy_params`, optional instead, is one pytree passed
+    whole to `act_fn(state, key, policy_params)` for every episode (e.g. a network's params:
+    one compiled rollout then serves every policy of that network). Compiled functions are
+    cached per (env, act_fn), so keep the same `act_fn` object across calls.
 
     Returns NumPy arrays with leading axis N = num_episodes: `goal_reached`, `collision`,
     `timeout`, `nonfinite` (bool, the outcome of the ending step), `length` (int, control steps),
@@ -98,6 +111,8 @@ def run_episodes(
     also `xy` (N, T + 1, 2) m, positions after each step (frozen after the end), and `valid`
     (N, T + 1) bool, true up to and including the ending step.
     """
+    if act_params is not None and policy_params is not None:
+        raise ValueError("give act_params (per episode) or policy_params (shared), not both")
     if num_episodes < 1 or batch_size < 1:
         raise ValueError(
             f"num_episodes and batch_size must be >= 1; got {num_episodes}, {batch_size}"
@@ -119,7 +134,9 @@ def run_episodes(
             params = jax.tree.map(lambda x, idx=idx: jp.asarray(x)[idx], act_params)
         else:
             params = None
-        final, xy = _rollout(env, act_fn, record_trajectory, state, act_keys[idx], params)
+        final, xy = _rollout(
+            env, act_fn, record_trajectory, state, act_keys[idx], params, policy_params
+        )
         info = jax.device_get(final.info)
         out = {name: info[flag] > 0 for name, flag in OUTCOME_KEYS.items()}
         out.update(

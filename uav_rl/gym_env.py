@@ -26,7 +26,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from uav_rl.config import EnvConfig
-from uav_rl.env import OUTCOMES, AutoReset, Env, State
+from uav_rl.env import OUTCOMES, AutoReset, Env, State, make_config
 
 ENV_ID = "uav_rl/OpenSpace-v0"
 
@@ -58,20 +58,22 @@ def _compiled(config: EnvConfig) -> _Compiled:
 
 def _config(config: EnvConfig | None, overrides: dict[str, Any]) -> EnvConfig:
     # What `make_env(config, **overrides)` would build, without building a scene to learn it.
-    return (config if config is not None else EnvConfig()).replace(**overrides)
+    return make_config(config, **overrides)
 
 
 def observation_space(config: EnvConfig) -> spaces.Dict:
     """The Dict space of one observation: depth (rows, cols) in [0, 1], heading () rad in
-    [-pi, pi], distance () m in [0, inf)."""
+    [-pi, pi], distance () m in [0, inf); and prev_action (A,) one-hot in {0, 1} where the
+    config observes it."""
     f32 = np.float32
-    return spaces.Dict(
-        {
-            "depth": spaces.Box(0.0, 1.0, (config.image_rows, config.image_cols), f32),
-            "heading": spaces.Box(-f32(np.pi), f32(np.pi), (), f32),
-            "distance": spaces.Box(0.0, np.inf, (), f32),
-        }
-    )
+    parts = {
+        "depth": spaces.Box(0.0, 1.0, (config.image_rows, config.image_cols), f32),
+        "heading": spaces.Box(-f32(np.pi), f32(np.pi), (), f32),
+        "distance": spaces.Box(0.0, np.inf, (), f32),
+    }
+    if config.obs_prev_action:
+        parts["prev_action"] = spaces.Box(0.0, 1.0, (config.num_actions,), f32)
+    return spaces.Dict(parts)
 
 
 def _to_numpy(obs: dict[str, Any]) -> dict[str, np.ndarray]:
@@ -95,7 +97,7 @@ class OpenSpaceEnv(gymnasium.Env):
     a collision (or leaving the arena) or a non-finite physics state; `truncated` is the time
     limit (`EnvConfig.max_episode_steps`). `info` holds the step's outcome flags (`goal_reached`,
     `collision`, `truncated`, `nonfinite`: bool), the episode's `steps`, `return` and
-    `path_length` so far, and its `goal` and `start` (3,) m.
+    `path_length` so far, its `goal` and `start` (3,) m and its `world_id` (-1: the fixed map).
 
     `reset(seed=s)` starts the same episode as `uav_rl.make_env(...).reset(PRNGKey(s))` (for
     s < 2**32); `reset()` without a seed draws the key from `self.np_random`. Only
@@ -151,6 +153,7 @@ def _info(info: dict[str, Any]) -> dict[str, Any]:
     out["path_length"] = float(info["path_length"])
     out["goal"] = np.array(info["goal"], np.float32)
     out["start"] = np.array(info["start"], np.float32)
+    out["world_id"] = int(info["world"].id)  # worlds.world_from_id; -1 for the fixed layout
     return out
 
 

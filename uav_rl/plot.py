@@ -17,6 +17,7 @@ from typing import Literal
 
 import tyro
 
+from uav_rl import worlds
 from uav_rl.ppo import cli
 
 PROG = "python -m uav_rl.plot"
@@ -40,12 +41,17 @@ class PlotArgs:
     """Which seed of a multi-seed run (0 .. num_seeds - 1)."""
     deterministic: bool = True
     """Argmax actions, or sampled ones (--no-deterministic)."""
+    world: str | None = None
+    """World family to fly (paper, random, forest, city); default the run's own (the paper's
+    for a baseline). In sampled worlds the first 9 episodes are drawn, each over its world."""
 
 
 def parse(argv: list[str]) -> PlotArgs:
     args = cli.parse_or_exit(PROG, lambda: tyro.cli(PlotArgs, args=argv, prog=PROG))
     if args.episodes < 1:
         cli.fail(PROG, f"--episodes must be an int > 0; got {args.episodes}")
+    if args.world is not None and args.world not in worlds.FAMILIES:
+        cli.fail(PROG, f"--world must be one of {tuple(worlds.FAMILIES)}; got {args.world!r}")
     if args.seed_index < 0:
         cli.fail(PROG, f"--seed-index must be an int >= 0; got {args.seed_index}")
     if args.policy == "trained":
@@ -69,6 +75,7 @@ def main(argv: list[str] | None = None) -> None:
             split=args.split,
             seed_index=args.seed_index,
             deterministic=args.deterministic,
+            world=args.world,
         )
     except ValueError as e:  # e.g. a seed index past the run's seeds
         cli.fail(PROG, str(e))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pathlib
+from typing import Any
 
 import matplotlib.patches as mpatches
 import matplotlib.pyplot as plt  # the backend is the user's (inline in Jupyter, Agg headless)
@@ -116,19 +117,23 @@ def policy_episodes(
     split: str = "test",
     seed_index: int = 0,
     deterministic: bool = True,
-) -> tuple[dict[str, np.ndarray], str]:
+    world: str | None = None,
+) -> tuple[dict[str, np.ndarray], str, Any]:
     """Test episodes with trajectories of a run directory's policy, or of a baseline
-    (`policy="greedy"` / `"oracle"`). Episode i is the same start and goal as episode i of
+    (`policy="greedy"` / `"oracle"`), on the run's env (the paper's for a baseline) or on world
+    family `world`. Episode i is the same start, goal and world as episode i of
     `python -m uav_rl.evaluate` (key fold_in(key(EVAL_KEY), i)). Returns the episodes of
-    `evaluation.run_episodes(..., record_trajectory=True)` and a title."""
+    `evaluation.run_episodes(..., record_trajectory=True)`, a title and the env."""
     import jax
 
     from uav_rl import baselines, evaluation
     from uav_rl.env import make_env
-    from uav_rl.policy import load_policy
+    from uav_rl.policy import load_policy, make_env_for
     from uav_rl.ppo.runner import EVAL_KEY
 
-    env = make_env(split=split)
+    where = {"split": split, **({"world": world} if world else {})}
+    is_run = policy not in ("greedy", "oracle")
+    env = make_env_for(policy, **where) if is_run and _is_run(policy) else make_env(**where)
     key = jax.random.key(EVAL_KEY)
     kwargs = dict(record_trajectory=True)
     if policy == "greedy":
@@ -153,7 +158,40 @@ def policy_episodes(
         title = f"{run_dir.name} (seed index {seed_index})"
     eps = evaluation.run_episodes(env, act, key, episodes, **kwargs)
     rate = float(np.mean(eps["goal_reached"]))
-    return eps, f"{title}: {split} split, {rate:.0%} goals over {episodes} episodes"
+    family = env.config.world.family
+    where = f"{split} split" if family == "paper" else f"held-out {family} worlds"
+    if family != "paper" and split == "train":
+        where = f"training-split {family} worlds"
+    return eps, f"{title}: {where}, {rate:.0%} goals over {episodes} episodes", env
+
+
+def _is_run(path) -> bool:
+    return (pathlib.Path(path) / "config.json").exists()
+
+
+def worlds_figure(env, episodes: dict[str, np.ndarray], title: str | None = None, panels: int = 9):
+    """The first `panels` episodes of a sampled-world env, each over its own world."""
+    from uav_rl import worlds
+
+    n = min(panels, len(episodes["goal_reached"]))
+    cols = int(np.ceil(np.sqrt(n)))
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(3.3 * cols, 3.3 * rows + 0.6), squeeze=False)
+    ws = worlds.from_ids(episodes["world_id"][:n], env.config.world)
+    for i, ax in enumerate(axes.ravel()):
+        if i >= n:
+            ax.axis("off")
+            continue
+        draw_arena(worlds.to_layout(worlds.index(ws, i)), ax, show_rects=False)
+        draw_trajectories(ax, {k: v[i : i + 1] for k, v in episodes.items()})
+        ax.set_title(f"world {int(episodes['world_id'][i])}", fontsize=8)
+        ax.set_xlabel("")
+        ax.set_ylabel("")
+        ax.tick_params(labelsize=6)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig
 
 
 def trajectories_figure(
@@ -164,17 +202,24 @@ def trajectories_figure(
     split: str = "test",
     seed_index: int = 0,
     deterministic: bool = True,
+    world: str | None = None,
 ):
     """The arena (Fig. 2) with `episodes` test trajectories of a run directory's policy (or of
-    `"greedy"` / `"oracle"`), coloured by outcome; saved to `path` when given. Returns
-    (figure, episodes)."""
-    from uav_rl.env import make_env
-
-    eps, title = policy_episodes(
-        policy, episodes=episodes, split=split, seed_index=seed_index, deterministic=deterministic
+    `"greedy"` / `"oracle"`), coloured by outcome; saved to `path` when given. In sampled worlds
+    (the run's, or family `world`) each of the first 9 episodes is drawn over its own world.
+    Returns (figure, episodes)."""
+    eps, title, env = policy_episodes(
+        policy,
+        episodes=episodes,
+        split=split,
+        seed_index=seed_index,
+        deterministic=deterministic,
+        world=world,
     )
-    layout = make_env(split=split).config.layout
-    fig = arena_figure(layout, eps, title=title, path=None, max_episodes=episodes)
+    if env.worlds.fixed:
+        fig = arena_figure(env.config.layout, eps, title=title, path=None, max_episodes=episodes)
+    else:
+        fig = worlds_figure(env, eps, title=title)
     if path is not None:
         fig.savefig(path, dpi=130)
     return fig, eps

@@ -1,19 +1,23 @@
-"""A trained policy as a function: `load_policy(run_dir)(obs, key) -> action`.
+"""A trained policy as a function: `load_policy(run_dir)(obs, key) -> action`, and the env it
+was trained on: `make_env_for(run_dir, **overrides)`.
 
-The policy sees the observation dict of one env (depth (H, W), heading (), distance ()) and
-returns an int32 action (); it is jitted and works under `jax.vmap`. Deterministic (argmax of
-the logits) by default; `deterministic=False` samples, as RLlib's `compute_action` did by
-default.
+The policy sees the observation dict of one env (depth (H, W), heading (), distance (), and
+prev_action (A,) where the run's env observes it) and returns an int32 action (); it is jitted
+and works under `jax.vmap`. Deterministic (argmax of the logits) by default;
+`deterministic=False` samples, as RLlib's `compute_action` did by default.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import pathlib
 from collections.abc import Callable
 
 import jax
 
+from uav_rl.config import EnvConfig
+from uav_rl.env import Env, make_env
 from uav_rl.ppo import checkpoint
 from uav_rl.ppo import networks as nets
 from uav_rl.ppo.config import PPOConfig, TrainConfig
@@ -36,10 +40,40 @@ def make_policy(
     return jax.jit(policy)
 
 
+@functools.lru_cache(maxsize=32)
+def act_fn(networks: nets.Networks, ppo: PPOConfig, deterministic: bool = True):
+    """`act(state, key, params) -> action` of an env `State` for
+    `evaluation.run_episodes(..., policy_params=params)`: one function object per network and
+    mode, so every policy of that network shares one compiled rollout."""
+
+    def act(state, key: jax.Array, params: nets.Params) -> jax.Array:
+        logits = networks.logits(params, nets.flatten_obs(state.obs, ppo.distance_scale_m))
+        return nets.sample_action(key, logits, deterministic)
+
+    return act
+
+
 def load_config(run_dir: str | pathlib.Path) -> TrainConfig:
     """The run's `TrainConfig` from its config.json."""
     record = json.loads((pathlib.Path(run_dir) / "config.json").read_text())
     return TrainConfig.from_dict(record["train"])
+
+
+def load_env_config(run_dir: str | pathlib.Path) -> EnvConfig:
+    """The `EnvConfig` the run trained on (world and observation options included), from its
+    config.json; a run written before worlds existed trained on the paper world."""
+    record = json.loads((pathlib.Path(run_dir) / "config.json").read_text())
+    return EnvConfig.from_dict(record.get("env", {}))
+
+
+def make_env_for(run_dir: str | pathlib.Path, **overrides) -> Env:
+    """The env the run trained on, with `make_env`'s keyword overrides (e.g. `world="forest"`,
+    `split="test"`, `layout=...`), so that its `load_policy` acts on this env's observations.
+    The observation options stay the run's: its policy needs them."""
+    for key in ("obs_prev_action", "image_rows", "image_cols"):
+        if key in overrides:
+            raise ValueError(f"make_env_for keeps the run's {key} (its policy's input); got {key}=")
+    return make_env(load_env_config(run_dir), **overrides)
 
 
 def load_params(run_dir: str | pathlib.Path, seed_index: int = 0, step: int | None = None):

@@ -161,7 +161,10 @@ class RenderArgs:
     episodes: int = 3
     """Episodes, one after another."""
     split: Literal["train", "test"] = "test"
-    """Start/goal rectangles."""
+    """Start/goal rectangles (or, for sampled worlds, training or held-out worlds)."""
+    world: str | None = None
+    """World family to fly (paper, random, forest, city); default the run's own (the paper's
+    for a baseline). Each episode is drawn in its own world."""
     seed: int = 0
     """Episode i uses fold_in(PRNGKey(seed), i)."""
     width: int = 640
@@ -185,9 +188,16 @@ def main(argv=None) -> int:
     import jax
 
     import uav_rl
-    from uav_rl import baselines
+    from uav_rl import baselines, worlds
 
-    env = uav_rl.make_env(split=args.split)
+    if args.world is not None and args.world not in worlds.FAMILIES:
+        print(f"render: --world must be one of {tuple(worlds.FAMILIES)}", file=sys.stderr)
+        return 2
+    where = {"split": args.split, **({"world": args.world} if args.world else {})}
+    if args.policy == "trained":
+        env = uav_rl.make_env_for(args.run_dir, **where)
+    else:
+        env = uav_rl.make_env(**where)
     if args.policy == "greedy":
         act = baselines.greedy_policy(env)
     elif args.policy == "oracle":
@@ -202,14 +212,23 @@ def main(argv=None) -> int:
     for i in range(args.episodes):
         key = jax.random.fold_in(jax.random.PRNGKey(args.seed), i)
         params = None
+        first = env.reset(jax.random.split(key)[0])  # the state record_episode starts from
+        world = jax.device_get(first.info["world"])
         if args.policy == "oracle":  # plan on the map for this episode's start and goal
-            s = env.reset(jax.random.split(key)[0])
-            start, goal = np.asarray(s.info["start"])[None], np.asarray(s.info["goal"])[None]
-            params = jax.tree.map(lambda x: x[0], plan(start, goal))
+            start, goal = (
+                np.asarray(first.info["start"])[None],
+                np.asarray(first.info["goal"])[None],
+            )
+            batch = jax.tree.map(lambda x: x[None], world)
+            params = jax.tree.map(lambda x: x[0], plan(start, goal, batch))
         qpos, depth, outcome, goal = record_episode(env, act, key, params)
         print(f"episode {i}: {outcome} after {len(qpos) - 1} steps")
+        # MuJoCo draws a model: a sampled world's is built from the episode's world
+        scene_env = (
+            env if env.worlds.fixed else uav_rl.make_env(env.config, layout=worlds.to_layout(world))
+        )
         try:
-            frames.append(render_frames(env, qpos, depth, goal, args.width, args.height))
+            frames.append(render_frames(scene_env, qpos, depth, goal, args.width, args.height))
         except NoGLBackend as e:
             print(f"render: {e}", file=sys.stderr)
             return 1

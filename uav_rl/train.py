@@ -1,11 +1,16 @@
-"""Train PPO on the navigation task: `python -m uav_rl.train [--preset paper|fast] [flags]`.
+"""Train PPO on the navigation task: `python -m uav_rl.train [--preset paper|fast|worlds]
+[--world paper|random] [flags]`.
 
 Every `TrainConfig` / `PPOConfig` field is a flag (`--num-envs`, `--lr`, ...) whose default
 comes from the preset. With no flags: the paper preset (RLlib 1.x PPO, 10,000-step batches of
 complete episodes), until the goal rate exceeds 0.8 in 5 consecutive iterations or 100
 iterations (9.5 min on 2 CPU cores), then 100 + 1,000 test episodes with argmax and with
 sampled actions. `--config-file FILE` takes the defaults from a JSON config (a run's
-config.json) instead of a preset.
+config.json, whose "env" sets the env too) instead of a preset.
+
+`--world random` trains on a new world every episode (`uav_rl/worlds.py`), with the `worlds`
+preset unless --preset or --config-file says otherwise; the test evaluation then flies held-out
+worlds of the same family.
 
 `--resume RUN_DIR` continues a run from its newest finalized checkpoint, with the config of
 RUN_DIR/config.json: a run killed at any moment ends as the uninterrupted one would, bit for bit
@@ -25,6 +30,8 @@ import time
 
 import tyro
 
+from uav_rl import worlds
+from uav_rl.config import EnvConfig
 from uav_rl.ppo import checkpoint, cli, runner
 from uav_rl.ppo.config import PRESETS, PROCESS_FIELDS, ConfigError, TrainConfig, preset
 
@@ -34,7 +41,12 @@ class Args:
     config: TrainConfig
     """The run's configuration (flags without a prefix)."""
     preset: str = "paper"
-    """Which preset supplies the defaults: paper or fast."""
+    """Which preset supplies the defaults: paper, fast or worlds (the default with a sampled
+    --world)."""
+    world: str | None = None
+    """The world family to train on: paper (the fixed map) or random (a new world every
+    episode); forest and city are kept for held-out evaluation. Default: paper, or the
+    --config-file's env."""
     config_file: pathlib.Path | None = None
     """A JSON config (a run's config.json, or a TrainConfig dict) that supplies the defaults
     instead of a preset."""
@@ -63,18 +75,41 @@ def _value(argv: list[str], name: str, allowed: str) -> str | None:
     return value
 
 
-def _defaults(argv: list[str]) -> tuple[str, TrainConfig]:
-    """(preset name, default config) from --preset or --config-file."""
-    name = _value(argv, "--preset", f"one of {PRESETS}") or "paper"
+def _world(argv: list[str]) -> worlds.WorldConfig | None:
+    """The family of --world, or None when not given; exits 2 on an unknown name."""
+    name = _value(argv, "--world", f"one of {tuple(worlds.FAMILIES)}")
+    if name is None:
+        return None
+    if name not in worlds.FAMILIES:
+        cli.fail(PROG, f"--world must be one of {tuple(worlds.FAMILIES)}; got {name!r}")
+    return worlds.FAMILIES[name]
+
+
+def _defaults(argv: list[str]) -> tuple[str, TrainConfig, EnvConfig]:
+    """(preset name, default config, env config) from --preset or --config-file, and --world."""
+    world = _world(argv)
+    sampled = world is not None and world.kind != "fixed"
+    name = _value(argv, "--preset", f"one of {PRESETS}") or ("worlds" if sampled else "paper")
     if name not in PRESETS:
         cli.fail(PROG, f"--preset must be one of {PRESETS}; got {name!r}")
     file = _value(argv, "--config-file", "a JSON config file")
     if file is None:
-        return name, preset(name)
-    if cli.given(argv, "--preset"):
-        cli.fail(PROG, "--preset and --config-file both supply the defaults; give one of them")
-    config, record = _read_config(file, "--config-file")
-    return record.get("preset") or name, config
+        env = EnvConfig()
+        config = preset(name)
+    else:
+        if cli.given(argv, "--preset"):
+            cli.fail(PROG, "--preset and --config-file both supply the defaults; give one of them")
+        config, record = _read_config(file, "--config-file")
+        name = record.get("preset") or name
+        try:
+            env = EnvConfig.from_dict(record.get("env", {}))
+        except ConfigError as e:
+            cli.fail(
+                PROG, f"--config-file: {file}: env.{e.field} must be {e.allowed}; got {e.value!r}"
+            )
+    if world is not None:
+        env = env.replace(world=world)
+    return name, config, env
 
 
 def _read_config(path, what: str):
@@ -86,7 +121,7 @@ def _read_config(path, what: str):
 
 def parse(argv: list[str]) -> Args:
     """Args from the command line; exits 2 with one line on a bad flag."""
-    name, defaults = _defaults(argv)
+    name, defaults, _ = _defaults(argv)
     args = cli.parse_or_exit(
         PROG,
         lambda: tyro.cli(
@@ -97,7 +132,15 @@ def parse(argv: list[str]) -> Args:
             prog=PROG,
         ),
         argv,
-        [*cli.config_flags(), "--preset", "--config-file", "--out", "--resume", "--tensorboard"],
+        [
+            *cli.config_flags(),
+            "--preset",
+            "--world",
+            "--config-file",
+            "--out",
+            "--resume",
+            "--tensorboard",
+        ],
     )
     if args.tensorboard:
         try:
@@ -140,6 +183,10 @@ def _resumed(args: Args, argv: list[str]) -> tuple[TrainConfig, str | None]:
         args.config
     ) != checkpoint.fingerprint(saved):
         cli.fail(PROG, f"--config-file does not match the run in {run}; give one of them")
+    if cli.given(argv, "--world"):
+        have = record.get("env", {}).get("world", {}).get("family", "paper")
+        if args.world != have:
+            cli.fail(PROG, f"--world {args.world} does not match the run in {run} ({have})")
     if cli.given(argv, "--preset") and args.preset != record.get("preset"):
         cli.fail(
             PROG, f"--preset {args.preset} does not match the run in {run} ({record.get('preset')})"
@@ -167,7 +214,8 @@ def _fresh_out(args: Args) -> pathlib.Path:
     """--out (default runs/<preset>__s<seed>__<time>); exits 2 if it holds a run already."""
     if args.out is None:
         stamp = time.strftime("%Y%m%d-%H%M%S")
-        return pathlib.Path("runs") / f"{args.preset}__s{args.config.seed}__{stamp}"
+        world = f"{args.world}__" if args.world and args.world != "paper" else ""
+        return pathlib.Path("runs") / f"{args.preset}__{world}s{args.config.seed}__{stamp}"
     out = args.out
     if out.exists() and not out.is_dir():
         cli.fail(PROG, f"--out must be a directory; {out} is a file")
@@ -184,6 +232,7 @@ def _fresh_out(args: Args) -> pathlib.Path:
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parse(argv)
+    env_config = _defaults(argv)[2]
     if args.resume is not None:
         (config, preset_name), out = _resumed(args, argv), args.resume
     else:
@@ -193,6 +242,7 @@ def main(argv: list[str] | None = None) -> None:
         runner.train_run(
             config,
             out,
+            env_config=env_config,
             preset_name=preset_name,
             resume=args.resume is not None,
             tensorboard=args.tensorboard,

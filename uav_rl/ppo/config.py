@@ -13,7 +13,7 @@ from typing import Literal
 from uav_rl.validation import ConfigError, is_real
 
 BATCH_MODES = ("complete_episodes", "truncate_episodes")
-PRESETS = ("paper", "fast")
+PRESETS = ("paper", "fast", "worlds")
 PROCESS_FIELDS = ("coordinator_address", "num_processes", "process_id")
 """`TrainConfig` fields that place this process in a multi-host job (`ppo/distributed.py`)."""
 
@@ -289,7 +289,15 @@ def fast() -> TrainConfig:
     )
 
 
-PRESET_FNS = {"paper": paper, "fast": fast}
+def worlds() -> TrainConfig:
+    """`fast` for a new world every episode (`python -m uav_rl.train --world random`): the same
+    learner and sampling, up to 400 iterations instead of 150, because a policy that must read
+    its depth image in worlds it has never seen takes more steps than one that can learn a
+    single map's routes. The stopping rule is `fast`'s (goal rate > 0.9 in 5 iterations)."""
+    return fast().replace(max_iterations=400)
+
+
+PRESET_FNS = {"paper": paper, "fast": fast, "worlds": worlds}
 
 
 def preset(name: str) -> TrainConfig:

@@ -14,18 +14,19 @@ Params = Any
 
 
 def flatten_obs(obs: dict[str, jax.Array], distance_scale_m: float) -> jax.Array:
-    """(..., H*W + 2): depth image (..., H, W) raveled, heading (...) rad, and distance (...) m
-    divided by `distance_scale_m`."""
+    """(..., H*W + 2 [+ A]): depth image (..., H, W) raveled, heading (...) rad, distance (...) m
+    divided by `distance_scale_m`, and the one-hot previous action (..., A) where the env
+    observes it (`EnvConfig.obs_prev_action`)."""
     depth = obs["depth"]
     batch = depth.shape[:-2]
-    return jp.concatenate(
-        [
-            depth.reshape(batch + (-1,)),
-            obs["heading"][..., None],
-            obs["distance"][..., None] / distance_scale_m,
-        ],
-        axis=-1,
-    ).astype(jp.float32)
+    parts = [
+        depth.reshape(batch + (-1,)),
+        obs["heading"][..., None],
+        obs["distance"][..., None] / distance_scale_m,
+    ]
+    if "prev_action" in obs:
+        parts.append(obs["prev_action"])
+    return jp.concatenate(parts, axis=-1).astype(jp.float32)
 
 
 def normc(std: float):

@@ -12,7 +12,6 @@ jitted without vmap (a vmapped while loop pays for its batched predicate).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
@@ -25,9 +24,10 @@ import jax
 import jax.numpy as jp
 import numpy as np
 
-from uav_rl import evaluation, planner
-from uav_rl.env import make_env
-from uav_rl.policy import load_config, make_policy
+from uav_rl import evaluation
+from uav_rl.config import EnvConfig
+from uav_rl.env import Env, make_env
+from uav_rl.policy import act_fn, load_config, load_env_config, make_env_for
 from uav_rl.ppo import checkpoint, curves, distributed
 from uav_rl.ppo.config import TrainConfig
 from uav_rl.ppo.train import STOP_REASONS, Trainer, make_trainer, state_sharding, stop_code_for
@@ -126,7 +126,7 @@ def write_config(out: pathlib.Path, config: TrainConfig, preset_name: str | None
     record = {
         "preset": preset_name,
         "train": config.to_dict(),
-        "env": dataclasses.asdict(env.config),
+        "env": env.config.to_dict(),
         "provenance": provenance(),
     }
     write_atomic(out / "config.json", json.dumps(record, indent=2, default=str) + "\n")
@@ -136,13 +136,15 @@ def train_run(
     config: TrainConfig,
     out: str | pathlib.Path,
     *,
+    env_config: EnvConfig | None = None,
     preset_name: str | None = None,
     resume: bool = False,
     tensorboard: bool = False,
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
-    """Trains (or, with `resume`, continues the run in `out` from its newest checkpoint), then
-    evaluates on the test split. Returns eval.json's content. The envs are split over
+    """Trains on `env_config` (default the paper's env; with `resume`, the run's own from its
+    config.json) (or, with `resume`, continues the run in `out` from its newest checkpoint),
+    then evaluates on the test split. Returns eval.json's content. The envs are split over
     `config.devices` of every process of a `jax.distributed` job (`distributed.py`); only
     process 0 logs and writes files other than checkpoints."""
     mesh = distributed.setup(config)
@@ -150,7 +152,9 @@ def train_run(
     log = log if main else lambda _: None
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    env = make_env()
+    if resume and (out / "config.json").is_file():
+        env_config = load_env_config(out)
+    env = make_env(env_config)
     trainer = make_trainer(config, env, mesh)
     init, step = _seed_fns(trainer, config.num_seeds)
     keys = distributed.place(_seed_keys(config), distributed.replicated(mesh))
@@ -297,30 +301,27 @@ def evaluate_params(
     extra_episodes: int = 0,
     split: str = "test",
     deterministic: bool = True,
+    env: Env | None = None,
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Runs `num_episodes + extra_episodes` episodes of each seed's policy (params with a
-    leading seed axis [S]) on `split`. Returns summaries: the whole, and the first
-    `num_episodes` ("first") and the rest ("extra") apart; over seeds, rates are averaged."""
-    env = make_env(trainer.env.config, split=split)
-    cfg = env.config
+    leading seed axis [S]) on `split` of the trainer's env (or on `env`, e.g. another world
+    family). Returns summaries: the whole, and the first `num_episodes` ("first") and the rest
+    ("extra") apart; over seeds, rates are averaged. One compiled rollout serves every seed."""
+    env = env if env is not None else make_env(trainer.env.config, split=split)
+    split = env.config.split
     total = num_episodes + extra_episodes
     num_seeds = jax.tree.leaves(params)[0].shape[0]
+    act = act_fn(trainer.networks, trainer.config.ppo, deterministic)
     per_seed = []
+    shortest = None  # the same episodes for every seed: planned once
     for s in range(num_seeds):
         p = jax.tree.map(lambda x, s=s: x[s], params)
-        policy = make_policy(trainer.networks, p, trainer.config.ppo, deterministic)
         t0 = time.perf_counter()
-        eps = evaluation.run_episodes(
-            env, lambda st, k, policy=policy: policy(st.obs, k), jax.random.key(EVAL_KEY), total
-        )
+        eps = evaluation.run_episodes(env, act, jax.random.key(EVAL_KEY), total, policy_params=p)
         wall = time.perf_counter() - t0
-        shortest = (
-            planner.shortest_path_length(
-                cfg.layout, eps["start"][:, :2], eps["goal"][:, :2], cfg.quad_radius_m
-            )
-            - cfg.goal_radius_m
-        )
+        if shortest is None:
+            shortest = evaluation.shortest_paths(env, eps)
         rec = {"seed": trainer.config.seed + s, **evaluation.summarize(eps, shortest)}
         sets = {"first": slice(0, num_episodes), "extra": slice(num_episodes, total)}
         rec["sets"] = {
@@ -340,6 +341,7 @@ def evaluate_params(
         )
     out: dict[str, Any] = {
         "split": split,
+        "world": env.config.world.family,
         "deterministic": deterministic,
         "eval_key": EVAL_KEY,
         "episodes_first": num_episodes,
@@ -360,11 +362,13 @@ def _ci(ci: list[float]) -> str:
     return f"[{ci[0]:.3f}, {ci[1]:.3f}]"
 
 
-def write_eval(out: pathlib.Path, result: dict[str, Any]) -> None:
+def write_eval(
+    out: pathlib.Path, result: dict[str, Any], path: str | pathlib.Path | None = None
+) -> None:
+    """`result` with provenance, atomically, to `path` (default out/eval.json)."""
     result = {**result, "provenance": provenance()}
-    tmp = out / "eval.json.tmp"
-    tmp.write_text(json.dumps(result, indent=2, default=_json_value) + "\n")
-    tmp.replace(out / "eval.json")
+    path = pathlib.Path(path) if path is not None else out / "eval.json"
+    write_atomic(path, json.dumps(result, indent=2, default=_json_value) + "\n")
 
 
 def evaluate_run(
@@ -374,24 +378,28 @@ def evaluate_run(
     extra_episodes: int = 0,
     split: str = "test",
     deterministic: bool = True,
+    world: str | None = None,
+    out: str | pathlib.Path | None = None,
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
-    """Evaluates the newest checkpoint of a run directory and writes its eval.json."""
+    """Evaluates the newest checkpoint of a run directory on `split` of the env it trained on,
+    or of world family `world`, and writes the result to `out` (default the run's eval.json).
+    Test worlds are held out: their ids are odd, every training world's even (`worlds.py`)."""
     run_dir = pathlib.Path(run_dir)
     config = load_config(run_dir)
-    trainer = make_trainer(config, make_env())
+    trainer = make_trainer(config, make_env_for(run_dir))
     params, _ = checkpoint.restore_params(run_dir / "checkpoints")
     result = evaluate_params(
         trainer,
         params,
         num_episodes=episodes,
         extra_episodes=extra_episodes,
-        split=split,
         deterministic=deterministic,
+        env=make_env_for(run_dir, split=split, **({"world": world} if world else {})),
         log=log,
     )
     records = read_jsonl(run_dir / "metrics.jsonl")
     if records:
         result["training"] = _training_summary(records, config)
-    write_eval(run_dir, result)
+    write_eval(run_dir, result, out)
     return result

@@ -164,7 +164,7 @@ def make_trainer(config: TrainConfig, env: Env | None = None, mesh: Mesh | None 
     n = config.num_envs
     networks = nets.make_networks(env.num_actions, ppo.hidden_sizes)
     cfg_env = env.config
-    obs_size = cfg_env.image_rows * cfg_env.image_cols + 2
+    obs_size = cfg_env.obs_size
     carry_rows, t_max, rows = buffer_shape(config, cfg_env.max_episode_steps)
     complete = config.batch_mode == "complete_episodes"
     optimizer = make_optimizer(ppo)

@@ -1,0 +1,272 @@
+"""Generalisation to worlds never seen in training: a paper-world policy against random-world
+policies on held-out episodes of every world family, with the greedy and oracle baselines.
+
+    python experiments/generalize.py                     # train 3 policies x 3 seeds, evaluate
+    python experiments/generalize.py --phase train       # only train (run dirs in --runs-dir)
+    python experiments/generalize.py --phase eval        # only evaluate the runs in --runs-dir
+    python experiments/generalize.py --smoke             # tiny CPU run of the whole protocol
+
+Policies, each trained by `python -m uav_rl.train` in its own process (so "train s" is process
+start to trained, compile included), `--seeds` seeds vmapped in one program:
+  paper-fast     `--preset fast`, the paper's fixed world;
+  random         `--world random` (the `worlds` preset), a new random world every episode;
+  random-prev    the same with the previous action in the observation (`obs_prev_action`).
+Evaluation: `--episodes` held-out episodes per family, argmax actions: the paper world's test
+split, and test-split worlds (odd world ids, never drawn in training) of "random" and of the
+families no policy trains on ("forest", "city"). Every policy flies the same episodes (episode i
+is key fold_in(key(EVAL_KEY), i)); SPL's reference is the shortest path in each episode's own
+world. The oracle's goal rate on each family says the episodes can be solved.
+
+Writes experiments/results/generalize_<device>.json (or --out) with provenance inside.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+import tyro
+
+import uav_rl
+from uav_rl import baselines, evaluation, provenance
+from uav_rl.ppo import checkpoint, preset
+from uav_rl.ppo.runner import EVAL_KEY, read_jsonl
+from uav_rl.ppo.train import make_trainer
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "experiments" / "results"
+
+POLICIES = {  # name -> flags of `python -m uav_rl.train`, or the env of a worlds-preset config
+    "paper-fast": ["--preset", "fast"],
+    "random": ["--world", "random"],
+    "random-prev": {"world": "random", "obs_prev_action": True},
+}
+FAMILIES = ("paper", "random", "forest", "city")
+
+SMOKE_FLAGS = [  # a whole protocol in minutes on 2 CPU cores; its numbers mean nothing
+    "--num-envs", "16", "--train-batch-size", "256", "--minibatch-size", "64",
+    "--max-iterations", "2",
+]  # fmt: skip
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    phase: str = "all"
+    """train, eval or all."""
+    seeds: int = 3
+    """Seeds per policy, vmapped in one training program."""
+    episodes: int = 1000
+    """Held-out episodes per family and policy."""
+    policies: tuple[str, ...] = tuple(POLICIES)
+    """Which policies to train and evaluate."""
+    families: tuple[str, ...] = FAMILIES
+    """Which world families to evaluate on."""
+    runs_dir: pathlib.Path = ROOT / "runs" / "generalize"
+    """Where the training runs are written (train) and read (eval)."""
+    out: pathlib.Path | None = None
+    """Result JSON; default experiments/results/generalize_<device>.json."""
+    smoke: bool = False
+    """Tiny sizes for a CPU check of the protocol."""
+    batch_size: int = 1000
+    """Episodes run in parallel in evaluation."""
+
+
+def _train_command(name: str, args: Args) -> list[str]:
+    flags = POLICIES[name]
+    if isinstance(flags, dict):  # an env option no flag sets: a config file of the worlds preset
+        path = args.runs_dir / f"{name}.config.json"
+        env_config = uav_rl.EnvConfig(**{**flags, "world": uav_rl.FAMILIES[flags["world"]]})
+        record = {
+            "preset": "worlds",
+            "train": preset("worlds").to_dict(),
+            "env": env_config.to_dict(),
+        }
+        path.write_text(json.dumps(record, indent=2, default=str))
+        flags = ["--config-file", str(path)]
+    out = args.runs_dir / name
+    extra = ["--num-seeds", str(args.seeds), "--eval-episodes", "0", "--extra-eval-episodes", "0"]
+    return [
+        sys.executable,
+        "-m",
+        "uav_rl.train",
+        *flags,
+        *extra,
+        *(SMOKE_FLAGS if args.smoke else []),
+        "--out",
+        str(out),
+    ]
+
+
+def train(args: Args) -> dict:
+    args.runs_dir.mkdir(parents=True, exist_ok=True)
+    out = {}
+    for name in args.policies:
+        run = args.runs_dir / name
+        if (run / "config.json").exists():
+            raise SystemExit(f"{run} holds a run already: remove it, or use --phase eval")
+        cmd = _train_command(name, args)
+        t0 = time.perf_counter()
+        log = (args.runs_dir / f"{name}.log").open("w")
+        rc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT).returncode
+        wall = time.perf_counter() - t0
+        if rc:
+            raise SystemExit(f"training {name} failed ({rc}); see {log.name}")
+        (run / "train_wall_s.json").write_text(json.dumps({"wall_s": wall, "command": cmd}))
+        print(f"trained {name} in {wall:.1f} s (process start to trained)", flush=True)
+        out[name] = wall
+    return out
+
+
+def _training(run: pathlib.Path) -> dict:
+    records = read_jsonl(run / "metrics.jsonl")
+    per_seed = {}
+    for r in records:
+        per_seed[r["seed"]] = r
+    timing = json.loads((run / "train_wall_s.json").read_text())
+    return {
+        "command": " ".join(timing["command"][1:]),
+        "process_start_to_trained_s": timing["wall_s"],
+        "per_seed": [
+            {
+                "seed": s,
+                "iterations": r["iteration"],
+                "env_steps": r["env_steps"],
+                "stop_reason": r["stop_reason"],
+                "last_train_goal_rate": r["goal_rate"],
+            }
+            for s, r in sorted(per_seed.items())
+        ],
+    }
+
+
+def _summary(eps: dict, shortest: np.ndarray) -> dict:
+    s = evaluation.summarize(eps, shortest)
+    return {
+        k: s[k]
+        for k in (
+            "goal_rate",
+            "goal_rate_ci95",
+            "collision_rate",
+            "timeout_rate",
+            "spl",
+            "num_episodes",
+        )
+    }
+
+
+_ENVS: dict = {}
+
+
+def _env(config: uav_rl.EnvConfig) -> uav_rl.Env:
+    """One Env object per config: compiled rollouts are cached per Env object, so the
+    baselines and every policy of the same observation share theirs."""
+    if config not in _ENVS:
+        _ENVS[config] = uav_rl.make_env(config)
+    return _ENVS[config]
+
+
+def evaluate(args: Args) -> dict:
+    key = jax.random.key(EVAL_KEY)
+    n = args.episodes
+    results: dict = {}
+    runs = {name: args.runs_dir / name for name in args.policies}
+    for fam in args.families:
+        t_fam = time.perf_counter()
+        held_out = dict(world=uav_rl.FAMILIES[fam], split="test")
+        env = _env(uav_rl.EnvConfig(**held_out))
+        row: dict = {}
+        reference = None
+        for base in ("greedy", "oracle"):
+            if base == "greedy":
+                eps = evaluation.run_episodes(
+                    env, baselines.greedy_policy(env), key, n, batch_size=args.batch_size
+                )
+            else:
+                act, plan = baselines.oracle_policy(env)
+                eps = evaluation.run_episodes(
+                    env, act, key, n, act_params=plan, batch_size=args.batch_size
+                )
+            if reference is None:
+                reference = eps
+                shortest = evaluation.shortest_paths(env, eps)
+            row[base] = _summary(eps, shortest)
+        for name, run in runs.items():
+            penv = _env(uav_rl.policy.load_env_config(run).replace(**held_out))
+            trainer = make_trainer(uav_rl.policy.load_config(run), penv)
+            params, _ = checkpoint.restore_params(run / "checkpoints")
+            act = uav_rl.policy.act_fn(trainer.networks, trainer.config.ppo, True)
+            seeds, pooled = [], []
+            for s in range(jax.tree.leaves(params)[0].shape[0]):
+                p = jax.tree.map(lambda x, s=s: x[s], params)
+                eps = evaluation.run_episodes(
+                    penv, act, key, n, policy_params=p, batch_size=args.batch_size
+                )
+                for k in ("start", "goal", "world_id"):  # the same episodes as the baselines'
+                    np.testing.assert_array_equal(eps[k], reference[k])
+                seeds.append(_summary(eps, shortest))
+                pooled.append(eps)
+            both = {k: np.concatenate([e[k] for e in pooled]) for k in pooled[0]}
+            row[name] = {
+                "pooled": _summary(both, np.tile(shortest, len(pooled))),
+                "per_seed": seeds,
+            }
+        row["eval_wall_s"] = time.perf_counter() - t_fam
+        results[fam] = row
+        print(_table_rows(fam, row), flush=True)
+    return results
+
+
+def _table_rows(fam: str, row: dict) -> str:
+    lines = []
+    for name, r in row.items():
+        if name == "eval_wall_s":
+            continue
+        s = r.get("pooled", r)
+        seeds = r.get("per_seed")
+        rates = [x["goal_rate"] for x in seeds or []]
+        spread = f" (seeds {min(rates):.3f}-{max(rates):.3f})" if rates else ""
+        lines.append(
+            f"{fam:7s} {name:12s} goal {s['goal_rate']:.3f} [{s['goal_rate_ci95'][0]:.3f}, "
+            f"{s['goal_rate_ci95'][1]:.3f}]{spread} collision {s['collision_rate']:.3f} "
+            f"timeout {s['timeout_rate']:.3f} SPL {s['spl']:.3f}"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = tyro.cli(Args, args=argv)
+    if args.smoke:
+        args = dataclasses.replace(args, seeds=min(args.seeds, 2), episodes=min(args.episodes, 8))
+    unknown = [p for p in args.policies if p not in POLICIES]
+    if unknown or args.phase not in ("train", "eval", "all"):
+        raise SystemExit(f"--policies must be some of {tuple(POLICIES)} and --phase train|eval|all")
+    out = args.out or RESULTS / f"generalize_{provenance.device_slug()}.json"
+    t0 = time.perf_counter()
+    if args.phase in ("train", "all"):
+        train(args)
+    if args.phase == "train":
+        return
+    result = {
+        "provenance": provenance.provenance(),
+        "episodes": args.episodes,
+        "eval_key": EVAL_KEY,
+        "policies": {name: _training(args.runs_dir / name) for name in args.policies},
+        "results": evaluate(args),
+        "wall_s": time.perf_counter() - t0,
+        "smoke": args.smoke,
+    }
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    main()
