@@ -11,6 +11,11 @@ compile-and-warm-up run):
   physics:  the same model's raw `mjx.step`, vmapped, `substeps` per env step, constant ctrl.
   sensor:   our analytic 9x12 depth caster alone; and `mjx.ray` (108 rays) for reference.
   scaling:  the full step at a fixed N with 10 / 50 / 200 obstacles and 9x12 / 32x32 / 64x64 images.
+  worlds:   the full step (final_obs=True, and False: worlds_no_final_obs) of a world per env
+            against the fixed paper world: the "random" family with the paper's counts (19 boxes,
+            14 pillars) and the default "random" family, each with its ratio to "paper"; and at
+            --scaling-envs N, per-env random worlds of 10 / 25 / 50 / 100 / 200 obstacles
+            (world_obstacles) with a linear fit of ns per env-step on the mean valid count.
 Writes experiments/results/bench_env_<device>.json (or --out) with provenance inside.
 """
 
@@ -28,7 +33,7 @@ import numpy as np
 from mujoco import mjx
 
 import uav_rl
-from uav_rl import provenance, scene, sensor
+from uav_rl import provenance, scene, sensor, worlds
 from uav_rl.layout import DEFAULT_LAYOUT, Box, Pillar
 
 
@@ -57,7 +62,28 @@ def random_layout(n: int, seed: int = 0):
     return dataclasses.replace(DEFAULT_LAYOUT, boxes=tuple(boxes), pillars=tuple(pillars))
 
 
-def bench_full(env, n, steps, reps, final_obs=True):
+def fixed_counts(boxes: int, pillars: int, **sizes) -> worlds.WorldConfig:
+    """The "random" family with exactly `boxes` boxes and `pillars` pillars drawn per world
+    (those within `clearance_m` of start or goal still drop)."""
+    return worlds.FAMILIES["random"].replace(
+        num_boxes=(boxes, boxes), num_pillars=(pillars, pillars), **sizes
+    )
+
+
+# the worlds section: per-env world families against the fixed paper world ...
+WORLDS = {
+    "random_paper_counts": fixed_counts(19, 14),  # the paper world has 19 boxes, 14 pillars
+    "random": worlds.FAMILIES["random"],
+}
+# ... and per-env random worlds of these many obstacles (half boxes, half pillars), small
+# enough that 200 fit the arena
+SWEEP_OBSTACLES = (10, 25, 50, 100, 200)
+SWEEP_SIZES = {"box_half_m": (0.2, 0.6), "pillar_radius_m": (0.15, 0.4)}
+
+
+def bench_full(env, n, steps, reps, final_obs=True, with_obstacles=False):
+    """Env steps per second; with `with_obstacles`, (that, the mean valid obstacle count of the
+    worlds of the N reset states the scan starts from)."""
     wrapped = uav_rl.AutoReset(env, final_obs=final_obs)
     state = jax.jit(jax.vmap(wrapped.reset))(jax.random.split(jax.random.PRNGKey(0), n))
 
@@ -71,6 +97,8 @@ def bench_full(env, n, steps, reps, final_obs=True):
         return s  # the whole state, so XLA cannot drop the sensor as dead code
 
     t = timeit(run, state, jax.random.PRNGKey(1), reps=reps)
+    if with_obstacles:
+        return n * steps / t, float(jp.mean(state.info["world"].num_obstacles))
     return n * steps / t
 
 
@@ -140,13 +168,73 @@ def bench_mjx_ray(env, n, steps, reps):
     return n * steps / timeit(run, data, reps=reps)
 
 
+def world_rows(env, world_envs, fixed, n, steps, reps):
+    """The worlds section's rows at N: the fixed paper world (`env`, its rates `fixed` by
+    final_obs, measured by the caller) and each per-env world family, with the ratio to it."""
+    for label, e in {"paper": env, **world_envs}.items():
+        for final_obs in (True, False):
+            if e is env:
+                rate, valid = fixed[final_obs], env.config.layout.num_obstacles
+            else:
+                rate, valid = bench_full(e, n, steps, reps, final_obs, with_obstacles=True)
+            yield {
+                "section": "worlds" if final_obs else "worlds_no_final_obs",
+                "num_envs": n,
+                "world": label,
+                "num_obstacles": valid,
+                "env_steps_per_s": rate,
+                "over_fixed": rate / fixed[final_obs],
+            }
+
+
+def obstacle_sweep_rows(n, steps, reps):
+    """The full step at N of per-env random worlds with `SWEEP_OBSTACLES` obstacles drawn."""
+    for k in SWEEP_OBSTACLES:
+        e = uav_rl.make_env(world=fixed_counts(k // 2, k - k // 2, **SWEEP_SIZES))
+        rate, valid = bench_full(e, n, steps, reps, with_obstacles=True)
+        yield {
+            "section": "world_obstacles",
+            "num_envs": n,
+            "drawn_obstacles": k,
+            "num_obstacles": valid,
+            "env_steps_per_s": rate,
+            "batch_step_ms": 1e3 * n / rate,  # one vmapped step of all N envs
+            "ns_per_env_step": 1e9 / rate,
+        }
+
+
+def linear_fit(x, y):
+    """Least-squares y = slope * x + intercept, with its R^2."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    slope, intercept = np.polyfit(x, y, 1)
+    residual = y - (slope * x + intercept)
+    r2 = 1.0 - np.sum(residual**2) / np.sum((y - y.mean()) ** 2)
+    return {
+        "slope_ns_per_obstacle": float(slope),
+        "intercept_ns": float(intercept),
+        "r2": float(r2),
+    }
+
+
+def _summary_columns(r, key):
+    """The `what` and `note` columns of the printed table for one row."""
+    obstacles = f"{r['num_obstacles']:.4g} obstacles" if "num_obstacles" in r else key
+    if "world" in r:
+        return f"{r['world']} ({obstacles})", f"{r['over_fixed']:.2f} x fixed"
+    if "drawn_obstacles" in r:
+        return f"{obstacles} of {r['drawn_obstacles']}", f"{r['ns_per_env_step']:,.0f} ns/env-step"
+    return r.get("image") or obstacles, ""
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--num-envs", type=int, nargs="+", default=[1024, 4096, 16384, 65536])
     p.add_argument("--scaling-envs", type=int, default=16384, help="N for the scaling section")
     p.add_argument("--steps", type=int, default=20, help="env steps per timed scan")
     p.add_argument("--reps", type=int, default=5)
-    p.add_argument("--sections", nargs="+", default=["full", "physics", "sensor", "scaling"])
+    p.add_argument(
+        "--sections", nargs="+", default=["full", "physics", "sensor", "scaling", "worlds"]
+    )
     p.add_argument("--out", default=None)
     args = p.parse_args()
 
@@ -170,18 +258,21 @@ def main():
         result["rows"].append(row)
         print(json.dumps(row), flush=True)
 
+    world_envs = {}
+    if "worlds" in args.sections:
+        world_envs = {label: uav_rl.make_env(world=c) for label, c in WORLDS.items()}
+        result["world_families"] = {
+            label: dataclasses.asdict(e.config.world) for label, e in world_envs.items()
+        }
+        result["world_sweep_sizes"] = SWEEP_SIZES
     for n in args.num_envs:
+        if "full" in args.sections or "worlds" in args.sections:
+            # the fixed world's full step, final_obs True / False: the full rows and the worlds
+            # section's baseline (one compile each)
+            fixed = {fo: bench_full(env, n, args.steps, args.reps, fo) for fo in (True, False)}
         if "full" in args.sections:
-            record(
-                section="full",
-                num_envs=n,
-                env_steps_per_s=bench_full(env, n, args.steps, args.reps),
-            )
-            record(
-                section="full_no_final_obs",
-                num_envs=n,
-                env_steps_per_s=bench_full(env, n, args.steps, args.reps, final_obs=False),
-            )
+            record(section="full", num_envs=n, env_steps_per_s=fixed[True])
+            record(section="full_no_final_obs", num_envs=n, env_steps_per_s=fixed[False])
         if "physics" in args.sections:
             sub = bench_physics(env, n, args.steps, args.reps)
             record(
@@ -202,6 +293,9 @@ def main():
                     num_envs=n,
                     mjx_ray_images_per_s=bench_mjx_ray(env, n, args.steps, args.reps),
                 )
+        if "worlds" in args.sections:
+            for row in world_rows(env, world_envs, fixed, n, args.steps, args.reps):
+                record(**row)
     if "scaling" in args.sections:
         n = args.scaling_envs
         for k in (10, 50, 200):
@@ -220,6 +314,9 @@ def main():
                 image=f"{rows}x{cols}",
                 env_steps_per_s=bench_full(e, n, args.steps, args.reps),
             )
+    if "worlds" in args.sections:
+        for row in obstacle_sweep_rows(args.scaling_envs, args.steps, args.reps):
+            record(**row)
 
     # ratios within this run: the full env step against its own raw physics substeps
     full = {r["num_envs"]: r["env_steps_per_s"] for r in result["rows"] if r["section"] == "full"}
@@ -237,6 +334,22 @@ def main():
     result["full_no_final_obs_over_physics_time_ratio"] = {
         str(n): phys[n] / lean[n] for n in lean if n in phys
     }
+    ratios = {}
+    for r in result["rows"]:
+        if r["section"].startswith("worlds") and r["world"] != "paper":
+            name = r["world"] + r["section"][len("worlds") :]  # e.g. random_no_final_obs
+            ratios.setdefault(name, {})[str(r["num_envs"])] = r["over_fixed"]
+    result["world_over_fixed_ratio"] = ratios
+    sweep = [r for r in result["rows"] if r["section"] == "world_obstacles"]
+    if len(sweep) >= 2:
+        result["world_obstacles_fit"] = {
+            "num_envs": sweep[0]["num_envs"],
+            "x": "mean valid obstacles",
+            "y": "ns per env-step",
+            **linear_fit(
+                [r["num_obstacles"] for r in sweep], [r["ns_per_env_step"] for r in sweep]
+            ),
+        }
     if full:
         best = max(full, key=full.get)
         result["best"] = {"num_envs": best, "env_steps_per_s": full[best]}
@@ -249,15 +362,21 @@ def main():
         json.dump(result, f, indent=2)
     os.replace(out + ".tmp", out)
     print(f"\nwrote {out}")
-    print(f"{'section':<16}{'N':>8}  {'what':<22}{'per s':>14}")
+    print(f"{'section':<20}{'N':>8}  {'what':<40}{'per s':>14}  note")
     for r in result["rows"]:
         key = next(k for k in r if k.endswith("_per_s"))
-        what = r.get("image") or (
-            f"{r['num_obstacles']} obstacles" if "num_obstacles" in r else key
-        )
-        print(f"{r['section']:<16}{r['num_envs']:>8}  {what:<22}{r[key]:>14,.0f}")
+        what, note = _summary_columns(r, key)
+        print(f"{r['section']:<20}{r['num_envs']:>8}  {what:<40}{r[key]:>14,.0f}  {note}".rstrip())
     for key in ("full_over_physics_time_ratio", "full_no_final_obs_over_physics_time_ratio"):
         print(key, {k: round(v, 2) for k, v in result[key].items()})
+    for name, by_n in ratios.items():
+        print(f"world_over_fixed_ratio {name}", {k: round(v, 2) for k, v in by_n.items()})
+    if "world_obstacles_fit" in result:
+        f = result["world_obstacles_fit"]
+        print(
+            f"world_obstacles_fit at N={f['num_envs']}: {f['slope_ns_per_obstacle']:.3g} ns per "
+            f"obstacle, intercept {f['intercept_ns']:.4g} ns, R^2 {f['r2']:.4f}"
+        )
 
 
 if __name__ == "__main__":

@@ -216,3 +216,80 @@ def test_paper_family_draws_as_before(env):
     np.testing.assert_array_equal(state.info["goal"], goal)
     assert int(state.info["world"].id) == -1
     assert state.info["world"].box_xy.shape == (len(env.config.layout.boxes), 2)
+
+
+@pytest.fixture(scope="module")
+def random_batch():
+    """A random-world env with the previous action observed, its auto-reset batch functions
+    (jitted once), and 60 steps of 16 envs under random actions."""
+    env = uav_rl.make_env(world="random", obs_prev_action=True)
+    auto = uav_rl.AutoReset(env, final_obs=False)
+    reset, step = jax.jit(jax.vmap(auto.reset)), jax.jit(jax.vmap(auto.step))
+    state = reset(jax.random.split(jax.random.PRNGKey(0), 16))
+    key = jax.random.PRNGKey(1)
+    states, actions = [state], []
+    for t in range(60):
+        a = jax.random.randint(jax.random.fold_in(key, t), (16,), 0, env.num_actions)
+        # fly forward most of the time, so that episodes end by collision within the budget
+        a = jp.where(a < 10, 12, a)
+        state = step(state, a)
+        states.append(state)
+        actions.append(a)
+    return env, states, actions
+
+
+def test_auto_reset_draws_a_new_world(random_batch):
+    env, states, _ = random_batch
+    ids = np.stack([np.asarray(s.info["world"].id) for s in states])  # (T + 1, 16)
+    done = np.stack([np.asarray(s.done) for s in states[1:]]) > 0
+    assert done.any()
+    assert np.all(ids % 2 == 0)  # training worlds only
+    changed = ids[1:] != ids[:-1]
+    np.testing.assert_array_equal(changed, done)  # a new world exactly when an episode ends
+    # and the depth image is of the new world from the new episode's first observation
+    t, i = np.argwhere(done)[0]
+    s = jax.tree.map(lambda x: x[i], states[t + 1])
+    np.testing.assert_allclose(
+        env.depth_image(s.data, s.info["world"]) / env.config.max_range_m, s.obs["depth"], atol=1e-6
+    )
+
+
+def test_prev_action_observed(random_batch):
+    env, states, actions = random_batch
+    assert np.all(np.asarray(states[0].obs["prev_action"]) == 0)
+    for t in (5, 40):
+        s, a = states[t + 1], np.asarray(actions[t])
+        fresh = np.asarray(s.done) > 0  # a fresh episode has no previous action
+        expect = np.where(fresh[:, None], 0.0, np.eye(env.num_actions)[a])
+        np.testing.assert_array_equal(np.asarray(s.obs["prev_action"]), expect)
+
+
+def test_test_split_draws_held_out_worlds():
+    env = uav_rl.make_env(world="city", split="test")
+    ids = jax.jit(jax.vmap(lambda k: env.worlds.sample(k).id))(
+        jax.random.split(jax.random.PRNGKey(0), 256)
+    )
+    assert np.all(np.asarray(ids) % 2 == 1)
+    assert len(np.unique(np.asarray(ids))) == 256
+
+
+@pytest.mark.parametrize(
+    "config",
+    [
+        EnvConfig(),
+        EnvConfig(world=worlds.FAMILIES["random"], obs_prev_action=True, split="test"),
+        EnvConfig(world=worlds.FAMILIES["city"].replace(city_blocks=5), max_episode_steps=300),
+    ],
+)
+def test_env_config_round_trips_through_json(config):
+    import json
+
+    back = EnvConfig.from_dict(json.loads(json.dumps(config.to_dict())))
+    assert back == config
+
+
+def test_env_config_from_dict_names_unknown_keys():
+    with pytest.raises(ConfigError, match="world.num_trees"):
+        EnvConfig.from_dict({"world": {"family": "forest", "num_trees": 3}})
+    with pytest.raises(ConfigError, match="EnvConfig.world.num_pillars must be"):
+        EnvConfig.from_dict({"world": {"family": "forest", "num_pillars": [9, 2]}})

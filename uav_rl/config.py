@@ -199,9 +199,12 @@ class EnvConfig:
             d["layout"] = dataclasses.replace(DEFAULT_LAYOUT, **lay)
         if "world" in d:
             w = _known(WorldConfig, d["world"], "world.")
-            d["world"] = WorldConfig(
-                **{k: tuple(v) if isinstance(v, list) else v for k, v in w.items()}
-            )
+            try:
+                d["world"] = WorldConfig(
+                    **{k: tuple(v) if isinstance(v, list) else v for k, v in w.items()}
+                )
+            except ConfigError as e:  # named from the env: world.<field>
+                raise ConfigError("EnvConfig", f"world.{e.field}", e.allowed, e.value) from e
         for key, value in d.items():
             if isinstance(value, list):
                 d[key] = tuple(value)

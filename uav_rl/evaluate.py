@@ -15,13 +15,15 @@ import tyro
 
 from uav_rl import worlds
 from uav_rl.config import SPLITS
+from uav_rl.policy import PRETRAINED, resolve_run
 from uav_rl.ppo import checkpoint, cli, runner
 
 
 @dataclasses.dataclass(frozen=True)
 class Args:
-    run_dir: Annotated[pathlib.Path, tyro.conf.Positional]
-    """A run directory written by `python -m uav_rl.train`."""
+    run_dir: Annotated[str, tyro.conf.Positional]
+    """A run directory written by `python -m uav_rl.train`, or a shipped policy
+    (`pretrained:fast`, `pretrained:random`)."""
     episodes: int = 100
     """Test episodes."""
     split: str = "test"
@@ -31,7 +33,8 @@ class Args:
     world: str | None = None
     """World family to fly (paper, random, forest, city); default the run's own."""
     out: pathlib.Path | None = None
-    """Where to write the result (JSON); default RUN_DIR/eval.json."""
+    """Where to write the result (JSON); default RUN_DIR/eval.json (for a shipped policy,
+    eval_<name>.json in the working directory)."""
 
 
 PROG = "python -m uav_rl.evaluate"
@@ -54,24 +57,32 @@ def parse(argv: list[str]) -> Args:
         cli.fail(PROG, f"--episodes must be an int in [1, 2**31); got {args.episodes}")
     if args.split not in SPLITS:
         cli.fail(PROG, f"--split must be one of {SPLITS}; got {args.split!r}")
-    if not (args.run_dir / "config.json").is_file():
-        cli.fail(
-            PROG, f"RUN_DIR must be a run directory with config.json; got {str(args.run_dir)!r}"
-        )
     try:
-        cli.read_config_file(args.run_dir / "config.json")
+        run = resolve_run(args.run_dir)
+    except ValueError as e:
+        cli.fail(PROG, f"RUN_DIR: {e}")
+    if not (run / "config.json").is_file():
+        cli.fail(PROG, f"RUN_DIR must be a run directory with config.json; got {args.run_dir!r}")
+    try:
+        cli.read_config_file(run / "config.json")
     except cli.ConfigFileError as e:
         cli.fail(PROG, f"RUN_DIR: {e}")
-    if checkpoint.latest_step(args.run_dir / "checkpoints") is None:
+    if checkpoint.latest_step(run / "checkpoints") is None:
         cli.fail(PROG, f"RUN_DIR must hold a finalized checkpoint; {args.run_dir} has none")
     return args
 
 
 def main(argv: list[str] | None = None) -> None:
     args = parse(sys.argv[1:] if argv is None else list(argv))
-    out = args.out if args.out is not None else args.run_dir / "eval.json"
+    run = resolve_run(args.run_dir)
+    if args.out is not None:
+        out = args.out
+    elif args.run_dir.startswith(PRETRAINED):  # never into the installed package
+        out = pathlib.Path(f"eval_{args.run_dir[len(PRETRAINED) :]}.json")
+    else:
+        out = run / "eval.json"
     runner.evaluate_run(
-        args.run_dir,
+        run,
         episodes=args.episodes,
         split=args.split,
         deterministic=args.deterministic,

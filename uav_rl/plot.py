@@ -18,6 +18,7 @@ from typing import Literal
 import tyro
 
 from uav_rl import worlds
+from uav_rl.policy import resolve_run
 from uav_rl.ppo import cli
 
 PROG = "python -m uav_rl.plot"
@@ -27,8 +28,9 @@ PROG = "python -m uav_rl.plot"
 class PlotArgs:
     """Draw test trajectories of a policy over the arena."""
 
-    run_dir: tyro.conf.Positional[pathlib.Path | None] = None
-    """RUN_DIR: a training run directory; omit with --policy greedy/oracle."""
+    run_dir: tyro.conf.Positional[str | None] = None
+    """RUN_DIR: a training run directory or a shipped policy (`pretrained:fast`,
+    `pretrained:random`); omit with --policy greedy/oracle."""
     out: pathlib.Path = pathlib.Path("trajectories.png")
     """Output image (PNG, or any format matplotlib writes)."""
     policy: Literal["trained", "greedy", "oracle"] = "trained"
@@ -57,7 +59,11 @@ def parse(argv: list[str]) -> PlotArgs:
     if args.policy == "trained":
         if args.run_dir is None:
             cli.fail(PROG, "RUN_DIR is required with --policy trained (or use greedy|oracle)")
-        if not (args.run_dir / "config.json").exists():
+        try:
+            run = resolve_run(args.run_dir)
+        except ValueError as e:
+            cli.fail(PROG, f"RUN_DIR: {e}")
+        if not (run / "config.json").exists():
             cli.fail(PROG, f"RUN_DIR must be a run directory with config.json; got {args.run_dir}")
     return args
 

@@ -128,7 +128,7 @@ def policy_episodes(
 
     from uav_rl import baselines, evaluation
     from uav_rl.env import make_env
-    from uav_rl.policy import load_policy, make_env_for
+    from uav_rl.policy import load_policy, make_env_for, resolve_run
     from uav_rl.ppo.runner import EVAL_KEY
 
     where = {"split": split, **({"world": world} if world else {})}
@@ -144,7 +144,7 @@ def policy_episodes(
         kwargs["act_params"] = plan
         title = "oracle baseline"
     else:
-        run_dir = pathlib.Path(policy)
+        run_dir = resolve_run(policy)
         if not (run_dir / "config.json").exists():
             raise ValueError(
                 f"policy must be 'greedy', 'oracle' or a run directory with config.json; "
@@ -166,7 +166,12 @@ def policy_episodes(
 
 
 def _is_run(path) -> bool:
-    return (pathlib.Path(path) / "config.json").exists()
+    from uav_rl.policy import resolve_run
+
+    try:
+        return (resolve_run(path) / "config.json").exists()
+    except ValueError:
+        return False
 
 
 def worlds_figure(env, episodes: dict[str, np.ndarray], title: str | None = None, panels: int = 9):

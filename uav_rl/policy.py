@@ -1,5 +1,7 @@
 """A trained policy as a function: `load_policy(run_dir)(obs, key) -> action`, and the env it
-was trained on: `make_env_for(run_dir, **overrides)`.
+was trained on: `make_env_for(run_dir, **overrides)`. Wherever a run directory goes, the name of
+a policy shipped in the package does too: `pretrained:fast` (the paper world), `pretrained:random`
+(a new random world every episode).
 
 The policy sees the observation dict of one env (depth (H, W), heading (), distance (), and
 prev_action (A,) where the run's env observes it) and returns an int32 action (); it is jitted
@@ -10,6 +12,7 @@ and works under `jax.vmap`. Deterministic (argmax of the logits) by default;
 from __future__ import annotations
 
 import functools
+import importlib.resources
 import json
 import pathlib
 from collections.abc import Callable
@@ -53,16 +56,45 @@ def act_fn(networks: nets.Networks, ppo: PPOConfig, deterministic: bool = True):
     return act
 
 
+PRETRAINED = "pretrained:"
+"""Prefix of the names of the policies shipped in the package (`uav_rl/pretrained/`)."""
+
+
+def pretrained_names() -> tuple[str, ...]:
+    """The shipped policies, as `pretrained:NAME` strings."""
+    root = importlib.resources.files("uav_rl") / "pretrained"
+    return tuple(
+        sorted(PRETRAINED + p.name for p in root.iterdir() if (p / "config.json").is_file())
+    )
+
+
+def resolve_run(run: str | pathlib.Path) -> pathlib.Path:
+    """The directory of a run: `run` itself, or for `pretrained:NAME` the shipped policy's
+    (a run directory with its config, metrics, provenance and final params). ValueError naming
+    the shipped names for an unknown one."""
+    text = str(run)
+    if not text.startswith(PRETRAINED):
+        return pathlib.Path(run)
+    path = pathlib.Path(
+        str(importlib.resources.files("uav_rl") / "pretrained" / text[len(PRETRAINED) :])
+    )
+    if not (path / "config.json").is_file():
+        raise ValueError(
+            f"unknown pretrained policy {text!r}; shipped: {', '.join(pretrained_names())}"
+        )
+    return path
+
+
 def load_config(run_dir: str | pathlib.Path) -> TrainConfig:
     """The run's `TrainConfig` from its config.json."""
-    record = json.loads((pathlib.Path(run_dir) / "config.json").read_text())
+    record = json.loads((resolve_run(run_dir) / "config.json").read_text())
     return TrainConfig.from_dict(record["train"])
 
 
 def load_env_config(run_dir: str | pathlib.Path) -> EnvConfig:
     """The `EnvConfig` the run trained on (world and observation options included), from its
     config.json; a run written before worlds existed trained on the paper world."""
-    record = json.loads((pathlib.Path(run_dir) / "config.json").read_text())
+    record = json.loads((resolve_run(run_dir) / "config.json").read_text())
     return EnvConfig.from_dict(record.get("env", {}))
 
 
@@ -78,7 +110,7 @@ def make_env_for(run_dir: str | pathlib.Path, **overrides) -> Env:
 
 def load_params(run_dir: str | pathlib.Path, seed_index: int = 0, step: int | None = None):
     """Params of run `seed_index` (0 .. num_seeds - 1) from the newest checkpoint (or `step`)."""
-    params, _ = checkpoint.restore_params(pathlib.Path(run_dir) / "checkpoints", step)
+    params, _ = checkpoint.restore_params(resolve_run(run_dir) / "checkpoints", step)
     num_seeds = jax.tree.leaves(params)[0].shape[0]
     if not 0 <= seed_index < num_seeds:
         raise ValueError(f"seed_index must be in [0, {num_seeds}); got {seed_index}")
@@ -92,7 +124,9 @@ def load_policy(
     seed_index: int = 0,
     step: int | None = None,
 ) -> Policy:
-    """The jitted `policy(obs, key) -> action` of a run directory written by `uav_rl.train`."""
+    """The jitted `policy(obs, key) -> action` of a run directory written by `uav_rl.train`, or
+    of a shipped policy by name (`pretrained:fast`, `pretrained:random`; `pretrained_names()`);
+    it acts on the observations of `make_env_for(run_dir)`."""
     config = load_config(run_dir)
     params = load_params(run_dir, seed_index, step)
     num_actions = params["policy"][f"Dense_{len(config.ppo.hidden_sizes)}"]["bias"].shape[0]
