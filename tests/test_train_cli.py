@@ -13,7 +13,8 @@ import pytest
 
 from uav_rl import evaluate as eval_cli
 from uav_rl import train as train_cli
-from uav_rl.policy import load_policy
+from uav_rl.config import EnvConfig
+from uav_rl.policy import load_policy, make_env_for
 
 TINY = [
     "--num-envs", "4",
@@ -176,3 +177,42 @@ def test_flags_override_the_preset():
     assert args.preset == "fast" and args.config.num_envs == 2048 and args.config.seed == 3
     assert args.config.ppo.lr == 1e-3 and args.config.batch_mode == "truncate_episodes"
     assert train_cli.parse([]).config == train_cli.preset("paper")
+
+
+@pytest.mark.slow
+def test_train_on_random_worlds_and_evaluate_on_a_held_out_family(tmp_path, cache_env):
+    """`--world random` trains on sampled worlds, config.json records the env, and evaluate
+    flies a family the run never saw, writing to --out and leaving eval.json alone."""
+    out = tmp_path / "worlds"
+    tiny = [a for a in TINY if a not in ("--extra-eval-episodes", "2")]
+    proc = run_module(
+        "uav_rl.train", "--world", "random", "--out", out, "--max-iterations", "1",
+        *tiny, "--extra-eval-episodes", "0", env=cache_env,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["preset"] == "worlds" and cfg["env"]["world"]["family"] == "random"
+    assert cfg["train"]["max_iterations"] == 1  # the flag over the preset's 400
+    env = make_env_for(out)
+    assert env.config == EnvConfig.from_dict(cfg["env"]) and not env.worlds.fixed
+    own = json.loads((out / "eval.json").read_text())
+    assert own["world"] == "random" and own["num_episodes"] == 3
+
+    f = tmp_path / "forest.json"
+    proc = run_module(
+        "uav_rl.evaluate", out, "--world", "forest", "--episodes", "4", "--out", f, env=cache_env
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    ev = json.loads(f.read_text())
+    assert ev["world"] == "forest" and ev["split"] == "test" and ev["num_episodes"] == 4
+    assert json.loads((out / "eval.json").read_text()) == own  # untouched
+
+
+def test_unknown_world_exits_2_with_one_line(tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        train_cli.parse(["--world", "moon"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--world must be one of" in err[0] and "random" in err[0], err
+    assert train_cli.parse(["--world", "random"]).preset == "worlds"
+    assert train_cli.parse(["--world", "random", "--preset", "fast"]).preset == "fast"

@@ -293,3 +293,19 @@ def test_env_config_from_dict_names_unknown_keys():
         EnvConfig.from_dict({"world": {"family": "forest", "num_trees": 3}})
     with pytest.raises(ConfigError, match="EnvConfig.world.num_pillars must be"):
         EnvConfig.from_dict({"world": {"family": "forest", "num_pillars": [9, 2]}})
+
+
+def test_plan_each_in_worker_processes_matches_serial(many_worlds):
+    """The SPL reference of 64 worlds: worker processes give the serial answer."""
+    from uav_rl import planner
+
+    w = jax.device_get(many_worlds["random"])
+    layouts = [worlds.to_layout(worlds.index(w, i)) for i in range(64)]
+    serial = planner.plan_each(layouts, w.start, w.goal, 0.3, workers=1)
+    parallel = planner.plan_each(layouts, w.start, w.goal, 0.3, workers=2)
+    assert all(p is not None for p in serial)
+    for a, b in zip(serial, parallel, strict=True):
+        np.testing.assert_array_equal(a, b)
+    straight = np.linalg.norm(w.goal - w.start, axis=-1)
+    lengths = np.array([planner.path_length(p) for p in serial])
+    assert np.all(lengths >= straight - 1e-4) and np.any(lengths > straight + 0.1)

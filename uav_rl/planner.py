@@ -19,11 +19,14 @@ a query only tests start and goal against the vertices.
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import functools
-import multiprocessing
 import os
+import pathlib
+import pickle
+import subprocess
+import sys
+import tempfile
 
 import numpy as np
 from scipy.sparse import csr_matrix
@@ -292,7 +295,7 @@ def pad_paths(paths: list[np.ndarray], num_waypoints: int) -> np.ndarray:
     return out
 
 
-def _plan_one(layout: Layout, start_xy, goal_xy, clearance_m: float, border_m: float):
+def plan_one(layout: Layout, start_xy, goal_xy, clearance_m: float, border_m: float):
     """The shortest path (k, 2) of one query in its own layout, or None if there is none."""
     graph = build_graph(layout, clearance_m, border_m, all_pairs=False)
     try:
@@ -321,10 +324,23 @@ def plan_each(
         (lay, s, g, clearance_m, border_m)
         for lay, s, g in zip(layouts, start_xy, goal_xy, strict=True)
     ]
-    workers = os.cpu_count() if workers is None else workers
+    workers = min(os.cpu_count() or 1, len(jobs) // 16) if workers is None else workers
     if workers <= 1 or len(jobs) < _PARALLEL_FROM:
-        return [_plan_one(*j) for j in jobs]
-    # spawn, not fork: the parent runs JAX's threads
-    ctx = multiprocessing.get_context("spawn")
-    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-        return list(pool.map(_plan_one, *zip(*jobs, strict=True), chunksize=8))
+        return [plan_one(*j) for j in jobs]
+    # Fresh interpreters (`uav_rl/plan_worker.py`), not a multiprocessing pool: a fork would
+    # copy JAX's threads, and spawn re-imports the caller's __main__ (a script without a main
+    # guard would run again in every worker).
+    out = [None] * len(jobs)
+    with tempfile.TemporaryDirectory() as tmp:
+        procs = []
+        for i in range(workers):
+            path = pathlib.Path(tmp) / f"{i}.pkl"
+            path.write_bytes(pickle.dumps(jobs[i::workers]))
+            cmd = [sys.executable, "-m", "uav_rl.plan_worker", str(path)]
+            env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+            procs.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, env=env))
+        for i, p in enumerate(procs):
+            if p.wait():
+                raise RuntimeError(f"planner worker {i} failed with status {p.returncode}")
+            out[i::workers] = pickle.loads((pathlib.Path(tmp) / f"{i}.pkl").read_bytes())
+    return out
