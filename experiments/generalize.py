@@ -76,6 +76,9 @@ class Args:
     """Tiny sizes for a CPU check of the protocol."""
     batch_size: int = 1000
     """Episodes run in parallel in evaluation."""
+    parallel: bool = False
+    """Train the policies concurrently, one process each sharing the accelerator (each gets
+    an equal share of its memory). Each "train s" is then measured under that contention."""
 
 
 def _train_command(name: str, args: Args) -> list[str]:
@@ -106,21 +109,41 @@ def _train_command(name: str, args: Args) -> list[str]:
 
 def train(args: Args) -> dict:
     args.runs_dir.mkdir(parents=True, exist_ok=True)
-    out = {}
     for name in args.policies:
-        run = args.runs_dir / name
-        if (run / "config.json").exists():
-            raise SystemExit(f"{run} holds a run already: remove it, or use --phase eval")
-        cmd = _train_command(name, args)
-        t0 = time.perf_counter()
-        log = (args.runs_dir / f"{name}.log").open("w")
-        rc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT).returncode
+        if (args.runs_dir / name / "config.json").exists():
+            raise SystemExit(
+                f"{args.runs_dir / name} holds a run already: remove it, or use --phase eval"
+            )
+    env = dict(os.environ)
+    if args.parallel:  # JAX preallocates 75% of the accelerator's memory per process otherwise
+        env["XLA_PYTHON_CLIENT_MEM_FRACTION"] = f"{0.9 / len(args.policies):.2f}"
+    out, running = {}, {}
+
+    def finish(name: str) -> None:
+        cmd, log, t0, proc = running.pop(name)
         wall = time.perf_counter() - t0
-        if rc:
-            raise SystemExit(f"training {name} failed ({rc}); see {log.name}")
-        (run / "train_wall_s.json").write_text(json.dumps({"wall_s": wall, "command": cmd}))
+        if proc.returncode:
+            for _, _, _, other in running.values():
+                other.kill()
+            raise SystemExit(f"training {name} failed ({proc.returncode}); see {log.name}")
+        record = {"wall_s": wall, "command": cmd, "concurrent": args.parallel}
+        (args.runs_dir / name / "train_wall_s.json").write_text(json.dumps(record))
         print(f"trained {name} in {wall:.1f} s (process start to trained)", flush=True)
         out[name] = wall
+
+    for name in args.policies:
+        cmd = _train_command(name, args)
+        log = (args.runs_dir / f"{name}.log").open("w")
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=env)
+        running[name] = (cmd, log, t0, proc)
+        if not args.parallel:
+            proc.wait()
+            finish(name)
+    while running:
+        for name in [n for n, job in running.items() if job[3].poll() is not None]:
+            finish(name)
+        time.sleep(0.5)
     return out
 
 
@@ -133,6 +156,7 @@ def _training(run: pathlib.Path) -> dict:
     return {
         "command": " ".join(timing["command"][1:]),
         "process_start_to_trained_s": timing["wall_s"],
+        "trained_concurrently_with_the_others": timing.get("concurrent", False),
         "per_seed": [
             {
                 "seed": s,
@@ -172,7 +196,7 @@ def _env(config: uav_rl.EnvConfig) -> uav_rl.Env:
     return _ENVS[config]
 
 
-def evaluate(args: Args) -> dict:
+def evaluate(args: Args, save=lambda results: None) -> dict:
     key = jax.random.key(EVAL_KEY)
     n = args.episodes
     results: dict = {}
@@ -219,6 +243,7 @@ def evaluate(args: Args) -> dict:
             }
         row["eval_wall_s"] = time.perf_counter() - t_fam
         results[fam] = row
+        save(results)
         print(_table_rows(fam, row), flush=True)
     return results
 
@@ -258,12 +283,21 @@ def main(argv: list[str] | None = None) -> None:
         "episodes": args.episodes,
         "eval_key": EVAL_KEY,
         "policies": {name: _training(args.runs_dir / name) for name in args.policies},
-        "results": evaluate(args),
-        "wall_s": time.perf_counter() - t0,
+        "results": {},
+        "complete": False,
         "smoke": args.smoke,
     }
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
+
+    def save(results: dict) -> None:  # after every family, so a cut-off run keeps what it did
+        result.update(results=results, wall_s=time.perf_counter() - t0)
+        tmp = out.with_suffix(".tmp")
+        tmp.write_text(json.dumps(result, indent=2) + "\n")
+        tmp.replace(out)
+
+    evaluate(args, save)
+    result["complete"] = True
+    save(result["results"])
     print(f"wrote {out}")
 
 
