@@ -170,6 +170,15 @@ def _training(run: pathlib.Path) -> dict:
     }
 
 
+def outcomes(eps: dict, n: int = 100) -> str:
+    """The first `n` episodes' outcomes as one letter each: g(oal), c(ollision), t(imeout),
+    n(on-finite state); kept per seed so a shipped policy can be checked episode by episode."""
+    letters = np.select(
+        [eps["goal_reached"], eps["collision"], eps["nonfinite"]], ["g", "c", "n"], default="t"
+    )
+    return "".join(letters[:n])
+
+
 def _summary(eps: dict, shortest: np.ndarray) -> dict:
     s = evaluation.summarize(eps, shortest)
     return {
@@ -234,7 +243,7 @@ def evaluate(args: Args, save=lambda results: None) -> dict:
                 )
                 for k in ("start", "goal", "world_id"):  # the same episodes as the baselines'
                     np.testing.assert_array_equal(eps[k], reference[k])
-                seeds.append(_summary(eps, shortest))
+                seeds.append({**_summary(eps, shortest), "outcomes_first_100": outcomes(eps)})
                 pooled.append(eps)
             both = {k: np.concatenate([e[k] for e in pooled]) for k in pooled[0]}
             row[name] = {

@@ -63,6 +63,8 @@ PRETRAINED = "pretrained:"
 def pretrained_names() -> tuple[str, ...]:
     """The shipped policies, as `pretrained:NAME` strings."""
     root = importlib.resources.files("uav_rl") / "pretrained"
+    if not root.is_dir():
+        return ()
     return tuple(
         sorted(PRETRAINED + p.name for p in root.iterdir() if (p / "config.json").is_file())
     )

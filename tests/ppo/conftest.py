@@ -26,7 +26,7 @@ class FakeAutoResetEnv:
 
     def __init__(self, max_episode_steps: int = 20, goal_every: int = 2):
         self.config = SimpleNamespace(
-            image_rows=9, image_cols=12, max_episode_steps=max_episode_steps
+            image_rows=9, image_cols=12, max_episode_steps=max_episode_steps, obs_size=9 * 12 + 2
         )
         self.goal_every = goal_every
 
