@@ -246,6 +246,82 @@ def _section_bench_env() -> list[str]:
     return out
 
 
+GENERALIZE_TARGETS = (
+    "Targets: the random-world policy on held-out random worlds at a goal rate >= 0.90, "
+    "collisions <= 0.05 and SPL >= 0.80; >= 0.80 on each structured family (forest, city) no "
+    "policy trains on; trained in <= 5 minutes from process start."
+)
+
+
+def generalize_table(r: dict) -> list[str]:
+    """Policies x families: pooled goal rate [95% CI] (per-seed range), collisions, SPL."""
+    fams = list(r["results"])
+    names = list(next(iter(r["results"].values())))
+    names = [n for n in names if n != "eval_wall_s"]
+    out = [
+        "| policy | "
+        + " | ".join(f"{f}: goal [95% CI] (seeds) / coll. / SPL" for f in fams)
+        + " |",
+        "|---|" + "---|" * len(fams),
+    ]
+    for name in names:
+        cells = []
+        for fam in fams:
+            row = r["results"][fam][name]
+            s = row.get("pooled", row)
+            seeds = row.get("per_seed")
+            spread = ""
+            if seeds:
+                rates = [x["goal_rate"] for x in seeds]
+                spread = f" ({min(rates):.3f}-{max(rates):.3f})"
+            cells.append(
+                f"{s['goal_rate']:.3f} {_ci(s['goal_rate_ci95'])}{spread} / "
+                f"{s['collision_rate']:.3f} / {s['spl']:.3f}"
+            )
+        out.append(f"| {name} | " + " | ".join(cells) + " |")
+    return out
+
+
+def _section_generalize() -> list[str]:
+    out = ["## Worlds never seen in training (`generalize.py`)", ""]
+    files = [(p, r) for p, r in _load("generalize_*.json") if not r.get("smoke")]
+    if not files:
+        return out + ["Not run yet: `python experiments/generalize.py`.", ""]
+    for path, r in files:
+        p = r["provenance"]
+        n = r["episodes"]
+        out += [
+            f"From `results/{path.name}`: {_prov(p)}"
+            + ("" if r.get("complete", True) else " (incomplete: some families missing)")
+            + ".",
+            "",
+            f"{n:,} held-out episodes per family and policy (argmax actions), the same episodes "
+            "for every row: the paper map's test split; test worlds (odd ids, never drawn in "
+            "training) of `random`, `forest` and `city`. Policy rows pool their seeds "
+            f"({n:,} episodes each); SPL against the shortest path in each episode's world.",
+            "",
+            *generalize_table(r),
+            "",
+            "| policy | command | process start to trained s | iterations (per seed) "
+            "| stopped by |",
+            "|---|---|---:|---|---|",
+        ]
+        for name, t in r["policies"].items():
+            seeds = t["per_seed"]
+            conc = (
+                " (trained concurrently with the others)"
+                if t.get("trained_concurrently_with_the_others")
+                else ""
+            )
+            out.append(
+                f"| {name} | `{t['command']}` | {t['process_start_to_trained_s']:.0f}{conc} "
+                f"| {' / '.join(str(s['iterations']) for s in seeds)} "
+                f"| {' / '.join(str(s['stop_reason']) for s in seeds)} |"
+            )
+        out += ["", GENERALIZE_TARGETS, ""]
+    return out
+
+
 def _section_markdown(title: str, pattern: str, hint: str) -> list[str]:
     """Sections whose script writes its own markdown table next to its JSON."""
     out = [f"## {title}", ""]
@@ -270,6 +346,7 @@ def build() -> str:
     lines += _section_reproduction()
     lines += _section_bench_train()
     lines += _section_bench_env()
+    lines += _section_generalize()
     lines += _section_markdown(
         "Against other trainers and simulators",
         "compare_trainers*.md",

@@ -1,0 +1,73 @@
+"""The policies shipped in the package (`pretrained:NAME`) load and fly as recorded: on CPU, the
+first held-out episodes of each family end as `experiments/generalize.py` recorded them on the
+GPU (same episode keys; a few may differ where float rounding flips a close call)."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+import uav_rl
+from uav_rl import evaluation, policy
+from uav_rl.ppo import networks as nets
+from uav_rl.ppo.runner import EVAL_KEY
+
+SHIPPED = ("pretrained:fast", "pretrained:random")
+EPISODES = 48  # of the 100 recorded outcomes
+AGREE = 0.9  # fraction of episodes that must end as recorded
+
+# the family each shipped policy is checked on: held-out random worlds for both (one compile)
+FAMILY = "random"
+
+
+def _record(name: str) -> dict:
+    return json.loads((policy.resolve_run(name) / "pretrained.json").read_text())
+
+
+def test_the_documented_policies_are_shipped_with_their_figures():
+    assert set(SHIPPED) <= set(policy.pretrained_names())
+    for name in SHIPPED:
+        record = _record(name)
+        assert record["eval_key"] == EVAL_KEY
+        for fam in uav_rl.FAMILIES:
+            seed0 = record["held_out"][fam]["seed_index_0"]
+            assert len(seed0["outcomes_first_100"]) == 100
+            assert seed0["num_episodes"] >= 1000
+
+
+def test_unknown_pretrained_name_lists_the_shipped_ones():
+    with pytest.raises(ValueError, match="pretrained:fast"):
+        policy.resolve_run("pretrained:nope")
+
+
+@pytest.fixture(scope="module")
+def flown():
+    """The first EPISODES held-out episodes of FAMILY for each shipped policy, one rollout
+    compiled for all (same network and observation)."""
+    envs, out = {}, {}
+    for name in SHIPPED:
+        cfg = policy.load_env_config(name).replace(world=uav_rl.FAMILIES[FAMILY], split="test")
+        env = envs.setdefault(cfg, uav_rl.make_env(cfg))
+        train_cfg = policy.load_config(name)
+        networks = nets.make_networks(cfg.num_actions, train_cfg.ppo.hidden_sizes)
+        act = policy.act_fn(networks, train_cfg.ppo, True)
+        out[name] = evaluation.run_episodes(
+            env,
+            act,
+            jax.random.key(EVAL_KEY),
+            EPISODES,
+            policy_params=policy.load_params(name),
+        )
+    return out
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_policy_flies_held_out_episodes_as_recorded(flown, name):
+    recorded = _record(name)["held_out"][FAMILY]["seed_index_0"]["outcomes_first_100"]
+    eps = flown[name]
+    got = np.select(
+        [eps["goal_reached"], eps["collision"], eps["nonfinite"]], ["g", "c", "n"], default="t"
+    )
+    agree = np.mean(got == np.array(list(recorded[:EPISODES])))
+    assert agree >= AGREE, (name, "".join(got), recorded[:EPISODES])
