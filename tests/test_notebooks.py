@@ -15,7 +15,7 @@ NOTEBOOKS = pathlib.Path(__file__).resolve().parents[1] / "notebooks"
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["quickstart.ipynb", "sensor.ipynb"])
+@pytest.mark.parametrize("name", ["quickstart.ipynb", "sensor.ipynb", "worlds.ipynb"])
 def test_notebook_runs_in_reduced_mode(name, tmp_path, monkeypatch):
     monkeypatch.setenv("UAV_RL_NOTEBOOK_FULL", "0")  # the kernel inherits this environment
     nb = nbformat.read(NOTEBOOKS / name, as_version=4)
