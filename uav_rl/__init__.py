@@ -1,5 +1,10 @@
 """uav_rl: a JAX-native UAV motion-planning simulator (MuJoCo MJX) and PPO trainer."""
 
+# first, so that no later import prints MJX's notice about its optional Warp backend
+from uav_rl.mjx_import import mjx as _mjx  # noqa: F401
+
+# isort: split
+
 from uav_rl.baselines import greedy_policy, oracle_policy
 from uav_rl.config import EnvConfig
 from uav_rl.env import AutoReset, Env, State, make_env
