@@ -1,0 +1,284 @@
+"""Export a trained policy network as ONNX: `python -m uav_rl.export RUN_OR_NAME
+[--out policy.onnx] [--seed-index 0] [--step N]`, for flying it outside JAX (onnxruntime, an
+onboard runtime).
+
+RUN_OR_NAME is a run directory written by `python -m uav_rl.train` or a shipped policy
+(`pretrained:fast`, `pretrained:random`). The model maps the flat float32 observation
+`obs` (batch, D) to the action logits `logits` (batch, A), the batch dimension dynamic; the
+deterministic policy is their argmax (as `uav_rl.policy.load_policy`). The conversion is
+jax2onnx's trace of the policy network's own `apply` (`uav_rl/ppo/networks.py`: tanh hidden
+layers, linear output), so the graph is that function, not a re-implementation of it.
+
+The flat observation is `ppo.networks.flatten_obs` of the env's observation dict; the model's
+`metadata_props` say how to build it and what its output means, each as JSON:
+
+    observation_layout  the flat vector's length and, per field in flattening order, its
+                        offset, size, shape and scale (flat[offset:offset + size] =
+                        obs[name].ravel() * scale); for the paper's env: depth (9, 12)
+                        row-major at 0 (z-depth / max_range_m), heading () rad at 108,
+                        distance () m / distance_scale_m at 109, and prev_action (A,) one-hot
+                        at 110 where the run's env observes it
+    action_table        [{index, forward_speed_m_s, yaw_rate_rad_s}] from the run's env config
+    provenance          the source given and the directory it names, checkpoint step, seed
+                        index, uav_rl version and commit of the exporter, and the run's own
+                        provenance from its config.json
+
+A bad argument (a missing run, one without checkpoints, an unknown shipped name, a seed index
+or step the run does not have) exits with status 2 and one line; nothing is written then. The
+file is written atomically (a temporary file beside --out, renamed over it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.metadata
+import json
+import os
+import pathlib
+import sys
+from typing import Annotated, Any
+
+import numpy as np
+import tyro
+
+from uav_rl import policy
+from uav_rl.config import EnvConfig
+from uav_rl.ppo import checkpoint, cli
+from uav_rl.ppo import networks as nets
+from uav_rl.ppo.config import PPOConfig
+from uav_rl.provenance import commit
+
+OPSET = 17
+"""ONNX opset of the exported graph: the MLP needs only Gemm and Tanh, and an opset (and IR
+version) a few years old keeps the file readable by the older runtimes of onboard computers."""
+INPUT, OUTPUT, BATCH = "obs", "logits", "batch"
+"""Names of the model's input, its output and their dynamic first dimension."""
+
+_DESCRIPTIONS = {
+    "depth": "z-depth image / max_range_m, in [0, 1] (1: nothing within max_range_m); row 0 is "
+    "the top of the image, column 0 its left; raveled row-major",
+    "heading": "signed angle from the quad's heading to the goal's bearing (rad), in (-pi, pi]",
+    "distance": "distance from the quad's centre to the goal (m), times scale "
+    "(1 / distance_scale_m)",
+    "prev_action": "the previous action index, one-hot (all zeros on an episode's first step)",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    run: Annotated[str, tyro.conf.Positional]
+    """A run directory written by `python -m uav_rl.train`, or a shipped policy
+    (`pretrained:fast`, `pretrained:random`)."""
+    out: pathlib.Path = pathlib.Path("policy.onnx")
+    """Where to write the ONNX model (replaced atomically if it exists)."""
+    seed_index: int = 0
+    """Which of the run's seeds (0 .. num_seeds - 1) to export."""
+    step: int | None = None
+    """Checkpoint step to export; default the newest."""
+
+
+PROG = "python -m uav_rl.export"
+
+
+def observation_shapes(env_config: EnvConfig) -> dict[str, tuple[int, ...]]:
+    """{name: shape} of one env's observation dict (`Env._observe`), in no particular order."""
+    shapes = {
+        "depth": (env_config.image_rows, env_config.image_cols),
+        "heading": (),
+        "distance": (),
+    }
+    if env_config.obs_prev_action:
+        shapes["prev_action"] = (env_config.num_actions,)
+    return shapes
+
+
+def observation_layout(env_config: EnvConfig, ppo: PPOConfig) -> dict[str, Any]:
+    """Where each observation field lies in the flat vector of `nets.flatten_obs`, found by
+    flattening probes (one field all ones, the rest zeros) rather than restated, so the layout
+    cannot drift from the flattening: {size, dtype, max_range_m, distance_scale_m, fields:
+    [{name, offset, size, shape, scale, description}] in flattening order}."""
+    shapes = observation_shapes(env_config)
+    fields = []
+    for name, shape in shapes.items():
+        probe = {k: np.zeros(s, np.float32) for k, s in shapes.items()}
+        probe[name] = np.ones(shape, np.float32)
+        flat = np.asarray(nets.flatten_obs(probe, ppo.distance_scale_m))
+        where = np.flatnonzero(flat)
+        offset, size = int(where[0]), int(np.prod(shape, dtype=int))
+        if where.size != size or where[-1] != offset + size - 1:
+            raise AssertionError(f"flatten_obs does not lay {name} out contiguously")
+        fields.append(
+            {
+                "name": name,
+                "offset": offset,
+                "size": size,
+                "shape": list(shape),
+                "scale": float(str(flat[offset])),  # float32's shortest digits
+                "description": _DESCRIPTIONS[name],
+            }
+        )
+    fields.sort(key=lambda f: f["offset"])
+    return {
+        "size": len(flat),
+        "dtype": "float32",
+        "max_range_m": env_config.max_range_m,
+        "distance_scale_m": ppo.distance_scale_m,
+        "fields": fields,
+    }
+
+
+def action_table(env_config: EnvConfig) -> list[dict[str, float]]:
+    """[{index, forward_speed_m_s, yaw_rate_rad_s}] of every action, index = forward_index *
+    len(yaw_rates) + yaw_index (the env's own table, `Env.__init__`)."""
+    yaws = env_config.yaw_rates_rad_s
+    return [
+        {"index": i, "forward_speed_m_s": float(v), "yaw_rate_rad_s": float(yaws[i % len(yaws)])}
+        for i, v in enumerate(np.repeat(env_config.forward_speeds_m_s, len(yaws)))
+    ]
+
+
+def _version(name: str) -> str:
+    try:
+        return importlib.metadata.version(name)
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def export_model(source: str, seed_index: int = 0, step: int | None = None):
+    """The `onnx.ModelProto` of the policy network of run `source` (a run directory or a
+    shipped name), seed `seed_index`, checkpoint `step` (default the newest), with its
+    metadata (module docstring). ValueError for a seed index the run does not have, or params
+    that do not fit the run's env config."""
+    import jax2onnx
+    import onnx
+
+    run = policy.resolve_run(source)
+    config = policy.load_config(run)
+    env_config = policy.load_env_config(run)
+    step = checkpoint.latest_step(run / "checkpoints") if step is None else step
+    params = policy.load_params(run, seed_index, step)
+    sizes = config.ppo.hidden_sizes
+    kernels = [params["policy"][f"Dense_{i}"]["kernel"] for i in range(len(sizes) + 1)]
+    obs_size, num_actions = kernels[0].shape[0], kernels[-1].shape[1]
+    if (obs_size, num_actions) != (env_config.obs_size, env_config.num_actions):
+        raise ValueError(
+            f"the params take {obs_size} observations to {num_actions} actions; the run's env "
+            f"config has {env_config.obs_size} and {env_config.num_actions}"
+        )
+    networks = nets.make_networks(num_actions, sizes)
+    model = jax2onnx.to_onnx(
+        lambda x: networks.logits(params, x),
+        [(BATCH, obs_size)],
+        model_name="uav_rl_policy",
+        opset=OPSET,
+        input_names=[INPUT],
+        output_names=[OUTPUT],
+    )
+    record = json.loads((run / "config.json").read_text())
+    meta = {
+        "observation_layout": observation_layout(env_config, config.ppo),
+        "action_table": action_table(env_config),
+        "provenance": {
+            "source": source,
+            "run_dir": str(run.resolve()),
+            "step": step,
+            "seed_index": seed_index,
+            "hidden_sizes": list(sizes),
+            "uav_rl": _version("uav_rl"),
+            "jax2onnx": _version("jax2onnx"),
+            "commit": commit(),
+            "run_provenance": record.get("provenance", {}),
+        },
+    }
+    onnx.helper.set_model_props(model, {k: json.dumps(v) for k, v in meta.items()})
+    model.doc_string = (
+        f"uav_rl policy network: {INPUT} ({BATCH}, {obs_size}) float32 -> {OUTPUT} ({BATCH}, "
+        f"{num_actions}); argmax is the action. metadata_props: observation_layout, "
+        "action_table, provenance (JSON)."
+    )
+    # jax2onnx writes its newest IR version; declare the least the opset needs (no newer features)
+    model.ir_version = onnx.helper.find_min_ir_version_for(model.opset_import)
+    onnx.checker.check_model(model)
+    return model
+
+
+def onnx_meta(model) -> dict[str, str]:
+    """{key: value} of an ONNX model's metadata_props (values JSON for the keys above)."""
+    return {p.key: p.value for p in model.metadata_props}
+
+
+def write_atomic(path: pathlib.Path, data: bytes) -> None:
+    """Writes `data` to a temporary file beside `path`, fsyncs it and renames it over `path`:
+    readers see the old file or the new one, never a part; an error leaves no temporary."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def parse(argv: list[str]) -> Args:
+    """Args from the command line; exits 2 with one line on a bad flag, run, seed or step."""
+    args = cli.parse_or_exit(
+        PROG,
+        lambda: tyro.cli(Args, args=argv, prog=PROG),
+        argv,
+        ["--out", "--seed-index", "--step"],
+    )
+    if args.out.is_dir():
+        cli.fail(PROG, f"--out must be a file path; {args.out} is a directory")
+    if not args.out.parent.is_dir():
+        cli.fail(PROG, f"--out's directory {args.out.parent} does not exist")
+    try:
+        run = policy.resolve_run(args.run)
+    except ValueError as e:
+        cli.fail(PROG, f"RUN_OR_NAME: {e}")
+    if not (run / "config.json").is_file():
+        what = "missing" if not run.exists() else "not a run directory (no config.json)"
+        cli.fail(PROG, f"RUN_OR_NAME must be a run directory of uav_rl.train; {args.run} is {what}")
+    try:
+        config, _ = cli.read_config_file(run / "config.json")
+    except cli.ConfigFileError as e:
+        cli.fail(PROG, f"RUN_OR_NAME: {e}")
+    if not 0 <= args.seed_index < config.num_seeds:
+        cli.fail(
+            PROG,
+            f"--seed-index must be in [0, {config.num_seeds}) (the run's seeds); "
+            f"got {args.seed_index}",
+        )
+    if checkpoint.latest_step(run / "checkpoints") is None:
+        cli.fail(PROG, f"RUN_OR_NAME must hold a finalized checkpoint; {args.run} has none")
+    # a finalized step is a directory named by its number (an unfinished one has a suffix)
+    if args.step is not None and not (run / "checkpoints" / str(args.step)).is_dir():
+        steps = sorted(int(p.name) for p in (run / "checkpoints").iterdir() if p.name.isdigit())
+        cli.fail(PROG, f"--step must be one of the run's checkpoints {steps}; got {args.step}")
+    return args
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse(sys.argv[1:] if argv is None else list(argv))
+    try:
+        import jax2onnx  # noqa: F401
+        import onnx  # noqa: F401
+    except ImportError:
+        cli.fail(PROG, "needs jax2onnx and onnx (pip install 'uav_rl[export]')")
+    try:
+        model = export_model(args.run, args.seed_index, args.step)
+    except ValueError as e:
+        cli.fail(PROG, f"RUN_OR_NAME: {e}")
+    write_atomic(args.out, model.SerializeToString())
+    meta = {k: json.loads(v) for k, v in onnx_meta(model).items()}
+    print(
+        f"wrote {args.out}: {INPUT} ({BATCH}, {meta['observation_layout']['size']}) -> "
+        f"{OUTPUT} ({BATCH}, {len(meta['action_table'])}), step {meta['provenance']['step']}, "
+        f"seed index {args.seed_index}"
+    )
+
+
+if __name__ == "__main__":
+    main()
