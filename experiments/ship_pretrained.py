@@ -18,6 +18,7 @@ import dataclasses
 import json
 import pathlib
 import shutil
+from typing import Annotated
 
 import tyro
 
@@ -29,9 +30,9 @@ PRETRAINED = ROOT / "uav_rl" / "pretrained"
 
 @dataclasses.dataclass(frozen=True)
 class Args:
-    run: pathlib.Path
+    run: Annotated[pathlib.Path, tyro.conf.Positional]
     """A run directory written by `python -m uav_rl.train`."""
-    name: str
+    name: Annotated[str, tyro.conf.Positional]
     """The shipped name: `pretrained:NAME`."""
     figures: pathlib.Path
     """The `experiments/generalize.py` result that evaluated this run."""

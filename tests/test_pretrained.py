@@ -14,8 +14,9 @@ from uav_rl.ppo import networks as nets
 from uav_rl.ppo.runner import EVAL_KEY
 
 SHIPPED = ("pretrained:fast", "pretrained:random")
-EPISODES = 48  # of the 100 recorded outcomes
-AGREE = 0.9  # fraction of episodes that must end as recorded
+EPISODES = 100  # the recorded outcomes
+MAX_DIFFERENT = 2  # episodes that may end otherwise (CPU vs GPU float rounding of a close call;
+# measured: 0 for both shipped policies, 3 and 9 for their seed index 1, a different policy)
 
 # the family each shipped policy is checked on: held-out random worlds for both (one compile)
 FAMILY = "random"
@@ -69,5 +70,5 @@ def test_shipped_policy_flies_held_out_episodes_as_recorded(flown, name):
     got = np.select(
         [eps["goal_reached"], eps["collision"], eps["nonfinite"]], ["g", "c", "n"], default="t"
     )
-    agree = np.mean(got == np.array(list(recorded[:EPISODES])))
-    assert agree >= AGREE, (name, "".join(got), recorded[:EPISODES])
+    different = int(np.sum(got != np.array(list(recorded[:EPISODES]))))
+    assert different <= MAX_DIFFERENT, (name, "".join(got), recorded[:EPISODES])
