@@ -319,6 +319,35 @@ def _section_generalize() -> list[str]:
                 f"| {' / '.join(str(s['stop_reason']) for s in seeds)} |"
             )
         out += ["", GENERALIZE_TARGETS, ""]
+    for path, r in _load("bench_env_worlds_*.json"):
+        out += [
+            f"Env step with a world per env, from `results/{path.name}`: {_prov(r)}.",
+            "",
+            "| world | envs | obstacle slots (mean valid) | env steps/s | over the fixed world |",
+            "|---|---:|---|---:|---:|",
+        ]
+        for row in r["rows"]:
+            if row["section"] in ("worlds", "worlds_no_final_obs"):
+                fam = r.get("world_families", {}).get(row["world"])
+                slots = fam["num_boxes"][1] + fam["num_pillars"][1] if fam else r["num_obstacles"]
+                final = "" if row["section"] == "worlds" else ", no terminal observation"
+                out.append(
+                    f"| {row['world']}{final} | {row['num_envs']:,} | {slots} "
+                    f"({row['num_obstacles']:.1f}) | {row['env_steps_per_s'] / 1e6:.2f} M "
+                    f"| {row['over_fixed']:.2f} |"
+                )
+        fit = r.get("world_obstacles_fit")
+        if fit:
+            sweep = [row for row in r["rows"] if row["section"] == "world_obstacles"]
+            out += [
+                "",
+                f"Obstacle count sweep at {fit['num_envs']:,} envs (random family, every slot "
+                "valid): "
+                + ", ".join(f"{s['drawn_obstacles']}: {s['ns_per_env_step']:.0f} ns" for s in sweep)
+                + f" per env step; least squares {fit['intercept_ns']:.0f} ns + "
+                f"{fit['slope_ns_per_obstacle']:.2f} ns x obstacles (R^2 {fit['r2']:.3f}).",
+                "",
+            ]
     return out
 
 
