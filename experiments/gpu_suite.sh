@@ -1,28 +1,28 @@
 #!/usr/bin/env bash
-# Every GPU figure of the report in device calls of at most 10 minutes each: each part under its
-# own timeout, its JSON written as it goes; a part cut off by its timeout keeps what it wrote.
+# Every GPU figure of the report, part by part: each part under its own timeout, its JSON
+# written as it goes; a part cut off by its timeout keeps what it wrote.
 #
-#   OUT=/tmp/gpu PARTS="reproduce-paper" bash experiments/gpu_suite.sh     # on the GPU machine
+#   OUT=/tmp/gpu PARTS="generalize worlds-bench" bash experiments/gpu_suite.sh
 #
-# Parts and what they took on one H100 (commit b30068f; timeouts leave ~30% margin):
+# Parts and what they took on one H100 or H200 (timeouts leave ~30% margin):
 #   reproduce-paper  paper preset, 5 seeds vmapped, up to 300 iterations (~1.05 s each) + evals
-#   reproduce-fast   fast preset, 5 seeds + greedy / oracle baselines: 178 s; merged (--merge)
-#                    into the results/paper_<device>.json of the tree when there is one
+#   reproduce-fast   fast preset, 5 seeds + greedy / oracle baselines: 178 s (H100); merged
+#                    (--merge) into the results/paper_<device>.json of the tree when there is one
 #   trainers         ours-fast and brax to the paper's rule or 150 s each: ~250 s
-#   simulators       ours vs crazyflow at 16,384 envs (1,024 took ~50 s with compiles)
+#   simulators       ours vs crazyflow at 16,384 envs (1,024 took ~50 s with compiles); needs
+#                    crazyflow installed (`pip install crazyflow`)
 #   scale            bench_scale.py on 1 device (its env part compiled for 165 s on the H100)
 #   determinism      two runs + a resume of 4 fast iterations: < 130 s
-#   determinism-fresh  the same with run b in a fresh process; then autotuning off (~5 min?)
-# A session's 30 device-minutes hold about three calls, in this order of value:
-# "reproduce-paper", "reproduce-fast trainers", "determinism-fresh"; then "simulators" if time
-# is left ("determinism" alone is measured: results/determinism_h100.json). The simulators part
-# needs the crazyflow wheels of .whl-peers/ carried and installed as well.
+#   determinism-fresh  the same with run b in a fresh process; then autotuning off
+#   generalize       experiments/generalize.py, paper-map and random-world policies x 3 seeds,
+#                    trained at once, 1,000 held-out episodes per family: 320 s (H200)
+#   worlds-bench     bench_env.py's worlds section at 65,536 envs and the obstacle sweep: 210 s
 #
 # Results land in $OUT/results/ with the layout of experiments/results/ (copy them over), the
 # logs in $OUT/logs/, and everything once more in $OUT/results.tgz.
 set -u
 OUT=${OUT:?set OUT to a directory}
-PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh}
+PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench}
 R=$OUT/results
 mkdir -p "$R/figures" "$OUT/logs"
 export PYTHONUNBUFFERED=1
@@ -60,4 +60,8 @@ part determinism-fresh 400 bash -c "python experiments/determinism.py --iteratio
   --fresh-process --out $R/determinism_${slug}_fresh.json && \
   python experiments/determinism.py --iterations 4 --fresh-process --autotune-level 0 \
   --out $R/determinism_${slug}_fresh_autotune0.json"
+part generalize 480 python experiments/generalize.py --parallel --policies paper-fast random \
+  --runs-dir "$OUT/runs/generalize" --out "$R/generalize_$slug.json"
+part worlds-bench 300 python experiments/bench_env.py --sections worlds --num-envs 65536 \
+  --out "$R/bench_env_worlds_$slug.json"
 tar -czf "$OUT/results.tgz" -C "$OUT" results logs
