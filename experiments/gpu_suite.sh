@@ -15,7 +15,7 @@
 #   determinism      two runs + a resume of 4 fast iterations: < 130 s
 #   determinism-fresh  the same with run b in a fresh process; then autotuning off
 #   generalize       experiments/generalize.py, paper-map and random-world policies x 3 seeds,
-#                    trained at once, 1,000 held-out episodes per family: 320 s (H200)
+#                    trained at once, 1,000 held-out episodes per family: 254 s (H200)
 #   worlds-bench     bench_env.py's worlds section at 65,536 envs and the obstacle sweep: 210 s
 #
 # Results land in $OUT/results/ with the layout of experiments/results/ (copy them over), the
