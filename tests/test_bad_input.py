@@ -11,6 +11,9 @@ import orbax.checkpoint as ocp
 import pytest
 
 from uav_rl import evaluate as eval_cli
+from uav_rl import export as export_cli
+from uav_rl import plot as plot_cli
+from uav_rl import render as render_cli
 from uav_rl import train as train_cli
 from uav_rl.ppo import checkpoint
 from uav_rl.ppo.config import PPOConfig, TrainConfig
@@ -200,6 +203,9 @@ EVAL_CASES = [
     (["RUN", "--split", "val"], ["--split must be one of", "train", "test"]),
     (["RUN", "--deterministic", "yes"], ["--deterministic takes no value"]),
     (["RUN", "--episode", "5"], ["unknown flag --episode", "did you mean --episodes?"]),
+    (["pretrained:fast", "--step", "3"], ["--step must be one of the run's checkpoints [47]"]),
+    (["pretrained:fast", "--seed-index", "3"], ["--seed-index must be in [0, 3)"]),
+    (["pretrained:fast", "--seed-idx", "1"], ["unknown flag", "did you mean --seed-index?"]),
 ]
 
 
@@ -223,3 +229,56 @@ def test_a_process_sees_one_line_and_status_2(files):
         err = proc.stderr.strip().splitlines()
         assert proc.returncode == 2 and "Traceback" not in proc.stderr
         assert len(err) == 1 and err[0].startswith("python -m uav_rl.train: error: "), err
+
+
+# Every CLI, each through its own main(argv) in this process: an unknown flag, a missing run
+# directory and a run without a checkpoint (for train: --resume of a directory that is no run).
+CLIS = {
+    "train": train_cli,
+    "evaluate": eval_cli,
+    "render": render_cli,
+    "plot": plot_cli,
+    "export": export_cli,
+}
+CLI_CASES = [
+    ("train", ["--no-such-flag"], ["unknown flag --no-such-flag"]),
+    ("train", ["--resume", "MISSING"], ["--resume must be a run directory", "is missing"]),
+    ("train", ["--resume", "DIR"], ["--resume must be a run directory with config.json"]),
+    ("evaluate", ["RUN", "--no-such-flag"], ["unknown flag --no-such-flag"]),
+    ("evaluate", ["MISSING"], ["RUN_DIR must be a run directory with config.json"]),
+    ("evaluate", ["RUN"], ["RUN_DIR must hold a finalized checkpoint"]),
+    ("render", ["RUN", "--no-such-flag"], ["unknown flag --no-such-flag"]),
+    ("render", ["RUN", "--seed-idx", "1"], ["unknown flag", "did you mean --seed-index?"]),
+    ("render", ["MISSING"], ["RUN_DIR must be a run directory with config.json"]),
+    ("render", ["RUN"], ["RUN_DIR must hold a finalized checkpoint"]),
+    ("render", ["--policy", "trained"], ["RUN_DIR is required with --policy trained"]),
+    ("render", ["pretrained:fast", "--seed-index", "3"], ["--seed-index must be in [0, 3)"]),
+    ("render", ["--policy", "greedy", "--width", "0"], ["--width must be an int > 0"]),
+    ("plot", ["RUN", "--no-such-flag"], ["unknown flag --no-such-flag"]),
+    ("plot", ["MISSING"], ["RUN_DIR must be a run directory with config.json"]),
+    ("plot", ["RUN"], ["RUN_DIR must hold a finalized checkpoint"]),
+    ("plot", ["pretrained:fast", "--seed-index", "3"], ["--seed-index must be in [0, 3)"]),
+    ("export", ["RUN", "--no-such-flag"], ["unknown flag --no-such-flag"]),
+    ("export", ["MISSING"], ["RUN_OR_NAME must be a run directory", "is missing"]),
+    ("export", ["RUN"], ["RUN_OR_NAME must hold a finalized checkpoint"]),
+]
+
+
+@pytest.mark.parametrize(
+    ("prog", "argv", "fragments"),
+    CLI_CASES,
+    ids=[f"{prog} {' '.join(a)}" for prog, a, _ in CLI_CASES],
+)
+def test_every_cli_exits_2_with_one_line(prog, argv, fragments, files, capsys, monkeypatch):
+    monkeypatch.setattr(train_cli.runner, "train_run", _let_through)
+    monkeypatch.setattr(render_cli, "run", _let_through)
+    monkeypatch.setattr(render_cli.os, "execve", _let_through)
+    with pytest.raises(SystemExit) as e:
+        CLIS[prog].main(substitute(argv, files))
+    assert e.value.code == 2
+    line = one_error_line(capsys, prog)
+    assert all(f in line for f in fragments), line
+
+
+def _let_through(*args, **kwargs):
+    raise AssertionError("the bad input was let through")

@@ -2,6 +2,9 @@
 SAME_STEP vector env. Every test uses one short-episode config, so each jitted function compiles
 once for the module (`uav_rl.gym_env` caches them per config)."""
 
+import subprocess
+import sys
+
 import jax
 import numpy as np
 import pytest
@@ -31,11 +34,12 @@ def vec_env():
     )
 
 
-# The distance has no upper bound, which the checker warns about.
+# The distance has no upper bound, which the checker warns about. Rendering needs a GL backend
+# chosen before mujoco is imported: its checks run in test_rgb_array_frames' process.
 @pytest.mark.filterwarnings("ignore:.*maximum value is infinity")
 def test_check_env_passes(env):
     assert isinstance(env, OpenSpaceEnv)
-    check_env(env)
+    check_env(env, skip_render_check=True)
 
 
 def test_spaces(env):
@@ -90,7 +94,7 @@ def test_make_passes_kwargs():
     assert made.spec.kwargs == {"split": "test"}
     obs, _ = made.reset(seed=0)
     assert obs in made.observation_space
-    with pytest.raises(ValueError, match="render_mode"):
+    with pytest.raises(ValueError, match=r"render_mode must be None or one of \['rgb_array'\]"):
         OpenSpaceEnv(render_mode="human")
 
 
@@ -134,3 +138,64 @@ def test_vector_env_bad_actions_raise(vec_env):
     for actions in (np.full(2, HOVER), np.array([0, 1, 15]), np.full(3, 1.0)):
         with pytest.raises(ValueError, match=r"3 integers, each in \[0, 15\)"):
             vec_env.step(actions)
+
+
+def test_render_modes(env):
+    assert env.metadata["render_modes"] == ["rgb_array"]
+    assert env.render_mode is None
+    with pytest.warns(UserWarning, match='render_mode="rgb_array"'):
+        assert env.render() is None  # gymnasium's way
+    rgb = OpenSpaceEnv(uav_rl.EnvConfig(max_episode_steps=STEPS), render_mode="rgb_array")
+    with pytest.raises(gym.error.ResetNeeded):
+        rgb.render()
+
+
+# Run in a fresh process with a GL backend that starts (MUJOCO_GL is read when mujoco is first
+# imported): frames of the fixed map and of two sampled worlds, each as `uav_rl.render` draws
+# the same state over the episode's own scene, and not as over another world's.
+RGB_ARRAY = """
+import gymnasium as gym, jax, numpy as np
+import uav_rl
+from uav_rl import render
+
+def frame_of(env, scene):
+    s = env.unwrapped._state
+    depth = np.asarray(s.obs["depth"])[None] * env.unwrapped.config.max_range_m
+    q = np.asarray(s.data.qpos)[None]
+    return render.render_frames(scene, q, depth, np.asarray(s.info["goal"]), 96, 64)[0]
+
+cfg = uav_rl.EnvConfig(max_episode_steps=3)
+fixed = gym.make("uav_rl/OpenSpace-v0", config=cfg, render_mode="rgb_array", width=96, height=64)
+fixed.reset(seed=0)
+frame = fixed.render()
+assert frame.shape == (64, 96, 3) and frame.dtype == np.uint8 and frame.std() > 1, frame.shape
+np.testing.assert_array_equal(frame, frame_of(fixed, fixed.unwrapped.jax_env))
+fixed.reset(seed=1)  # another start: the frame follows the state (no step: no compile of it)
+moved = fixed.render()
+np.testing.assert_array_equal(moved, frame_of(fixed, fixed.unwrapped.jax_env))
+assert not np.array_equal(moved, frame)
+
+sampled = gym.make(
+    "uav_rl/OpenSpace-v0", world="random", render_mode="rgb_array", width=96, height=64
+)
+for seed in (0, 1):  # two worlds: the second render builds the second world's scene
+    _, info = sampled.reset(seed=seed)
+    world = jax.device_get(sampled.unwrapped._state.info["world"])
+    assert int(world.id) == info["world_id"] >= 0
+    frame = sampled.render()
+    scene = render.scene_env(sampled.unwrapped.jax_env, world)
+    np.testing.assert_array_equal(frame, frame_of(sampled, scene))
+    assert not np.array_equal(frame, frame_of(sampled, sampled.unwrapped.jax_env))
+sampled.close()
+print("ok")
+"""
+
+
+@pytest.mark.slow
+def test_rgb_array_frames():
+    from tests.test_render import gl_env  # its skip: no GL backend starts here
+
+    proc = subprocess.run(
+        [sys.executable, "-c", RGB_ARRAY], env=gl_env(), capture_output=True, text=True
+    )
+    assert proc.returncode == 0 and "ok" in proc.stdout, proc.stderr[-3000:]

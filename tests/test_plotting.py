@@ -1,10 +1,14 @@
 """The arena figure (the paper's Fig. 2) with trajectories."""
 
+import pathlib
+import shutil
+
 import numpy as np
 import pytest
 
 from uav_rl import plotting
 from uav_rl.layout import DEFAULT_LAYOUT
+from uav_rl.policy import resolve_run
 
 
 def test_arena_figure_with_trajectories(tmp_path):
@@ -57,3 +61,22 @@ def test_plot_cli_bad_flags(argv, names, capsys):
     assert e.value.code == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and names in err, err
+
+
+def test_plot_default_outputs_and_shared_flags(tmp_path, monkeypatch):
+    """Into the run directory by default; a shipped policy or a baseline into the working
+    directory; the same --stochastic / --seed-index as evaluate and render."""
+    from uav_rl import plot
+
+    run = tmp_path / "fast"
+    shutil.copytree(resolve_run("pretrained:fast"), run)
+    monkeypatch.chdir(tmp_path)
+    assert plot.parse([str(run)]).out == run / "trajectories_test_argmax_100.png"
+    args = plot.parse([str(run), "--stochastic", "--seed-index", "1", "--episodes", "9"])
+    assert not args.deterministic and args.seed_index == 1
+    assert args.out == run / "trajectories_test_sampled_9_seed1.png"
+    args = plot.parse(["pretrained:random", "--world", "city"])
+    assert args.out == pathlib.Path("trajectories_random_city_test_argmax_100.png")
+    assert plot.parse(["--policy", "oracle"]).out == pathlib.Path(
+        "trajectories_oracle_test_100.png"
+    )

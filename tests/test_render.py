@@ -1,21 +1,57 @@
-"""Videos through MuJoCo's renderer (OSMesa on this CPU machine), in a subprocess so the GL
-backend is chosen before MuJoCo is imported."""
+"""Videos through MuJoCo's renderer, in a subprocess so the GL backend is chosen before MuJoCo is
+imported: the environment's MUJOCO_GL, else the first of EGL and OSMesa that starts here."""
 
-import ctypes.util
+import functools
 import os
+import pathlib
+import shutil
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 
+import uav_rl
 from uav_rl import render
+from uav_rl.policy import resolve_run
+
+# A renderer on an empty model: does this backend start in a fresh process?
+PROBE = "import mujoco; mujoco.Renderer(mujoco.MjModel.from_xml_string('<mujoco/>'), 8, 8).close()"
 
 
-@pytest.mark.skipif(ctypes.util.find_library("OSMesa") is None, reason="needs libosmesa6")
+@functools.cache
+def gl_backend() -> tuple[str | None, str]:
+    """(MUJOCO_GL, "") of the first backend whose renderer starts in a fresh process (the
+    environment's MUJOCO_GL if set, else egl, then osmesa); (None, why not) where none does."""
+    given = os.environ.get("MUJOCO_GL")
+    why = []
+    for gl in [given] if given else ["egl", "osmesa"]:
+        proc = subprocess.run(
+            [sys.executable, "-c", PROBE], env=gl_env(gl), capture_output=True, text=True
+        )
+        if proc.returncode == 0:
+            return gl, ""
+        last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+        why.append(f"MUJOCO_GL={gl}: {last}")
+    return None, "; ".join(why)
+
+
+def gl_env(gl: str | None = None) -> dict[str, str]:
+    """The environment of a subprocess that renders with `gl` (default: `gl_backend()`'s, or a
+    skip with the reason where no backend starts)."""
+    if gl is None:
+        gl, why = gl_backend()
+        if gl is None:
+            pytest.skip(f"no GL backend for MuJoCo's renderer: {why}")
+    env = {**os.environ, "MUJOCO_GL": gl}
+    if gl == "osmesa":
+        env.setdefault("PYOPENGL_PLATFORM", "osmesa")
+    return env
+
+
+@pytest.mark.slow
 def test_render_cli_writes_a_video(tmp_path):
     out = tmp_path / "greedy.gif"
-    env = {**os.environ, "MUJOCO_GL": "osmesa", "PYOPENGL_PLATFORM": "osmesa"}
     cmd = [
         sys.executable,
         "-m",
@@ -31,7 +67,7 @@ def test_render_cli_writes_a_video(tmp_path):
         "--out",
         str(out),
     ]
-    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    res = subprocess.run(cmd, env=gl_env(), capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     assert "episode 0:" in res.stdout and out.exists()
     from PIL import Image
@@ -40,10 +76,48 @@ def test_render_cli_writes_a_video(tmp_path):
         assert im.size == (160, 120) and im.n_frames >= 2
 
 
-def test_trained_policy_needs_run_dir(capsys, monkeypatch):
-    monkeypatch.setenv("MUJOCO_GL", "osmesa")  # never re-execute the test process
-    assert render.main(["--policy", "trained"]) == 2
-    assert "RUN_DIR is required" in capsys.readouterr().err
+def test_main_never_reexecutes(monkeypatch):
+    """Called from Python, main runs in this process even with MUJOCO_GL unset: it gets as far
+    as building the env (stubbed here) without replacing the interpreter."""
+
+    class Reached(Exception):
+        pass
+
+    def execve(*args):
+        raise AssertionError("render.main re-executed the interpreter")
+
+    def make_env(*args, **kwargs):
+        raise Reached
+
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.setattr(os, "execve", execve)
+    monkeypatch.setattr(uav_rl, "make_env", make_env)
+    with pytest.raises(Reached):
+        render.main(["--policy", "greedy", "--episodes", "1"])
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    """A copy of the shipped `fast` policy (3 seeds): a run directory outputs may go into."""
+    run = tmp_path_factory.mktemp("runs") / "fast"
+    shutil.copytree(resolve_run("pretrained:fast"), run)
+    return run
+
+
+def test_default_outputs_and_shared_flags(run_dir, monkeypatch, tmp_path, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert render.parse([str(run_dir)]).out == run_dir / "video_test_argmax_3.mp4"
+    args = render.parse([str(run_dir), "--world", "forest", "--stochastic", "--seed-index", "2"])
+    assert not args.deterministic and args.seed_index == 2
+    assert args.out == run_dir / "video_forest_test_sampled_3_seed2.mp4"
+    # a shipped policy or a baseline: the working directory, never the installed package
+    args = render.parse(["pretrained:fast", "--episodes", "2", "--eval-key", "5"])
+    assert args.out == pathlib.Path("video_fast_test_argmax_2_key5.mp4") and args.eval_key == 5
+    assert render.parse(["--policy", "greedy"]).out == pathlib.Path("video_greedy_test_3.mp4")
+    assert render.parse(["--policy", "greedy", "--out", "v.gif"]).out == pathlib.Path("v.gif")
+    capsys.readouterr()
+    assert render.parse(["--policy", "greedy", "--seed", "4"]).eval_key == 4  # deprecated
+    assert "--seed is deprecated; use --eval-key" in capsys.readouterr().err
 
 
 def test_depth_inset_near_is_bright():

@@ -104,10 +104,13 @@ def test_resume_evaluate_and_load(run_dir, cache_env):
         k: v for k, v in first.items() if k not in volatile
     }
 
+    trained = (run_dir / "eval.json").read_text()
     proc = run_module("uav_rl.evaluate", run_dir, "--episodes", "5", env=cache_env)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    ev = json.loads((run_dir / "eval.json").read_text())
+    ev = json.loads((run_dir / "eval_test_argmax_5.json").read_text())
     assert ev["num_episodes"] == 5 and ev["deterministic"] and ev["split"] == "test"
+    assert ev["checkpoint_step"] == 2
+    assert (run_dir / "eval.json").read_text() == trained  # training's, never overwritten
     assert eval_cli.parse([str(run_dir), "--stochastic"]).deterministic is False
 
     policy = load_policy(run_dir)

@@ -1,22 +1,38 @@
-"""Evaluate a trained run: `python -m uav_rl.evaluate RUN_DIR [--episodes 100] [--split test]
-[--world forest] [--deterministic | --stochastic] [--out FILE.json]`. Writes RUN_DIR/eval.json
-(or --out: rates with 95 % Wilson intervals, SPL) for the newest checkpoint, on the env the run
+"""Evaluate a trained run: `python -m uav_rl.evaluate RUN_DIR [flags]`. Writes the outcome
+rates with 95 % Wilson intervals and SPL (JSON) of a checkpoint's policy, on the env the run
 trained on or on another world family; episode i's start, goal and world are the same for
-every run. Test-split worlds are never drawn in training (`uav_rl/worlds.py`)."""
+every run (key fold_in(key(EVAL_KEY), i), as `uav_rl.render`'s default `--eval-key 0` and
+`uav_rl.plot`). Test-split worlds are never drawn in training (`uav_rl/worlds.py`).
+
+    --episodes N                  episodes (100)
+    --split test|train            start/goal rectangles, or training / held-out worlds (test)
+    --world FAMILY                paper, random, forest or city; default the run's own
+    --deterministic|--stochastic  argmax actions (default) or sampled ones
+    --seed-index K                evaluate seed K of the run only; default every seed
+    --step N                      checkpoint step; default the newest
+    --out FILE.json               default RUN_DIR/eval_[WORLD_]SPLIT_MODE_N[_seedK][_stepN].json,
+                                  e.g. RUN_DIR/eval_test_argmax_100.json; for a shipped policy
+                                  (pretrained:NAME) eval_NAME_... in the working directory
+
+The run's own eval.json (written by training) is never overwritten. A bad flag or run
+directory exits 2 with one line.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import pathlib
 import sys
-from typing import Annotated
+from typing import Annotated, Any
 
+import jax
 import tyro
 
 from uav_rl import worlds
 from uav_rl.config import SPLITS
-from uav_rl.policy import PRETRAINED, resolve_run
+from uav_rl.policy import load_config, make_env_for, resolve_run
 from uav_rl.ppo import checkpoint, cli, runner
+from uav_rl.ppo.train import make_trainer
 
 
 @dataclasses.dataclass(frozen=True)
@@ -32,22 +48,28 @@ class Args:
     """Argmax actions (--deterministic) or sampled ones (--stochastic, RLlib's default)."""
     world: str | None = None
     """World family to fly (paper, random, forest, city); default the run's own."""
+    seed_index: int | None = None
+    """Evaluate this seed of the run only (0 .. num_seeds - 1); default every seed."""
+    step: int | None = None
+    """Checkpoint step to evaluate; default the newest."""
     out: pathlib.Path | None = None
-    """Where to write the result (JSON); default RUN_DIR/eval.json (for a shipped policy,
-    eval_<name>.json in the working directory)."""
+    """Where to write the result (JSON); default RUN_DIR/eval_[WORLD_]SPLIT_MODE_EPISODES.json
+    (with _seedK / _stepN where given); for a shipped policy eval_NAME_... in the working
+    directory. Never the run's eval.json."""
 
 
 PROG = "python -m uav_rl.evaluate"
 
 
 def parse(argv: list[str]) -> Args:
-    """Args from the command line; exits 2 with one line on a bad flag."""
-    argv = ["--no-deterministic" if a == "--stochastic" else a for a in argv]
+    """Args from the command line, with `out` and `step` (default the newest) filled in; exits
+    2 with one line on a bad flag or run directory."""
+    argv = cli.policy_switch(argv)
     args = cli.parse_or_exit(
         PROG,
         lambda: tyro.cli(Args, args=argv, prog=PROG),
         argv,
-        ["--episodes", "--split", "--world", "--out", "--deterministic", "--stochastic"],
+        [*cli.flags_of(Args), "--stochastic"],
     )
     if args.world is not None and args.world not in worlds.FAMILIES:
         cli.fail(PROG, f"--world must be one of {tuple(worlds.FAMILIES)}; got {args.world!r}")
@@ -57,39 +79,70 @@ def parse(argv: list[str]) -> Args:
         cli.fail(PROG, f"--episodes must be an int in [1, 2**31); got {args.episodes}")
     if args.split not in SPLITS:
         cli.fail(PROG, f"--split must be one of {SPLITS}; got {args.split!r}")
-    try:
-        run = resolve_run(args.run_dir)
-    except ValueError as e:
-        cli.fail(PROG, f"RUN_DIR: {e}")
-    if not (run / "config.json").is_file():
-        cli.fail(PROG, f"RUN_DIR must be a run directory with config.json; got {args.run_dir!r}")
-    try:
-        cli.read_config_file(run / "config.json")
-    except cli.ConfigFileError as e:
-        cli.fail(PROG, f"RUN_DIR: {e}")
-    if checkpoint.latest_step(run / "checkpoints") is None:
-        cli.fail(PROG, f"RUN_DIR must hold a finalized checkpoint; {args.run_dir} has none")
-    return args
+    run, _, step = cli.check_run(PROG, args.run_dir, seed_index=args.seed_index, step=args.step)
+    out = args.out
+    if out is None:
+        tags = cli.output_tags(
+            world=args.world,
+            split=args.split,
+            deterministic=args.deterministic,
+            episodes=args.episodes,
+            seed_index=args.seed_index,
+            step=args.step,
+        )
+        out = cli.default_output(args.run_dir, "eval", ".json", tags)
+    if out.resolve() == (run / "eval.json").resolve():
+        cli.fail(PROG, f"--out {out} is the evaluation training wrote; give another path")
+    return dataclasses.replace(args, out=out, step=step)
+
+
+def evaluate(
+    run_dir: str | pathlib.Path,
+    *,
+    episodes: int,
+    split: str,
+    deterministic: bool,
+    world: str | None,
+    seed_index: int | None,
+    step: int,
+    out: pathlib.Path,
+) -> dict[str, Any]:
+    """`runner.evaluate_run` of checkpoint `step`, for seed `seed_index` alone (None: every
+    seed); the result, which also records both, is written to `out`."""
+    run = resolve_run(run_dir)
+    config = load_config(run)
+    params, _ = checkpoint.restore_params(run / "checkpoints", step)
+    if seed_index is not None:  # a one-seed run of that seed, so the result names it
+        params = jax.tree.map(lambda x: x[seed_index : seed_index + 1], params)
+        config = config.replace(seed=config.seed + seed_index, num_seeds=1)
+    result = runner.evaluate_params(
+        make_trainer(config, make_env_for(run)),
+        params,
+        num_episodes=episodes,
+        deterministic=deterministic,
+        env=make_env_for(run, split=split, **({"world": world} if world else {})),
+    )
+    result.update(checkpoint_step=step, seed_index=seed_index)
+    records = runner.read_jsonl(run / "metrics.jsonl")
+    if records:
+        result["training"] = runner._training_summary(records, config)
+    runner.write_eval(run, result, out)
+    return result
 
 
 def main(argv: list[str] | None = None) -> None:
     args = parse(sys.argv[1:] if argv is None else list(argv))
-    run = resolve_run(args.run_dir)
-    if args.out is not None:
-        out = args.out
-    elif args.run_dir.startswith(PRETRAINED):  # never into the installed package
-        out = pathlib.Path(f"eval_{args.run_dir[len(PRETRAINED) :]}.json")
-    else:
-        out = run / "eval.json"
-    runner.evaluate_run(
-        run,
+    evaluate(
+        args.run_dir,
         episodes=args.episodes,
         split=args.split,
         deterministic=args.deterministic,
         world=args.world,
-        out=out,
+        seed_index=args.seed_index,
+        step=args.step,
+        out=args.out,
     )
-    print(f"wrote {out}")
+    print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ from typing import Any, NamedTuple
 import gymnasium
 import jax
 import jax.numpy as jp
+import mujoco
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
@@ -100,23 +101,42 @@ class OpenSpaceEnv(gymnasium.Env):
     `path_length` so far, its `goal` and `start` (3,) m and its `world_id` (-1: the fixed map).
 
     `reset(seed=s)` starts the same episode as `uav_rl.make_env(...).reset(PRNGKey(s))` (for
-    s < 2**32); `reset()` without a seed draws the key from `self.np_random`. Only
-    `render_mode=None` is supported: the env has no renderer.
+    s < 2**32); `reset()` without a seed draws the key from `self.np_random`.
+
+    `render_mode="rgb_array"`: `render()` returns the current state as an (height, width, 3)
+    uint8 frame of MuJoCo's renderer, drawn as `python -m uav_rl.render` draws it (a camera
+    following the quad, the goal marked, the depth image inset); in sampled worlds over the
+    episode's own world. MuJoCo picks its GL backend (`MUJOCO_GL`: egl, osmesa) when it is first
+    imported, so set it before `import uav_rl`; `render()` raises `uav_rl.render.NoGLBackend`
+    where none starts.
 
     Args:
         config: a whole `EnvConfig`; or keywords for `uav_rl.make_env` (`split="test"`, any
             `EnvConfig` field).
-        render_mode: must be None.
+        render_mode: None or "rgb_array".
+        width, height: the size of a rendered frame in pixels (at most 640 x 480, MuJoCo's
+            offscreen buffer).
     """
 
-    metadata = {"render_modes": [], "render_fps": 10}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(
-        self, config: EnvConfig | None = None, render_mode: str | None = None, **overrides
+        self,
+        config: EnvConfig | None = None,
+        render_mode: str | None = None,
+        *,
+        width: int = 640,
+        height: int = 480,
+        **overrides,
     ):
-        if render_mode is not None:
-            raise ValueError(f"render_mode must be None (no renderer); got {render_mode!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}; "
+                f"got {render_mode!r}"
+            )
         self.render_mode = render_mode
+        self.width, self.height = width, height
+        self._renderer = None  # (world id, mujoco.Renderer, MjData) once render() is called
         self._fns = _compiled(_config(config, overrides))
         self.config = self._fns.env.config
         self.metadata = {**self.metadata, "render_fps": round(1 / self.config.control_dt_s)}
@@ -144,6 +164,34 @@ class OpenSpaceEnv(gymnasium.Env):
         truncated = bool(info["truncated"])
         terminated = bool(done) and not truncated
         return _to_numpy(obs), float(reward), terminated, truncated, _info(info)
+
+    def render(self) -> np.ndarray | None:
+        """The current state as an (height, width, 3) uint8 frame (render_mode "rgb_array");
+        None, with a warning, without a render_mode."""
+        if self.render_mode is None:
+            gymnasium.logger.warn('render() needs render_mode="rgb_array"; this env has None')
+            return None
+        if self._state is None:
+            raise gymnasium.error.ResetNeeded("call reset() before render()")
+        from uav_rl import render as video  # MuJoCo's renderer only where frames are drawn
+
+        s = self._state
+        qpos, depth, goal, world = jax.device_get(
+            (s.data.qpos, s.obs["depth"], s.info["goal"], s.info["world"])
+        )
+        if self._renderer is None or self._renderer[0] != int(world.id):
+            self.close()  # a new sampled world: its own scene
+            model = video.scene_env(self.jax_env, world).mj_model
+            renderer = video.make_renderer(model, self.width, self.height)
+            self._renderer = (int(world.id), renderer, mujoco.MjData(model))
+        _, renderer, data = self._renderer
+        depth_m = np.asarray(depth) * self.config.max_range_m
+        return video.draw_frame(renderer, data, self.config, np.asarray(qpos), depth_m, goal)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer[1].close()
+            self._renderer = None
 
 
 def _info(info: dict[str, Any]) -> dict[str, Any]:

@@ -1,11 +1,23 @@
 """The arena from above (the paper's Fig. 2) with test trajectories drawn over it.
 
-    python -m uav_rl.plot RUN_DIR --out trajectories.png          # a trained policy
+    python -m uav_rl.plot RUN_DIR                                 # a trained policy, into RUN_DIR
     python -m uav_rl.plot --policy oracle --out oracle.png        # a baseline, no run needed
 
+    --episodes N                  episodes drawn (the paper's 100)
+    --split test|train            start/goal rectangles, or training / held-out worlds (test)
+    --world FAMILY                paper, random, forest or city; default the run's own (in
+                                  sampled worlds the first 9 episodes, each over its world)
+    --deterministic|--stochastic  argmax actions (default) or sampled ones
+    --seed-index K                which seed of the run flies; default 0
+    --out FILE                    PNG (or any format matplotlib writes); default
+                                  RUN_DIR/trajectories_[WORLD_]SPLIT_MODE_N[_seedK].png; for a
+                                  shipped policy (pretrained:NAME) or a baseline
+                                  trajectories_NAME_... in the working directory
+
 Training rectangles are red, test rectangles blue; trajectories are green (goal), red
-(collision) or orange (timeout). Episode i has the start and goal of `python -m uav_rl.evaluate`'s
-episode i.
+(collision) or orange (timeout). Episode i has the start, goal and world of `python -m
+uav_rl.evaluate`'s episode i (and `uav_rl.render`'s with its default --eval-key 0). A bad flag or
+run directory exits 2 with one line.
 """
 
 from __future__ import annotations
@@ -18,7 +30,6 @@ from typing import Literal
 import tyro
 
 from uav_rl import worlds
-from uav_rl.policy import resolve_run
 from uav_rl.ppo import cli
 
 PROG = "python -m uav_rl.plot"
@@ -31,41 +42,58 @@ class PlotArgs:
     run_dir: tyro.conf.Positional[str | None] = None
     """RUN_DIR: a training run directory or a shipped policy (`pretrained:fast`,
     `pretrained:random`); omit with --policy greedy/oracle."""
-    out: pathlib.Path = pathlib.Path("trajectories.png")
-    """Output image (PNG, or any format matplotlib writes)."""
+    out: pathlib.Path | None = None
+    """Output image (PNG, or any format matplotlib writes); default
+    RUN_DIR/trajectories_[WORLD_]SPLIT_MODE_EPISODES.png (with _seedK where given), for a
+    shipped policy or a baseline trajectories_NAME_... in the working directory."""
     policy: Literal["trained", "greedy", "oracle"] = "trained"
     """Which policy flies: the run's trained one, or a baseline."""
     episodes: int = 100
     """Episodes drawn (the paper's 100)."""
     split: Literal["train", "test"] = "test"
     """Start/goal rectangles."""
-    seed_index: int = 0
-    """Which seed of a multi-seed run (0 .. num_seeds - 1)."""
-    deterministic: bool = True
-    """Argmax actions, or sampled ones (--no-deterministic)."""
     world: str | None = None
     """World family to fly (paper, random, forest, city); default the run's own (the paper's
     for a baseline). In sampled worlds the first 9 episodes are drawn, each over its world."""
+    deterministic: bool = True
+    """Argmax actions (--deterministic) or sampled ones (--stochastic)."""
+    seed_index: int | None = None
+    """Which seed of the run flies (0 .. num_seeds - 1); default 0."""
 
 
 def parse(argv: list[str]) -> PlotArgs:
-    args = cli.parse_or_exit(PROG, lambda: tyro.cli(PlotArgs, args=argv, prog=PROG))
+    """PlotArgs from the command line, with `out` filled in; exits 2 with one line on a bad
+    flag or run directory."""
+    argv = cli.policy_switch(argv)
+    args = cli.parse_or_exit(
+        PROG,
+        lambda: tyro.cli(PlotArgs, args=argv, prog=PROG),
+        argv,
+        [*cli.flags_of(PlotArgs), "--stochastic"],
+    )
     if args.episodes < 1:
         cli.fail(PROG, f"--episodes must be an int > 0; got {args.episodes}")
     if args.world is not None and args.world not in worlds.FAMILIES:
         cli.fail(PROG, f"--world must be one of {tuple(worlds.FAMILIES)}; got {args.world!r}")
-    if args.seed_index < 0:
-        cli.fail(PROG, f"--seed-index must be an int >= 0; got {args.seed_index}")
-    if args.policy == "trained":
+    trained = args.policy == "trained"
+    if trained:
         if args.run_dir is None:
             cli.fail(PROG, "RUN_DIR is required with --policy trained (or use greedy|oracle)")
-        try:
-            run = resolve_run(args.run_dir)
-        except ValueError as e:
-            cli.fail(PROG, f"RUN_DIR: {e}")
-        if not (run / "config.json").exists():
-            cli.fail(PROG, f"RUN_DIR must be a run directory with config.json; got {args.run_dir}")
-    return args
+        cli.check_run(PROG, args.run_dir, seed_index=args.seed_index)
+    if args.out is not None:
+        if args.out.is_dir():
+            cli.fail(PROG, f"--out must be a file path; {args.out} is a directory")
+        return args
+    tags = cli.output_tags(
+        world=args.world,
+        split=args.split,
+        deterministic=args.deterministic if trained else None,
+        episodes=args.episodes,
+        seed_index=args.seed_index,
+    )
+    source = args.run_dir if trained else args.policy
+    out = cli.default_output(source, "trajectories", ".png", tags, run=trained)
+    return dataclasses.replace(args, out=out)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -73,18 +101,15 @@ def main(argv: list[str] | None = None) -> None:
     from uav_rl import plotting
 
     policy = args.run_dir if args.policy == "trained" else args.policy
-    try:
-        _, eps = plotting.trajectories_figure(
-            policy,
-            args.out,
-            episodes=args.episodes,
-            split=args.split,
-            seed_index=args.seed_index,
-            deterministic=args.deterministic,
-            world=args.world,
-        )
-    except ValueError as e:  # e.g. a seed index past the run's seeds
-        cli.fail(PROG, str(e))
+    _, eps = plotting.trajectories_figure(
+        policy,
+        args.out,
+        episodes=args.episodes,
+        split=args.split,
+        seed_index=args.seed_index or 0,
+        deterministic=args.deterministic,
+        world=args.world,
+    )
     goals = int(eps["goal_reached"].sum())
     print(f"{goals}/{args.episodes} goals; wrote {args.out}")
 

@@ -1,35 +1,68 @@
 """Videos of test episodes with MuJoCo's own renderer, the 9x12 depth image inset.
 
-    python -m uav_rl.render RUN_DIR --out video.mp4          # a trained policy
+    python -m uav_rl.render RUN_DIR                          # a trained policy, video into RUN_DIR
     python -m uav_rl.render --policy oracle --out video.gif  # a baseline, no run needed
 
-Headless: MuJoCo's EGL backend on a GPU machine, OSMesa on a CPU one (Debian: `libosmesa6`).
-`MUJOCO_GL` picks the backend; unset, the CLI takes EGL where a GPU is visible, else OSMesa.
-MP4 needs `imageio-ffmpeg`; without it, or for a `.gif` path, the video is written as a GIF.
+    --episodes N                  episodes, one after another (3)
+    --split test|train            start/goal rectangles, or training / held-out worlds (test)
+    --world FAMILY                paper, random, forest or city; default the run's own
+    --deterministic|--stochastic  argmax actions (default) or sampled ones
+    --seed-index K                which seed of the run flies; default 0
+    --eval-key K                  episode i is fold_in(key(K), i); the default 0 flies episode i
+                                  of `python -m uav_rl.evaluate` and `uav_rl.plot` (--seed: the
+                                  old, deprecated name)
+    --out FILE                    .mp4 or .gif; default RUN_DIR/video_[WORLD_]SPLIT_MODE_N
+                                  [_seedK][_keyK].mp4; for a shipped policy (pretrained:NAME) or
+                                  a baseline video_NAME_... in the working directory
+    --width, --height, --fps      frame size in pixels (640 x 480), frames per second (10)
+
+Headless: MuJoCo's EGL backend (a GPU, or Mesa's EGL), or OSMesa on a CPU machine (Debian:
+`libosmesa6`). `MUJOCO_GL` picks the backend when mujoco is first imported; `python -m
+uav_rl.render` with it unset takes EGL where a GPU is visible, else OSMesa where it is installed,
+else EGL, and re-executes itself once with it. Called from Python (`main(argv)`, a notebook)
+nothing is re-executed: set MUJOCO_GL before `import uav_rl`. MP4 needs `imageio-ffmpeg`;
+without it, or for a `.gif` path, the video is written as a GIF. A bad flag or run directory
+exits 2 with one line; a renderer that cannot start exits 1 with one line.
 """
 
 from __future__ import annotations
 
+import ctypes.util
 import dataclasses
 import os
+import pathlib
 import sys
 from typing import Literal
 
 import numpy as np
 import tyro
 
+from uav_rl import worlds
+from uav_rl.ppo import cli
+from uav_rl.ppo.runner import EVAL_KEY
 
-def _ensure_gl_backend(argv) -> None:
-    """MuJoCo picks its GL backend when it is first imported, which `import uav_rl` already did;
-    so when MUJOCO_GL is unset, set it (EGL where a GPU is visible, else OSMesa) and re-execute
-    this command once with it."""
+PROG = "python -m uav_rl.render"
+
+
+def _ensure_gl_backend(argv: list[str]) -> None:
+    """For `python -m uav_rl.render` only: MuJoCo picks its GL backend when it is first
+    imported, which `import uav_rl` already did; so when MUJOCO_GL is unset, set it (EGL where
+    a GPU is visible, else OSMesa where it is installed, else EGL) and re-execute this command
+    once with it."""
     if "MUJOCO_GL" in os.environ:
         return
     gpu = os.path.exists("/dev/nvidia0") or bool(os.environ.get("CUDA_VISIBLE_DEVICES"))
-    env = {**os.environ, "MUJOCO_GL": "egl" if gpu else "osmesa"}
-    if env["MUJOCO_GL"] == "osmesa":
+    if gpu:
+        gl = "egl"
+    elif ctypes.util.find_library("OSMesa"):
+        gl = "osmesa"
+    elif ctypes.util.find_library("EGL"):
+        gl = "egl"  # Mesa's EGL renders on the CPU too
+    else:
+        gl = "osmesa"  # neither: its error names the package to install
+    env = {**os.environ, "MUJOCO_GL": gl}
+    if gl == "osmesa":
         env.setdefault("PYOPENGL_PLATFORM", "osmesa")
-    argv = sys.argv[1:] if argv is None else list(argv)
     os.execve(sys.executable, [sys.executable, "-m", "uav_rl.render", *argv], env)
 
 
@@ -78,46 +111,86 @@ def _inset(frame: np.ndarray, depth_m: np.ndarray, max_range_m: float, scale: in
     return out
 
 
-def render_frames(env, qpos, depth, goal, width=640, height=480, inset_scale=12):
-    """RGB frames (T, height, width, 3) of a recorded episode, from a camera that follows the
-    quad, with the depth image inset."""
+def make_renderer(model, width: int, height: int):
+    """A `mujoco.Renderer` of `model` for width x height frames; ValueError if they do not fit
+    the model's offscreen buffer, NoGLBackend (one line naming MUJOCO_GL) if no OpenGL backend
+    starts."""
     import mujoco
 
-    m = env.mj_model
-    d = mujoco.MjData(m)
+    buffer = model.vis.global_  # the largest frame MuJoCo draws offscreen
+    if not (0 < width <= buffer.offwidth and 0 < height <= buffer.offheight):
+        raise ValueError(
+            f"a frame must fit the scene's offscreen buffer, {buffer.offwidth} x "
+            f"{buffer.offheight}; got {width} x {height}"
+        )
     try:
-        renderer = mujoco.Renderer(m, height, width)
+        return mujoco.Renderer(model, height, width)
     except Exception as e:  # noqa: BLE001 - every GL failure means the same to the user
+        reason = f"{type(e).__name__}: {e}".splitlines()[0]
         raise NoGLBackend(
             f"MuJoCo's renderer could not start with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r} "
-            f"({type(e).__name__}: {e}). On a CPU machine install OSMesa (apt-get install "
-            "libosmesa6) and set MUJOCO_GL=osmesa; on a GPU machine use MUJOCO_GL=egl."
+            f"({reason}). Set MUJOCO_GL before mujoco is first imported (before `import uav_rl`):"
+            " egl (a GPU, or Mesa's EGL), or osmesa on a CPU machine (apt-get install "
+            "libosmesa6)."
         ) from e
+
+
+def scene_env(env, world):
+    """The env whose MuJoCo model draws `world` (a `worlds.World` of one env, host arrays):
+    `env` itself for the fixed map, else one built from the world's layout (MuJoCo draws a
+    model, and a sampled world has none of its own)."""
+    import uav_rl
+
+    if env.worlds.fixed:
+        return env
+    return uav_rl.make_env(env.config, layout=worlds.to_layout(world))
+
+
+def draw_frame(renderer, data, config, qpos, depth_m, goal, inset_scale: int = 12) -> np.ndarray:
+    """One RGB frame (height, width, 3) uint8 of the quad at `qpos` (7,), from a camera that
+    follows it, the goal (3,) m as a green marker and the depth image `depth_m` (rows, cols) in
+    metres inset (`inset_scale` pixels a depth pixel, fewer where the inset would be wider than a
+    quarter of the frame); `data` is an `MjData` of the renderer's model, `config` the env's."""
+    import mujoco
+
+    m = renderer.model
+    data.qpos[:] = qpos
+    mujoco.mj_forward(m, data)
     cam = mujoco.MjvCamera()
     cam.distance, cam.elevation = 12.0, -65.0  # high enough to see over the 4 m obstacles
-    frames = []
+    cam.lookat[:] = qpos[:3]
+    q = qpos[3:7]
+    cam.azimuth = np.degrees(
+        np.arctan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
+    )
+    renderer.update_scene(data, camera=cam)
+    scn = renderer.scene
+    if scn.ngeom < scn.maxgeom:  # the goal as a green marker
+        mujoco.mjv_initGeom(
+            scn.geoms[scn.ngeom],
+            mujoco.mjtGeom.mjGEOM_SPHERE,
+            np.array([config.goal_radius_m, 0, 0]),
+            np.asarray(goal, np.float64),
+            np.eye(3).ravel(),
+            np.array([0.1, 0.8, 0.2, 0.4], np.float32),
+        )
+        scn.ngeom += 1
+    scale = max(1, min(inset_scale, renderer.width // (4 * depth_m.shape[1])))  # a small frame
+    return _inset(renderer.render(), depth_m, config.max_range_m, scale)
+
+
+def render_frames(env, qpos, depth, goal, width=640, height=480, inset_scale=12):
+    """RGB frames (T, height, width, 3) of a recorded episode (`record_episode`), from a camera
+    that follows the quad, with the depth image inset."""
+    import mujoco
+
+    renderer = make_renderer(env.mj_model, width, height)
+    data = mujoco.MjData(env.mj_model)
     try:
-        for q, img in zip(qpos, depth, strict=True):
-            d.qpos[:] = q
-            mujoco.mj_forward(m, d)
-            cam.lookat[:] = q[:3]
-            yaw = np.degrees(
-                np.arctan2(2 * (q[3] * q[6] + q[4] * q[5]), 1 - 2 * (q[5] ** 2 + q[6] ** 2))
-            )
-            cam.azimuth = yaw
-            renderer.update_scene(d, camera=cam)
-            scn = renderer.scene
-            if scn.ngeom < scn.maxgeom:  # the goal as a green marker
-                mujoco.mjv_initGeom(
-                    scn.geoms[scn.ngeom],
-                    mujoco.mjtGeom.mjGEOM_SPHERE,
-                    np.array([env.config.goal_radius_m, 0, 0]),
-                    goal,
-                    np.eye(3).ravel(),
-                    np.array([0.1, 0.8, 0.2, 0.4], np.float32),
-                )
-                scn.ngeom += 1
-            frames.append(_inset(renderer.render(), img, env.config.max_range_m, inset_scale))
+        frames = [
+            draw_frame(renderer, data, env.config, q, img, goal, inset_scale)
+            for q, img in zip(qpos, depth, strict=True)
+        ]
     finally:
         renderer.close()
     return np.stack(frames)
@@ -152,10 +225,12 @@ class RenderArgs:
     """Render test episodes of a policy to a video."""
 
     run_dir: tyro.conf.Positional[str | None] = None
-    """RUN_DIR: a training run directory (its policy is loaded); omit with --policy
-    greedy/oracle."""
-    out: str = "video.mp4"
-    """Output video (.mp4, or .gif)."""
+    """RUN_DIR: a training run directory or a shipped policy (`pretrained:fast`,
+    `pretrained:random`); omit with --policy greedy/oracle."""
+    out: pathlib.Path | None = None
+    """Output video (.mp4, or .gif); default RUN_DIR/video_[WORLD_]SPLIT_MODE_EPISODES.mp4
+    (with _seedK / _keyK where given), for a shipped policy or a baseline video_NAME_... in the
+    working directory."""
     policy: Literal["trained", "greedy", "oracle"] = "trained"
     """Which policy flies: the run's trained one, or a baseline."""
     episodes: int = 3
@@ -165,52 +240,98 @@ class RenderArgs:
     world: str | None = None
     """World family to fly (paper, random, forest, city); default the run's own (the paper's
     for a baseline). Each episode is drawn in its own world."""
-    seed: int = 0
-    """Episode i uses fold_in(PRNGKey(seed), i)."""
+    deterministic: bool = True
+    """Argmax actions (--deterministic) or sampled ones (--stochastic)."""
+    seed_index: int | None = None
+    """Which seed of the run flies (0 .. num_seeds - 1); default 0."""
+    eval_key: int = EVAL_KEY
+    """Episode i uses fold_in(key(eval_key), i): the default is `python -m uav_rl.evaluate`'s
+    and `uav_rl.plot`'s episode i."""
     width: int = 640
+    """Frame width in pixels (at most the scene's offscreen buffer's, 640)."""
     height: int = 480
+    """Frame height in pixels (at most the offscreen buffer's, 480)."""
     fps: int = 10
     """Frames per second: 10 is real time (one frame per 0.1 s control step)."""
 
 
-def main(argv=None) -> int:
-    args = tyro.cli(RenderArgs, args=argv)
-    if args.policy == "trained" and args.run_dir is None:
-        print(
-            "render: RUN_DIR is required for --policy trained (or use --policy greedy|oracle)",
-            file=sys.stderr,
-        )
-        return 2
-    if min(args.episodes, args.width, args.height, args.fps) <= 0:
-        print("render: --episodes, --width, --height and --fps must be > 0", file=sys.stderr)
-        return 2
-    _ensure_gl_backend(argv)
+def parse(argv: list[str]) -> RenderArgs:
+    """RenderArgs from the command line, with `out` filled in; exits 2 with one line on a bad
+    flag or run directory."""
+    argv = cli.policy_switch(argv)
+    if any(a.split("=")[0] == "--seed" for a in argv):  # the old name of --eval-key
+        print(f"{PROG}: warning: --seed is deprecated; use --eval-key", file=sys.stderr)
+        argv = [
+            a.replace("--seed", "--eval-key", 1) if a.split("=")[0] == "--seed" else a for a in argv
+        ]
+    args = cli.parse_or_exit(
+        PROG,
+        lambda: tyro.cli(RenderArgs, args=argv, prog=PROG),
+        argv,
+        [*cli.flags_of(RenderArgs), "--stochastic"],
+    )
+    for name in ("episodes", "width", "height", "fps"):
+        if getattr(args, name) <= 0:
+            cli.fail(PROG, f"{cli.flag(name)} must be an int > 0; got {getattr(args, name)}")
+    if args.world is not None and args.world not in worlds.FAMILIES:
+        cli.fail(PROG, f"--world must be one of {tuple(worlds.FAMILIES)}; got {args.world!r}")
+    trained = args.policy == "trained"
+    if trained:
+        if args.run_dir is None:
+            cli.fail(PROG, "RUN_DIR is required with --policy trained (or use greedy|oracle)")
+        cli.check_run(PROG, args.run_dir, seed_index=args.seed_index)
+    if args.out is not None:
+        if args.out.is_dir():
+            cli.fail(PROG, f"--out must be a file path; {args.out} is a directory")
+        return args
+    tags = cli.output_tags(
+        world=args.world,
+        split=args.split,
+        deterministic=args.deterministic if trained else None,
+        episodes=args.episodes,
+        seed_index=args.seed_index,
+        eval_key=None if args.eval_key == EVAL_KEY else args.eval_key,
+    )
+    source = args.run_dir if trained else args.policy
+    return dataclasses.replace(
+        args, out=cli.default_output(source, "video", ".mp4", tags, run=trained)
+    )
+
+
+def run(args: RenderArgs) -> None:
+    """Flies and renders the episodes of parsed `args`, and writes the video."""
     import jax
 
     import uav_rl
-    from uav_rl import baselines, worlds
+    from uav_rl import baselines
 
-    if args.world is not None and args.world not in worlds.FAMILIES:
-        print(f"render: --world must be one of {tuple(worlds.FAMILIES)}", file=sys.stderr)
-        return 2
     where = {"split": args.split, **({"world": args.world} if args.world else {})}
     if args.policy == "trained":
         env = uav_rl.make_env_for(args.run_dir, **where)
     else:
         env = uav_rl.make_env(**where)
+    try:  # before any episode is flown
+        make_renderer(env.mj_model, args.width, args.height).close()
+    except ValueError as e:
+        cli.fail(PROG, f"--width x --height: {e}")
+    except NoGLBackend as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        raise SystemExit(1) from None
     if args.policy == "greedy":
         act = baselines.greedy_policy(env)
     elif args.policy == "oracle":
         act, plan = baselines.oracle_policy(env)
     else:
-        policy = uav_rl.load_policy(args.run_dir)
+        policy = uav_rl.load_policy(
+            args.run_dir, deterministic=args.deterministic, seed_index=args.seed_index or 0
+        )
 
         def act(state, k):
             return policy(state.obs, k)
 
     frames = []
     for i in range(args.episodes):
-        key = jax.random.fold_in(jax.random.PRNGKey(args.seed), i)
+        key = jax.random.fold_in(jax.random.key(args.eval_key), i)  # as evaluation.run_episodes
         params = None
         first = env.reset(jax.random.split(key)[0])  # the state record_episode starts from
         world = jax.device_get(first.info["world"])
@@ -223,19 +344,19 @@ def main(argv=None) -> int:
             params = jax.tree.map(lambda x: x[0], plan(start, goal, batch))
         qpos, depth, outcome, goal = record_episode(env, act, key, params)
         print(f"episode {i}: {outcome} after {len(qpos) - 1} steps")
-        # MuJoCo draws a model: a sampled world's is built from the episode's world
-        scene_env = (
-            env if env.worlds.fixed else uav_rl.make_env(env.config, layout=worlds.to_layout(world))
+        frames.append(
+            render_frames(scene_env(env, world), qpos, depth, goal, args.width, args.height)
         )
-        try:
-            frames.append(render_frames(scene_env, qpos, depth, goal, args.width, args.height))
-        except NoGLBackend as e:
-            print(f"render: {e}", file=sys.stderr)
-            return 1
-    path = write_video(np.concatenate(frames), args.out, args.fps)
+    path = write_video(np.concatenate(frames), str(args.out), args.fps)
     print(f"wrote {path}")
-    return 0
+
+
+def main(argv: list[str] | None = None) -> None:
+    """The command, in this process: never re-executed (set MUJOCO_GL before `import uav_rl`)."""
+    run(parse(sys.argv[1:] if argv is None else list(argv)))
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    _args = parse(sys.argv[1:])  # bad input: one line, before any re-execution
+    _ensure_gl_backend(sys.argv[1:])
+    run(_args)

@@ -1,5 +1,7 @@
 """Shared by the command-line modules: tyro parsing whose errors are one line and status 2, the
-flags of the config dataclasses, and strict reading of a JSON config file (a run's config.json).
+flags of the config dataclasses, strict reading of a JSON config file (a run's config.json), the
+checks of a run directory argument and the names of the default outputs of evaluate, render and
+plot.
 """
 
 from __future__ import annotations
@@ -171,3 +173,86 @@ def read_config_file(path: str | pathlib.Path) -> tuple[Any, dict[str, Any]]:
             f"{path}: {inner}{e.field} must be {e.allowed}; got {e.value!r}"
         ) from e
     return config, record
+
+
+def flags_of(cls: type) -> list[str]:
+    """The flags of an argument dataclass's fields (`seed_index` -> `--seed-index`), for the
+    "did you mean" of an unknown flag."""
+    return [flag(f.name) for f in dataclasses.fields(cls)]
+
+
+def policy_switch(argv: Sequence[str]) -> list[str]:
+    """`argv` with `--stochastic` spelled as tyro's `--no-deterministic`: evaluate, render and
+    plot share the switch `--deterministic` (argmax, the default) / `--stochastic` (sampled)."""
+    return ["--no-deterministic" if a == "--stochastic" else a for a in argv]
+
+
+def check_run(
+    prog: str, run_dir: str, *, seed_index: int | None = None, step: int | None = None
+) -> tuple[pathlib.Path, Any, int]:
+    """(directory, TrainConfig, checkpoint step) of RUN_DIR, a run directory or a shipped
+    policy (`pretrained:NAME`); the step is `step`, default the newest. Exits 2 with one line
+    where RUN_DIR is unknown, missing or not a run, its config.json unreadable, it has no
+    finalized checkpoint, or it lacks seed `seed_index` or checkpoint `step`."""
+    from uav_rl.policy import resolve_run
+    from uav_rl.ppo import checkpoint
+
+    try:
+        run = resolve_run(run_dir)
+    except ValueError as e:
+        fail(prog, f"RUN_DIR: {e}")
+    if not (run / "config.json").is_file():
+        fail(prog, f"RUN_DIR must be a run directory with config.json; got {run_dir!r}")
+    try:
+        config, _ = read_config_file(run / "config.json")
+    except ConfigFileError as e:
+        fail(prog, f"RUN_DIR: {e}")
+    newest = checkpoint.latest_step(run / "checkpoints")
+    if newest is None:
+        fail(prog, f"RUN_DIR must hold a finalized checkpoint; {run_dir} has none")
+    if seed_index is not None and not 0 <= seed_index < config.num_seeds:
+        fail(
+            prog,
+            f"--seed-index must be in [0, {config.num_seeds}) (the run's seeds); got {seed_index}",
+        )
+    # a finalized step is a directory named by its number (an unfinished one has a suffix)
+    if step is not None and not (run / "checkpoints" / str(step)).is_dir():
+        steps = sorted(int(p.name) for p in (run / "checkpoints").iterdir() if p.name.isdigit())
+        fail(prog, f"--step must be one of the run's checkpoints {steps}; got {step}")
+    return run, config, newest if step is None else step
+
+
+def output_tags(
+    *,
+    world: str | None,
+    split: str,
+    deterministic: bool | None,
+    episodes: int,
+    seed_index: int | None = None,
+    step: int | None = None,
+    eval_key: int | None = None,
+) -> list[str]:
+    """What names a default output: [WORLD,] SPLIT, argmax|sampled, EPISODES[, seedK][, stepN]
+    [, keyK]; a flag not given (None) is left out, and so is the mode of a baseline (None)."""
+    mode = None if deterministic is None else "argmax" if deterministic else "sampled"
+    given = {"seed": seed_index, "step": step, "key": eval_key}
+    tags = [
+        world,
+        split,
+        mode,
+        str(episodes),
+        *(f"{k}{v}" for k, v in given.items() if v is not None),
+    ]
+    return [t for t in tags if t is not None]
+
+
+def default_output(source: str, stem: str, ext: str, tags: Sequence[str], *, run: bool = True):
+    """The default output file of evaluate / render / plot: `SOURCE/STEM_TAGS.EXT` in the run
+    directory `source`; for a shipped policy (`pretrained:NAME`) or a baseline (`run=False`,
+    `source` its name) `STEM_NAME_TAGS.EXT` in the working directory, never in the installed
+    package. E.g. `RUN/eval_forest_test_argmax_100.json`, `eval_fast_test_argmax_100.json`."""
+    from uav_rl.policy import PRETRAINED
+
+    if run and not source.startswith(PRETRAINED):
+        return pathlib.Path(source) / f"{'_'.join([stem, *tags])}{ext}"
+    return pathlib.Path(f"{'_'.join([stem, source.removeprefix(PRETRAINED), *tags])}{ext}")
