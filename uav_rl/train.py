@@ -17,6 +17,11 @@ RUN_DIR/config.json: a run killed at any moment ends as the uninterrupted one wo
 on the CPU (`docs/robustness.md`). Only `--max-iterations` / `--max-env-steps` may change its
 limits; any other flag given must match the run's config.
 
+Each iteration prints one line (iteration / max_iterations, env steps, return, goal rate,
+steps/s, elapsed training time, estimated time left to the cap); the run directory holds
+metrics.jsonl and the same rows as progress.csv, curves.png (per iteration) and
+curves_env_steps.png, eval.json and evaluations.jsonl (`uav_rl/ppo/runner.py`).
+
 A bad flag, config file or run directory exits with status 2 and one line naming it; a
 non-finite loss or parameter stops the run with status 1 and one line naming the iteration.
 """
@@ -56,7 +61,8 @@ class Args:
     """Continue the run in this directory from its newest finalized checkpoint, with its own
     config (only --max-iterations / --max-env-steps may change)."""
     tensorboard: bool = False
-    """Also log every metric to RUN_DIR/tensorboard (needs tensorboardX)."""
+    """Also log every metric to RUN_DIR/tensorboard (needs tensorboardX: the `tensorboard`
+    extra)."""
 
 
 PROG = "python -m uav_rl.train"
@@ -144,9 +150,13 @@ def parse(argv: list[str]) -> Args:
     )
     if args.tensorboard:
         try:
-            import tensorboardX  # noqa: F401
+            runner.tensorboard_writer_class()
         except ImportError:
-            cli.fail(PROG, "--tensorboard needs tensorboardX (pip install tensorboardX)")
+            cli.fail(
+                PROG,
+                f"--tensorboard needs tensorboardX, which is not installed: "
+                f"{runner.TENSORBOARD_INSTALL}",
+            )
     return args
 
 
@@ -237,7 +247,7 @@ def main(argv: list[str] | None = None) -> None:
         (config, preset_name), out = _resumed(args, argv), args.resume
     else:
         config, preset_name, out = args.config, args.preset, _fresh_out(args)
-    print(f"run directory: {out}")
+    print(f"run directory: {out}", flush=True)
     try:
         runner.train_run(
             config,

@@ -35,3 +35,15 @@ def test_jsonl_lines_are_whole_and_nan_is_null(tmp_path):
     runner.append_jsonl(path, {"a": 2})
     assert runner.read_jsonl(path) == [{"a": 1.5, "b": None, "c": 3}, {"a": 2}]
     assert all(json.loads(x) for x in path.read_text().splitlines())
+
+
+def test_csv_rows_follow_the_header_and_nan_is_empty(tmp_path):
+    path = tmp_path / "p.csv"
+    # values as metrics.jsonl writes them: a float32 in full, NaN and None as nothing
+    runner.append_csv(path, {"iteration": np.int32(1), "loss": np.float32(0.1), "why": None})
+    runner.append_csv(path, {"loss": float("nan"), "iteration": 2, "why": "goal_rate"})
+    assert path.read_text() == "iteration,loss,why\n1,0.10000000149011612,\n2,,goal_rate\n"
+    runner.write_csv(path, [{"iteration": 1, "loss": 0.25, "why": None}])
+    assert path.read_text() == "iteration,loss,why\n1,0.25,\n"
+    runner.write_csv(path, [])
+    assert not path.exists()

@@ -1,10 +1,20 @@
 """A training run on disk: drives `Trainer.iteration` from Python and writes the run directory.
 
-    RUN_DIR/config.json     TrainConfig, EnvConfig, preset, provenance
-    RUN_DIR/metrics.jsonl   one JSON object per iteration and seed, each line written whole
-    RUN_DIR/checkpoints/    orbax checkpoints (`checkpoint.py`), enough to resume exactly
-    RUN_DIR/eval.json       test-split evaluation of the final policy
-    RUN_DIR/curves.png      mean return and goal rate per iteration (the paper's Figs. 3, 4)
+    RUN_DIR/config.json         TrainConfig, EnvConfig, preset, provenance
+    RUN_DIR/metrics.jsonl       one JSON object per iteration and seed, each line written whole
+    RUN_DIR/progress.csv        the same rows as CSV (header + one row per iteration and seed,
+                                Stable-Baselines3's progress.csv), for pandas or a spreadsheet
+    RUN_DIR/checkpoints/        orbax checkpoints (`checkpoint.py`), enough to resume exactly
+    RUN_DIR/eval.json           test-split evaluation of the final policy
+    RUN_DIR/evaluations.jsonl   every evaluation training ran: one line per seed and mode
+                                (argmax, sampled), tagged with the iteration it evaluated
+    RUN_DIR/curves.png          mean return and goal rate per iteration (the paper's Figs. 3, 4)
+    RUN_DIR/curves_env_steps.png  the same against env steps
+    RUN_DIR/tensorboard/        with `tensorboard=True` (the `tensorboard` extra)
+
+Each iteration logs one line: the iteration out of max_iterations, env steps, return, goal rate,
+steps/s, the training time so far and an estimate of the time left to the cap (max_iterations, or
+max_env_steps if it comes first; the goal-rate rule may stop the run earlier).
 
 All seeds of a run live in one state with a leading seed axis [S]; with S = 1 the iteration is
 jitted without vmap (a vmapped while loop pays for its batched predicate).
@@ -12,6 +22,9 @@ jitted without vmap (a vmapped while loop pays for its batched predicate).
 
 from __future__ import annotations
 
+import csv
+import functools
+import io
 import json
 import math
 import os
@@ -32,6 +45,9 @@ from uav_rl.ppo import checkpoint, curves, distributed
 from uav_rl.ppo.config import TrainConfig
 from uav_rl.ppo.train import STOP_REASONS, Trainer, make_trainer, state_sharding, stop_code_for
 from uav_rl.provenance import provenance
+
+TENSORBOARD_INSTALL = 'pip install -e ".[tensorboard]"'
+"""How to get tensorboardX: the `tensorboard` extra."""
 
 EVAL_KEY = 0
 """Evaluation episode i is drawn from fold_in(jax.random.key(EVAL_KEY), i): the same test
@@ -72,6 +88,52 @@ def write_atomic(path: pathlib.Path, text: str) -> None:
         f.flush()
         os.fsync(f.fileno())
     tmp.replace(path)
+
+
+def _csv_text(rows: list[list[Any]]) -> str:
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerows(rows)
+    return buf.getvalue()
+
+
+def _csv_row(columns: list[str], record: dict[str, Any]) -> list[Any]:
+    """`record`'s values in `columns`' order as metrics.jsonl writes them; null (NaN) and a
+    missing key as an empty cell."""
+    values = [_json_value(record.get(k)) for k in columns]
+    return ["" if v is None else v for v in values]
+
+
+def _csv_columns(record: dict[str, Any]) -> list[str]:
+    return [k for k, v in record.items() if not isinstance(_json_value(v), list | dict)]
+
+
+def append_csv(path: pathlib.Path, record: dict[str, Any]) -> None:
+    """Appends `record` as one CSV row in the columns of the file's header (its scalar keys, in
+    order, written first when the file is new) with a single write, then flushes and fsyncs."""
+    header = ""
+    if path.exists():
+        with open(path) as f:
+            header = f.readline()
+    rows = [] if header else [_csv_columns(record)]
+    columns = next(csv.reader([header])) if header else rows[0]
+    rows.append(_csv_row(columns, record))
+    with open(path, "a") as f:
+        f.write(_csv_text(rows))
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def write_csv(path: pathlib.Path, records: list[dict[str, Any]]) -> None:
+    """`records` as a CSV file (header + one row each), atomically; no file for no records."""
+    if not records:
+        path.unlink(missing_ok=True)
+        return
+    columns = _csv_columns(records[0])
+    write_atomic(path, _csv_text([columns, *(_csv_row(columns, r) for r in records)]))
+
+
+print_flushed = functools.partial(print, flush=True)
+"""`train_run`'s default log: each line out at once, also into a pipe or a file (`| tee`)."""
 
 
 class NonFiniteError(RuntimeError):
@@ -140,16 +202,18 @@ def train_run(
     preset_name: str | None = None,
     resume: bool = False,
     tensorboard: bool = False,
-    log: Callable[[str], None] = print,
+    log: Callable[[str], None] = print_flushed,
 ) -> dict[str, Any]:
     """Trains on `env_config` (default the paper's env; with `resume`, the run's own from its
     config.json) (or, with `resume`, continues the run in `out` from its newest checkpoint),
     then evaluates on the test split. Returns eval.json's content. The envs are split over
     `config.devices` of every process of a `jax.distributed` job (`distributed.py`); only
-    process 0 logs and writes files other than checkpoints."""
+    process 0 logs and writes files other than checkpoints. ImportError before anything is
+    written if `tensorboard` is asked for without tensorboardX."""
     mesh = distributed.setup(config)
     main = distributed.is_main_process()
     log = log if main else lambda _: None
+    summary_writer = tensorboard_writer_class() if tensorboard and main else None
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if resume and (out / "config.json").is_file():
@@ -160,6 +224,7 @@ def train_run(
     keys = distributed.place(_seed_keys(config), distributed.replicated(mesh))
     ckpt_dir = out / "checkpoints"
     metrics_path = out / "metrics.jsonl"
+    progress_path = out / "progress.csv"
     wall0 = 0.0
     if resume and checkpoint.latest_step(ckpt_dir) is not None:
         abstract = jax.eval_shape(init, keys)
@@ -168,6 +233,7 @@ def train_run(
         if main:
             kept = [r for r in read_jsonl(metrics_path) if r["iteration"] <= ckpt_step]
             write_atomic(metrics_path, "".join(json.dumps(r) + "\n" for r in kept))
+            write_csv(progress_path, kept)  # progress.csv is metrics.jsonl's rows, resumed alike
             # The limits of `config` (e.g. a larger max_iterations) apply to the resumed run.
             saved = json.loads((out / "config.json").read_text())
             write_config(out, config, saved.get("preset"), env)
@@ -179,12 +245,12 @@ def train_run(
         )
         ts = distributed.place(ts, state_sharding(abstract, mesh, lead=1))
     else:
-        if main and metrics_path.exists():
-            metrics_path.unlink()
         if main:
+            metrics_path.unlink(missing_ok=True)
+            progress_path.unlink(missing_ok=True)
             write_config(out, config, preset_name, env)
         ts = init(keys)
-    writer = _tensorboard_writer(out) if tensorboard and main else None
+    writer = summary_writer(str(out / "tensorboard")) if summary_writer is not None else None
     history = []  # this process's records (process 0 reads metrics.jsonl instead)
 
     t0 = time.perf_counter()
@@ -192,6 +258,7 @@ def train_run(
     log(f"compiled the iteration in {time.perf_counter() - t0:.1f} s")
     mngr = checkpoint.manager(ckpt_dir, config.keep_checkpoints)
     t_start = time.perf_counter()
+    done_here = 0  # iterations of this process: the mean iteration time for the estimate
     stopped = np.asarray(ts.stop_code) > 0
     while not stopped.all():
         t_iter = time.perf_counter()
@@ -212,10 +279,12 @@ def train_run(
             records.append(rec)
             if main:
                 append_jsonl(metrics_path, rec)
+                append_csv(progress_path, rec)
             if writer is not None:
                 _tensorboard_add(writer, rec)
         history.extend(records)
-        log(_line(records, config.num_seeds))
+        done_here += 1
+        log(_line(records, config, elapsed_s=wall, iteration_s=(now - t_start) / done_here))
         check_finite(m, ts.params, config.seed)  # before its checkpoint: the last stays good
         stopped = np.asarray(ts.stop_code) > 0
         iteration = int(np.max(np.asarray(ts.iteration)))
@@ -229,6 +298,7 @@ def train_run(
     records = read_jsonl(metrics_path) if main else history
     if main:
         curves.plot(records, out / "curves.png")
+        curves.plot(records, out / "curves_env_steps.png", x="env_steps")
     training = _training_summary(records, config)
     for s in training["per_seed"]:
         log(f"seed {s['seed']}: stopped by {s['stop_reason']} after {s['iterations']} iterations")
@@ -248,18 +318,81 @@ def train_run(
     result["training"] = training
     if main:
         write_eval(out, result)
+        log_evaluations(out / "evaluations.jsonl", result)
     return result
 
 
-def _line(records: list[dict[str, Any]], num_seeds: int) -> str:
+def log_evaluations(path: pathlib.Path, result: dict[str, Any]) -> None:
+    """Adds `result`'s evaluations (eval.json's content: argmax, and "sampled" if there) to the
+    JSON-lines log at `path`, one record per seed and mode: eval.json's per-seed summary with
+    `"event": "eval"`, the seed's last iteration and env steps, split, world and `deterministic`.
+    A record of the same seed, iteration, split, world and mode is replaced (a resumed run that
+    evaluates again), the file rewritten atomically. Kept apart from metrics.jsonl, whose
+    readers take every line for an iteration's row."""
+    trained = {p["seed"]: p for p in result["training"]["per_seed"]}
+    new = []
+    for res in (result, result.get("sampled")):
+        if res is None:
+            continue
+        for summary in res.get("per_seed", [res]):
+            p = trained[summary["seed"]]
+            head = {k: res[k] for k in ("split", "world", "deterministic", "eval_key")}
+            body = {k: v for k, v in summary.items() if k not in (*head, "sampled", "training")}
+            new.append(
+                {
+                    "event": "eval",
+                    "seed": p["seed"],
+                    "iteration": p["iterations"],
+                    "env_steps": p["env_steps"],
+                    **head,
+                    "episodes_first": res["episodes_first"],
+                    "episodes_extra": res["episodes_extra"],
+                    **body,
+                }
+            )
+    ident = lambda r: tuple(
+        r.get(k) for k in ("seed", "iteration", "split", "world", "deterministic")
+    )
+    replaced = {ident(r) for r in new}
+    kept = [r for r in read_jsonl(path) if ident(r) not in replaced]
+    lines = [json.dumps(r, default=_json_value) + "\n" for r in kept + new]
+    write_atomic(path, "".join(lines))
+
+
+def _hms(seconds: float) -> str:
+    s = round(seconds)
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+
+
+def _iterations_left(rec: dict[str, Any], config: TrainConfig) -> int:
+    """Iterations until `rec`'s seed reaches max_iterations, or max_env_steps at its mean env
+    steps per iteration so far if that comes first; 0 once it has stopped."""
+    if rec["stop_reason"] is not None:
+        return 0
+    it, steps = int(rec["iteration"]), int(rec["env_steps"])
+    left = config.max_iterations - it
+    if config.max_env_steps is not None and steps > 0:
+        left = min(left, math.ceil((config.max_env_steps - steps) / (steps / it)))
+    return max(left, 0)
+
+
+def _line(
+    records: list[dict[str, Any]], config: TrainConfig, *, elapsed_s: float, iteration_s: float
+) -> str:
+    """The iteration's progress line: means over the seeds that ran it; `elapsed_s` the run's
+    training time, `iteration_s` the mean time of an iteration so far (for the estimate)."""
     mean = lambda k: np.nanmean([np.nan if r[k] is None else float(r[k]) for r in records])
     it = max(int(r["iteration"]) for r in records)
     steps = max(int(r["env_steps"]) for r in records)
-    seeds = f" | seeds {len(records)}/{num_seeds}" if num_seeds > 1 else ""
+    cap = config.max_iterations
+    seeds = f" | seeds {len(records)}/{config.num_seeds}" if config.num_seeds > 1 else ""
+    left = max(_iterations_left(r, config) for r in records)
+    eta = f"eta {_hms(left * iteration_s)} to the cap" if left else "eta 0:00:00 (stopped)"
     with np.errstate(all="ignore"):
         return (
-            f"iter {it:4d} | steps {steps:>10,d} | return {mean('mean_return'):8.1f} | "
-            f"goal {mean('goal_rate'):.3f} | {mean('sps'):8,.0f} steps/s{seeds}"
+            f"iter {it:{len(str(cap))}d}/{cap} | steps {steps:>10,d} | "
+            f"return {mean('mean_return'):8.1f} | goal {mean('goal_rate'):.3f} | "
+            f"{mean('sps'):8,.0f} steps/s{seeds} | elapsed {_hms(elapsed_s)} | {eta}"
         )
 
 
@@ -280,10 +413,15 @@ def _training_summary(records: list[dict[str, Any]], config: TrainConfig) -> dic
     return {"per_seed": per_seed, "wall_s": max(p["wall_s"] for p in per_seed)}
 
 
-def _tensorboard_writer(out: pathlib.Path):
-    from tensorboardX import SummaryWriter
-
-    return SummaryWriter(str(out / "tensorboard"))
+def tensorboard_writer_class():
+    """tensorboardX's SummaryWriter; ImportError naming the extra if it is not installed."""
+    try:
+        from tensorboardX import SummaryWriter
+    except ImportError:
+        raise ImportError(
+            f"tensorboard logging needs tensorboardX, which is not installed: {TENSORBOARD_INSTALL}"
+        ) from None
+    return SummaryWriter
 
 
 def _tensorboard_add(writer, rec: dict[str, Any]) -> None:
