@@ -143,6 +143,7 @@ def fresh_process_run(config_file: pathlib.Path, out: pathlib.Path) -> None:
     shares no compilation cache with this one (XLA_FLAGS are inherited)."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_PERSISTENT_CACHE")}
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    env["UAV_RL_COMPILE_CACHE"] = "0"  # nor the CLI's own cache
     cmd = [sys.executable, "-m", "uav_rl.train", "--config-file", str(config_file)]
     subprocess.run([*cmd, "--out", str(out)], env=env, check=True)
 

@@ -3,10 +3,13 @@ of MJX code are the slow part of this suite on a 2-core CPU)."""
 
 import os
 
-import jax
-import pytest
+# in-process CLIs keep no compiled programs in the user's cache (tests/test_compile_cache.py)
+os.environ.setdefault("UAV_RL_COMPILE_CACHE", "0")
 
-import uav_rl
+import jax  # noqa: E402
+import pytest  # noqa: E402
+
+import uav_rl  # noqa: E402
 
 
 @pytest.fixture(scope="session")

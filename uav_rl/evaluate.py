@@ -28,7 +28,7 @@ from typing import Annotated, Any
 import jax
 import tyro
 
-from uav_rl import worlds
+from uav_rl import compile_cache, worlds
 from uav_rl.config import SPLITS
 from uav_rl.policy import load_config, make_env_for, resolve_run
 from uav_rl.ppo import checkpoint, cli, runner
@@ -132,6 +132,7 @@ def evaluate(
 
 def main(argv: list[str] | None = None) -> None:
     args = parse(sys.argv[1:] if argv is None else list(argv))
+    compile_cache.enable()
     evaluate(
         args.run_dir,
         episodes=args.episodes,

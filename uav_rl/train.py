@@ -35,7 +35,7 @@ import time
 
 import tyro
 
-from uav_rl import worlds
+from uav_rl import compile_cache, worlds
 from uav_rl.config import EnvConfig
 from uav_rl.ppo import checkpoint, cli, runner
 from uav_rl.ppo.config import PRESETS, PROCESS_FIELDS, ConfigError, TrainConfig, preset
@@ -63,6 +63,9 @@ class Args:
     tensorboard: bool = False
     """Also log every metric to RUN_DIR/tensorboard (needs tensorboardX: the `tensorboard`
     extra)."""
+    compile_cache: bool = True
+    """Keep compiled programs on disk (`uav_rl/compile_cache.py`, ~/.cache/uav_rl/jax), so
+    that the same run again skips its compile; --no-compile-cache turns it off."""
 
 
 PROG = "python -m uav_rl.train"
@@ -146,6 +149,8 @@ def parse(argv: list[str]) -> Args:
             "--out",
             "--resume",
             "--tensorboard",
+            "--compile-cache",
+            "--no-compile-cache",
         ],
     )
     if args.tensorboard:
@@ -242,6 +247,7 @@ def _fresh_out(args: Args) -> pathlib.Path:
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parse(argv)
+    compile_cache.enable(args.compile_cache)
     env_config = _defaults(argv)[2]
     if args.resume is not None:
         (config, preset_name), out = _resumed(args, argv), args.resume
