@@ -1,15 +1,37 @@
 """The environment: API, shapes, determinism, reward, termination, auto-reset."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jp
+import mujoco
 import numpy as np
 import pytest
 
 import uav_rl
+from tests.test_sensor import _mj_depth
+from uav_rl import task
+from uav_rl.config import SPLITS
 from uav_rl.env import OUTCOMES
-from uav_rl.quadrotor import quat_to_mat, yaw_of
 
 HOVER, FORWARD_2 = 2, 12  # (0 m/s, 0 rad/s) and (2 m/s, 0 rad/s)
+
+
+def _yaw(quat):
+    """Heading (rad) of (..., 4) quaternions (w, x, y, z): the angle of body x in the xy plane."""
+    w, x, y, z = np.moveaxis(np.asarray(quat, np.float64), -1, 0)
+    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def _mj_obs_depth(env, qpos):
+    """The depth observation (H, W) that MuJoCo's mj_ray sees from the quad at `qpos` (7,),
+    divided by the max range."""
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:7] = np.asarray(qpos, np.float64)
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_camlight(m, d)
+    return _mj_depth(m, d, env.camera, env.config.max_range_m) / env.config.max_range_m
 
 
 def _greedy(obs):
@@ -50,9 +72,12 @@ def test_reset_step_shapes(env, jit_reset, jit_step):
     s2 = jit_step(s, jp.int32(FORWARD_2))
     assert s2.reward.shape == s2.done.shape == ()
     assert set(OUTCOMES) <= set(s2.info)
-    np.testing.assert_allclose(
-        env.depth_image(s2.data), np.asarray(s2.obs["depth"]) * 10, atol=1e-5
-    )
+    # the depth observation is what mj_ray sees from the state's own pose (within 1e-3 m)
+    for state in (s, s2):
+        ref = _mj_obs_depth(env, state.data.qpos)
+        np.testing.assert_allclose(state.obs["depth"], ref, atol=1e-3 / cfg.max_range_m)
+    # the step pitched the quad forward: the image changed (not a stale render)
+    assert np.abs(np.asarray(s.obs["depth"]) - np.asarray(s2.obs["depth"])).max() > 0.01
 
 
 def test_long_rollout_finite_and_in_range(rollout):
@@ -62,7 +87,30 @@ def test_long_rollout_finite_and_in_range(rollout):
         assert np.all((o["depth"] >= 0) & (o["depth"] <= 1))
         assert np.all((o["heading"] > -np.pi) & (o["heading"] <= np.pi))
         assert np.all(np.isfinite(o["distance"])) and np.all(o["distance"] >= 0)
+        # near the flight altitude the floor is always in view (bottom rows)
+        assert np.all(o["depth"].min((-2, -1)) < 1)
     assert np.all(np.isfinite(nxt.data.qpos))
+    # distance and heading are those of the returned state's own pose and goal
+    pos, goal = nxt.data.qpos[..., :3], nxt.info["goal"]
+    np.testing.assert_allclose(nxt.obs["distance"], np.linalg.norm(goal - pos, axis=-1), atol=1e-4)
+    bearing = np.arctan2(goal[..., 1] - pos[..., 1], goal[..., 0] - pos[..., 0])
+    err = nxt.obs["heading"] - (bearing - _yaw(nxt.data.qpos[..., 3:7]))
+    np.testing.assert_allclose(np.angle(np.exp(1j * err)), 0, atol=1e-4)
+
+
+def test_rollout_depth_matches_mj_ray(env, rollout):
+    """Depth observations of the rollout, on ordinary steps and on the first step of an
+    auto-reset episode, against mj_ray from the returned state's pose."""
+    _, _, nxt = rollout
+    done = np.argwhere(nxt.done > 0)[:6]
+    picks = [tuple(x) for x in done] + [(7, 3), (120, 40), (249, 63)]
+    for t, e in picks:
+        np.testing.assert_allclose(
+            nxt.obs["depth"][t, e],
+            _mj_obs_depth(env, nxt.data.qpos[t, e]),
+            atol=1e-3 / env.config.max_range_m,
+            err_msg=f"step {t}, env {e}",
+        )
 
 
 def test_rollout_has_goals_and_collisions(rollout):
@@ -92,7 +140,13 @@ def test_auto_reset_draws_fresh_episode(env, rollout):
     done = nxt.done > 0
     # the returned obs after a done is a new episode: distance jumps from the terminal one
     assert np.all(nxt.info["steps"][done] == 0)
-    assert np.all(nxt.info["final_steps"][done] >= 1)
+    # steps count up by one, and final_steps on a done is the length of the episode just ended
+    # (the first episode of each env began at reset, step 0 of the log)
+    steps, final = nxt.info["steps"], nxt.info["final_steps"]
+    np.testing.assert_array_equal(steps[1:][~done[1:]], steps[:-1][~done[1:]] + 1)
+    for e in range(done.shape[1]):
+        ends = np.flatnonzero(done[:, e])
+        np.testing.assert_array_equal(final[ends, e], np.diff(ends, prepend=-1))
     starts = nxt.info["start"][done]
     assert len(np.unique(starts.round(3), axis=0)) == len(starts)  # no cached start reused
     term = nxt.info["final_obs"]["distance"][done]
@@ -100,18 +154,22 @@ def test_auto_reset_draws_fresh_episode(env, rollout):
 
 
 def test_episode_return_accumulates(rollout):
-    """final_return equals the sum of an episode's rewards, for episodes fully inside the log."""
+    """final_return equals the sum of an episode's rewards, for every episode that ended in the
+    log (each env's first one began at the rollout's reset)."""
     _, _, nxt = rollout
     done = nxt.done > 0
+    checked = 0
     for e in range(done.shape[1]):
         ends = np.flatnonzero(done[:, e])
-        for a, b in zip(ends[:-1], ends[1:], strict=True):
+        for a, b in zip([-1, *ends[:-1]], ends, strict=True):
             np.testing.assert_allclose(
                 nxt.reward[a + 1 : b + 1, e].sum(),
                 nxt.info["final_return"][b, e],
                 rtol=1e-4,
                 atol=1e-2,
             )
+            checked += 1
+    assert checked >= 20
 
 
 def test_same_key_same_rollout_different_key_differs(jit_reset, jit_step):
@@ -138,35 +196,89 @@ def test_action_decoding(env):
     )
 
 
-@pytest.mark.parametrize("split", ["train", "test"])
-def test_start_goal_in_split_rectangles(split, env, test_env):
-    e = env if split == "train" else test_env
-    keys = jax.random.split(jax.random.PRNGKey(7), 4000)
-    s = jax.jit(jax.vmap(e.reset))(keys)
-    lay = e.config.layout
-    rects = np.stack([r.as_array() for r in lay.rects(split)])
-    for name in ("start", "goal"):
-        p = np.asarray(s.info[name])
-        inside = (
-            (p[:, None, 0] >= rects[:, 0])
-            & (p[:, None, 0] <= rects[:, 1])
-            & (p[:, None, 1] >= rects[:, 2])
-            & (p[:, None, 1] <= rects[:, 3])
+def _rect_of(p, rects):
+    """(N,) index of the rectangle of `rects` (K, 4) holding each point p (N, >= 2); -1 for a
+    point in none, -2 for one in several."""
+    x, y = p[:, None, 0], p[:, None, 1]
+    inside = (x >= rects[:, 0]) & (x <= rects[:, 1]) & (y >= rects[:, 2]) & (y <= rects[:, 3])
+    return np.select([inside.sum(1) == 1, inside.sum(1) == 0], [inside.argmax(1), -1], -2)
+
+
+def _split_rects(env, split):
+    return np.stack([r.as_array() for r in env.config.layout.rects(split)])
+
+
+SAMPLE_KEYS = jax.random.split(jax.random.PRNGKey(7), 4000)
+
+
+@pytest.fixture(scope="module")
+def sampled(env):
+    """4,000 (start, goal) pairs (each (N, 3)) of each split from `task.sample_start_goal`
+    under vmap, without the env (no physics, no render)."""
+    sample = jax.jit(jax.vmap(task.sample_start_goal, (0, None, None)), static_argnums=2)
+    alt = env.config.flight_altitude_m
+    return {
+        split: jax.tree.map(
+            np.asarray, sample(SAMPLE_KEYS, jp.asarray(_split_rects(env, split)), alt)
         )
-        which = inside.argmax(1)
-        assert np.all(inside.sum(1) == 1)
-        assert np.all(lay.clearance(p[:, :2]) >= e.config.start_clearance_m)
-        np.testing.assert_allclose(p[:, 2], e.config.flight_altitude_m)
-        if name == "start":
-            start_rect = which
-        else:
-            assert np.all(which != start_rect)
-    # every ordered pair of rectangles occurs
-    assert len({(a, b) for a, b in zip(start_rect, which, strict=True)}) == len(rects) * (
-        len(rects) - 1
-    )
-    yaw = np.asarray(jax.vmap(lambda q: yaw_of(quat_to_mat(q)))(s.data.qpos[:, 3:7]))
-    assert yaw.min() < -3.0 and yaw.max() > 3.0
+        for split in SPLITS
+    }
+
+
+@pytest.mark.parametrize("split", SPLITS)
+def test_start_goal_in_split_rectangles(split, env, sampled):
+    """Start and goal each lie in exactly one of the split's rectangles and in none of the
+    other split's, in two different rectangles, every ordered pair about equally often, spread
+    over the whole rectangle, clear of obstacles, at the flight altitude."""
+    cfg, lay = env.config, env.config.layout
+    rects = _split_rects(env, split)
+    other = _split_rects(env, SPLITS[1 - SPLITS.index(split)])
+    start, goal = sampled[split]
+    which = {}
+    for name, p in (("start", start), ("goal", goal)):
+        which[name] = _rect_of(p, rects)
+        assert np.all(which[name] >= 0), name
+        assert np.all(_rect_of(p, other) == -1), name  # train and test never meet
+        assert np.all(lay.clearance(p[:, :2]) >= cfg.start_clearance_m)
+        np.testing.assert_allclose(p[:, 2], cfg.flight_altitude_m)
+        # uniform in its rectangle: relative coordinates fill [0, 1] with mean 1/2
+        r = rects[which[name]]
+        u = (p[:, :2] - r[:, [0, 2]]) / (r[:, [1, 3]] - r[:, [0, 2]])
+        assert np.all(u.min(0) < 0.01) and np.all(u.max(0) > 0.99)
+        np.testing.assert_allclose(u.mean(0), 0.5, atol=0.02)
+    k = len(rects)
+    pairs = np.zeros((k, k), int)
+    np.add.at(pairs, (which["start"], which["goal"]), 1)
+    assert np.all(np.diag(pairs) == 0)  # two different rectangles
+    off = pairs[~np.eye(k, dtype=bool)]
+    expected = len(start) / (k * (k - 1))
+    assert np.all(np.abs(off - expected) < 0.25 * expected), pairs
+
+
+@pytest.mark.parametrize("split", SPLITS)
+def test_env_draws_start_goal_with_the_sampler(split, env, test_env, sampled):
+    """The env's episode draw is `task.sample_start_goal` over its own split's rectangles (so the
+    sampler's guarantees above hold for the env's episodes); no render."""
+    e = env if split == "train" else test_env
+    worlds = jax.jit(jax.vmap(e.worlds.sample))(SAMPLE_KEYS)
+    start, goal = sampled[split]
+    np.testing.assert_allclose(worlds.start, start[:, :2], atol=1e-5)
+    np.testing.assert_allclose(worlds.goal, goal[:, :2], atol=1e-5)
+
+
+def test_reset_starts_in_the_train_rectangles_facing_any_way(env, batch_fns):
+    """64 resets (the rollout's compiled batch reset): the quad sits at the drawn start, both
+    start and goal in training rectangles, and the initial yaw covers all four quadrants."""
+    reset, _ = batch_fns
+    s = jax.tree.map(np.asarray, reset(jax.random.split(jax.random.PRNGKey(9), 64)))
+    rects = _split_rects(env, "train")
+    np.testing.assert_array_equal(s.data.qpos[:, :3], s.info["start"])
+    start, goal = _rect_of(s.info["start"], rects), _rect_of(s.info["goal"], rects)
+    assert np.all(start >= 0) and np.all(goal >= 0) and np.all(start != goal)
+    quadrant = np.floor(_yaw(s.data.qpos[:, 3:7]) / (np.pi / 2)).astype(int)
+    assert np.all(np.bincount(quadrant + 2, minlength=4) >= 6)
+    np.testing.assert_allclose(np.linalg.norm(s.data.qpos[:, 3:7], axis=-1), 1, atol=1e-6)
+    np.testing.assert_array_equal(s.data.qpos[:, 4:6], 0)  # level
 
 
 def _facing(s, target_xy, dist, direction):
@@ -201,7 +313,22 @@ def test_collision_detected(kind, env, jit_reset, jit_step):
         if s.done:
             break
     assert s.info["collision"] == 1 and s.done == 1
-    assert steps > (5 if kind != "floor" else 0)  # flew some way first
+    # flagged on the step that brought the hull sphere into the aimed-at obstacle: clear of it
+    # before, at most one control step (2 m/s x 0.1 s) deep into it after
+    r = env.config.quad_radius_m
+    before, after = np.asarray(prev.data.qpos[:3]), np.asarray(s.data.qpos[:3])
+    if kind == "floor":
+        assert before[2] > r and before[2] - 1.0 < after[2] < r  # falling at ~8 m/s
+        assert lay.clearance(after[None, :2])[0] > r
+    else:
+        assert steps > 5  # flew some way first
+        target = dataclasses.replace(
+            lay,
+            boxes=lay.boxes[4:5] if kind == "box" else (),
+            pillars=lay.pillars[4:5] if kind == "pillar" else (),
+        )
+        assert lay.clearance(before[None, :2])[0] > r
+        assert r - 0.25 < target.clearance(after[None, :2])[0] < r
     progress = float(prev.obs["distance"] - s.obs["distance"])
     assert float(s.reward) == pytest.approx(20 * progress - 1000 - 1, abs=1e-3)
 
@@ -210,17 +337,23 @@ def test_leaving_arena_is_collision(env, jit_reset, jit_step):
     s = jit_reset(jax.random.PRNGKey(0))
     qpos = s.data.qpos.at[:7].set(jp.array([14.9, 0.0, 1.5, 1.0, 0, 0, 0]))  # facing +x, the rim
     s = s.replace(data=s.data.replace(qpos=qpos))
+    out, flagged = [], []
     for _ in range(5):
         s = jit_step(s, jp.int32(FORWARD_2))
-    assert s.info["collision"] == 1
+        out.append(float(s.data.qpos[0]) > env.config.half_extent_m)
+        flagged.append(bool(s.info["collision"]))
+    assert flagged == out and not out[0] and out[-1]  # exactly once the centre is outside
 
 
 def test_truncation_flagged_apart(env, jit_reset, jit_step):
-    s = jit_reset(jax.random.PRNGKey(0))
-    s = s.replace(info={**s.info, "steps": jp.int32(env.config.max_episode_steps - 1)})
-    s = jit_step(s, jp.int32(HOVER))
-    assert s.info["truncated"] == 1 and s.done == 1
+    s0 = jit_reset(jax.random.PRNGKey(0))
+    limit = env.config.max_episode_steps
+    early = jit_step(s0.replace(info={**s0.info, "steps": jp.int32(limit - 2)}), jp.int32(HOVER))
+    assert early.info["truncated"] == 0 and early.done == 0  # one step before the limit
+    s = jit_step(s0.replace(info={**s0.info, "steps": jp.int32(limit - 1)}), jp.int32(HOVER))
+    assert s.info["truncated"] == 1 and s.done == 1 and s.info["steps"] == limit
     assert s.info["collision"] == 0 and s.info["goal_reached"] == 0
+    assert float(s.reward) == pytest.approx(float(early.reward), abs=1e-6)  # no penalty
 
 
 def test_nonfinite_state_ends_episode_and_never_reaches_obs(jit_reset, jit_step):
@@ -229,10 +362,12 @@ def test_nonfinite_state_ends_episode_and_never_reaches_obs(jit_reset, jit_step)
     bad = s.replace(data=s.data.replace(qvel=s.data.qvel.at[0].set(jp.nan)))
     nxt = jit_step(bad, jp.int32(FORWARD_2))
     assert nxt.done == 1 and nxt.info["nonfinite"] == 1 and nxt.info["collision"] == 0
-    assert np.isfinite(float(nxt.reward)) and float(nxt.reward) < -900
+    # the state stays at the last finite one: no progress, the failure penalty and a step
+    np.testing.assert_array_equal(nxt.data.qpos, bad.data.qpos)
+    assert float(nxt.reward) == pytest.approx(-1000 - 1, abs=1e-3)
     for v in jax.tree.leaves(nxt.obs):
         assert np.all(np.isfinite(v))
-    assert np.all(np.isfinite(nxt.data.qpos))
+    np.testing.assert_array_equal(nxt.obs["depth"], s.obs["depth"])
 
 
 def test_vmapped_step_matches_single(env, jit_reset, jit_step, batch_fns):
