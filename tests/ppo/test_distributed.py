@@ -5,6 +5,7 @@ the job comes from flags or the environment."""
 import json
 import os
 import pathlib
+import re
 import shutil
 import socket
 import subprocess
@@ -93,7 +94,7 @@ def test_two_processes_train_and_resume_together(tmp_path):
     assert results[0] == results[1]  # both processes ran the same iterations
     assert results[0]["iterations"] == 3 and results[0]["stop_reason"] == "max_iterations"
     # Process 0 alone logs and writes the run directory; the checkpoints are written together.
-    assert "iter    3" in stdout[0] and "iter " not in stdout[1]
+    assert re.search(r"^iter +3/3 ", stdout[0], re.M) and "iter " not in stdout[1]
     metrics = out / "metrics.jsonl"
     records = [json.loads(x) for x in metrics.read_text().splitlines()]
     assert [r["iteration"] for r in records] == [1, 2, 3]
