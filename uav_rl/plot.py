@@ -29,7 +29,6 @@ from typing import Literal
 
 import tyro
 
-from uav_rl import worlds
 from uav_rl.ppo import cli
 
 PROG = "python -m uav_rl.plot"
@@ -73,16 +72,8 @@ def parse(argv: list[str]) -> PlotArgs:
     )
     if args.episodes < 1:
         cli.fail(PROG, f"--episodes must be an int > 0; got {args.episodes}")
-    if args.world is not None and args.world not in worlds.FAMILIES:
-        cli.fail(PROG, f"--world must be one of {tuple(worlds.FAMILIES)}; got {args.world!r}")
-    trained = args.policy == "trained"
-    if trained:
-        if args.run_dir is None:
-            cli.fail(PROG, "RUN_DIR is required with --policy trained (or use greedy|oracle)")
-        cli.check_run(PROG, args.run_dir, seed_index=args.seed_index)
+    trained = cli.check_flown(PROG, args)
     if args.out is not None:
-        if args.out.is_dir():
-            cli.fail(PROG, f"--out must be a file path; {args.out} is a directory")
         return args
     tags = cli.output_tags(
         world=args.world,

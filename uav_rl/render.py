@@ -273,16 +273,8 @@ def parse(argv: list[str]) -> RenderArgs:
     for name in ("episodes", "width", "height", "fps"):
         if getattr(args, name) <= 0:
             cli.fail(PROG, f"{cli.flag(name)} must be an int > 0; got {getattr(args, name)}")
-    if args.world is not None and args.world not in worlds.FAMILIES:
-        cli.fail(PROG, f"--world must be one of {tuple(worlds.FAMILIES)}; got {args.world!r}")
-    trained = args.policy == "trained"
-    if trained:
-        if args.run_dir is None:
-            cli.fail(PROG, "RUN_DIR is required with --policy trained (or use greedy|oracle)")
-        cli.check_run(PROG, args.run_dir, seed_index=args.seed_index)
+    trained = cli.check_flown(PROG, args)
     if args.out is not None:
-        if args.out.is_dir():
-            cli.fail(PROG, f"--out must be a file path; {args.out} is a directory")
         return args
     tags = cli.output_tags(
         world=args.world,

@@ -17,6 +17,8 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any, NoReturn, TypeVar
 
+from uav_rl import worlds
+
 T = TypeVar("T")
 
 
@@ -185,6 +187,21 @@ def policy_switch(argv: Sequence[str]) -> list[str]:
     """`argv` with `--stochastic` spelled as tyro's `--no-deterministic`: evaluate, render and
     plot share the switch `--deterministic` (argmax, the default) / `--stochastic` (sampled)."""
     return ["--no-deterministic" if a == "--stochastic" else a for a in argv]
+
+
+def check_flown(prog: str, args: Any) -> bool:
+    """The checks `render` and `plot` share on their `--world`, `--policy` / RUN_DIR and
+    `--out`; exits 2 with one line. Whether the trained policy (not a baseline) flies."""
+    if args.world is not None and args.world not in worlds.FAMILIES:
+        fail(prog, f"--world must be one of {tuple(worlds.FAMILIES)}; got {args.world!r}")
+    trained = args.policy == "trained"
+    if trained:
+        if args.run_dir is None:
+            fail(prog, "RUN_DIR is required with --policy trained (or use greedy|oracle)")
+        check_run(prog, args.run_dir, seed_index=args.seed_index)
+    if args.out is not None and args.out.is_dir():
+        fail(prog, f"--out must be a file path; {args.out} is a directory")
+    return trained
 
 
 def check_run(
