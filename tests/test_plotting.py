@@ -33,6 +33,30 @@ def test_arena_figure_with_trajectories(tmp_path):
     assert len(ax.patches) == 1 + n_obstacles + len(DEFAULT_LAYOUT.train_rects) + len(
         DEFAULT_LAYOUT.test_rects
     )
+    # one line per episode through exactly its valid points, in its outcome's colour
+    paths = [ln for ln in ax.get_lines() if len(ln.get_xdata()) > 1]
+    assert len(paths) == len(xy)
+    for i, (ln, outcome) in enumerate(zip(paths, ("goal", "timeout", "collision"), strict=True)):
+        np.testing.assert_allclose(np.c_[ln.get_xdata(), ln.get_ydata()], xy[i])
+        assert ln.get_color() == plotting.OUTCOME_STYLE[outcome][0]
+
+
+def test_trajectories_stop_at_the_episode_end():
+    xy = np.zeros((2, 6, 2))
+    xy[:, :, 0] = np.arange(6)
+    valid = np.array([[1, 1, 1, 0, 0, 0], [1, 1, 1, 1, 1, 1]], bool)  # first ended at step 3
+    episodes = {
+        "goal_reached": np.array([True, True]),
+        "timeout": np.array([False, False]),
+        "collision": np.array([False, False]),
+        "xy": xy,
+        "valid": valid,
+        "start": np.zeros((2, 3)),
+        "goal": np.ones((2, 3)),
+    }
+    fig = plotting.arena_figure(DEFAULT_LAYOUT, episodes, max_episodes=1)
+    paths = [ln for ln in fig.axes[0].get_lines() if len(ln.get_xdata()) > 1]
+    assert len(paths) == 1 and list(paths[0].get_xdata()) == [0, 1, 2]
 
 
 def test_plot_cli_draws_a_policy(tmp_path, capsys):
