@@ -72,3 +72,14 @@ def test_shipped_policy_flies_held_out_episodes_as_recorded(flown, name):
     )
     different = int(np.sum(got != np.array(list(recorded[:EPISODES]))))
     assert different <= MAX_DIFFERENT, (name, "".join(got), recorded[:EPISODES])
+
+
+def test_seed_index_picks_one_of_the_shipped_seeds():
+    """`load_params` / `load_policy(seed_index=...)` pick seed k of a 3-seed run, and an index
+    past the last names the range."""
+    p0, p1 = (policy.load_params("pretrained:random", k) for k in (0, 1))
+    leaves0, leaves1 = jax.tree.leaves(p0), jax.tree.leaves(p1)
+    assert [x.shape for x in leaves0] == [x.shape for x in leaves1]
+    assert not all(np.array_equal(a, b) for a, b in zip(leaves0, leaves1, strict=True))
+    with pytest.raises(ValueError, match=r"seed_index must be in \[0, 3\)"):
+        policy.load_params("pretrained:random", 3)
