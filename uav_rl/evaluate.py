@@ -23,16 +23,13 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 import sys
-from typing import Annotated, Any
+from typing import Annotated
 
-import jax
 import tyro
 
 from uav_rl import compile_cache, worlds
 from uav_rl.config import SPLITS
-from uav_rl.policy import load_config, make_env_for, resolve_run
-from uav_rl.ppo import checkpoint, cli, runner
-from uav_rl.ppo.train import make_trainer
+from uav_rl.ppo import cli, runner
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,44 +93,10 @@ def parse(argv: list[str]) -> Args:
     return dataclasses.replace(args, out=out, step=step)
 
 
-def evaluate(
-    run_dir: str | pathlib.Path,
-    *,
-    episodes: int,
-    split: str,
-    deterministic: bool,
-    world: str | None,
-    seed_index: int | None,
-    step: int,
-    out: pathlib.Path,
-) -> dict[str, Any]:
-    """`runner.evaluate_run` of checkpoint `step`, for seed `seed_index` alone (None: every
-    seed); the result, which also records both, is written to `out`."""
-    run = resolve_run(run_dir)
-    config = load_config(run)
-    params, _ = checkpoint.restore_params(run / "checkpoints", step)
-    if seed_index is not None:  # a one-seed run of that seed, so the result names it
-        params = jax.tree.map(lambda x: x[seed_index : seed_index + 1], params)
-        config = config.replace(seed=config.seed + seed_index, num_seeds=1)
-    result = runner.evaluate_params(
-        make_trainer(config, make_env_for(run)),
-        params,
-        num_episodes=episodes,
-        deterministic=deterministic,
-        env=make_env_for(run, split=split, **({"world": world} if world else {})),
-    )
-    result.update(checkpoint_step=step, seed_index=seed_index)
-    records = runner.read_jsonl(run / "metrics.jsonl")
-    if records:
-        result["training"] = runner._training_summary(records, config)
-    runner.write_eval(run, result, out)
-    return result
-
-
 def main(argv: list[str] | None = None) -> None:
     args = parse(sys.argv[1:] if argv is None else list(argv))
     compile_cache.enable()
-    evaluate(
+    runner.evaluate_run(
         args.run_dir,
         episodes=args.episodes,
         split=args.split,

@@ -40,7 +40,7 @@ import numpy as np
 from uav_rl import evaluation
 from uav_rl.config import EnvConfig
 from uav_rl.env import Env, make_env
-from uav_rl.policy import act_fn, load_config, load_env_config, make_env_for
+from uav_rl.policy import act_fn, load_config, load_env_config, make_env_for, resolve_run
 from uav_rl.ppo import checkpoint, curves, distributed
 from uav_rl.ppo.config import TrainConfig
 from uav_rl.ppo.train import STOP_REASONS, Trainer, make_trainer, state_sharding, stop_code_for
@@ -517,18 +517,26 @@ def evaluate_run(
     split: str = "test",
     deterministic: bool = True,
     world: str | None = None,
+    step: int | None = None,
+    seed_index: int | None = None,
     out: str | pathlib.Path | None = None,
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
-    """Evaluates the newest checkpoint of a run directory on `split` of the env it trained on,
-    or of world family `world`, and writes the result to `out` (default the run's eval.json).
-    Test worlds are held out: their ids are odd, every training world's even (`worlds.py`)."""
-    run_dir = pathlib.Path(run_dir)
+    """Evaluates checkpoint `step` (default the newest) of a run directory, every seed or seed
+    `seed_index` alone, on `split` of the env it trained on or of world family `world`, and
+    writes the result (which names the step and seed index) to `out` (default the run's
+    eval.json). Test worlds are held out: their ids are odd, every training world's even
+    (`worlds.py`)."""
+    run_dir = resolve_run(run_dir)
     config = load_config(run_dir)
-    trainer = make_trainer(config, make_env_for(run_dir))
-    params, _ = checkpoint.restore_params(run_dir / "checkpoints")
+    if step is None:
+        step = checkpoint.latest_step(run_dir / "checkpoints")
+    params, _ = checkpoint.restore_params(run_dir / "checkpoints", step)
+    if seed_index is not None:  # a one-seed run of that seed, so the result names it
+        params = jax.tree.map(lambda x: x[seed_index : seed_index + 1], params)
+        config = config.replace(seed=config.seed + seed_index, num_seeds=1)
     result = evaluate_params(
-        trainer,
+        make_trainer(config, make_env_for(run_dir)),
         params,
         num_episodes=episodes,
         extra_episodes=extra_episodes,
@@ -536,6 +544,7 @@ def evaluate_run(
         env=make_env_for(run_dir, split=split, **({"world": world} if world else {})),
         log=log,
     )
+    result.update(checkpoint_step=step, seed_index=seed_index)
     records = read_jsonl(run_dir / "metrics.jsonl")
     if records:
         result["training"] = _training_summary(records, config)
