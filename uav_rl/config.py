@@ -12,6 +12,7 @@ from uav_rl.validation import ConfigError, is_real
 from uav_rl.worlds import WorldConfig
 
 SPLITS = ("train", "test")
+PHYSICS = ("rigid", "mjx")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -27,6 +28,10 @@ class EnvConfig:
     """Where episodes fly (`uav_rl/worlds.py`): family "paper" (default) is `layout` in every
     episode; "random", "forest", "city" draw a new world every episode."""
 
+    physics: str = "rigid"
+    """How a physics substep is computed: "rigid" (default), the quad's free-body step reduced
+    from MuJoCo's Euler step (`uav_rl/rigid_body.py`, tested against `mjx.step` and `mj_step`),
+    or "mjx", the generic `mjx.step` (the reference path)."""
     physics_dt_s: float = 0.01
     """MuJoCo timestep (s)."""
     control_dt_s: float = 0.1
@@ -76,6 +81,7 @@ class EnvConfig:
 
     def __post_init__(self):
         _check(self.split in SPLITS, "split", f"one of {SPLITS}", self.split)
+        _check(self.physics in PHYSICS, "physics", f"one of {PHYSICS}", self.physics)
         for name in (
             "physics_dt_s",
             "control_dt_s",

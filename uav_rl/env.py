@@ -1,6 +1,7 @@
 """The navigation environment: pure `reset` / `step` functions of one env, batched with vmap.
 
-One control step (0.1 s by default) is `substeps` MJX physics steps; before each, the cascaded
+One control step (0.1 s by default) is `substeps` physics steps (the quad's rigid-body step,
+`rigid_body.py`, or `mjx.step` with `EnvConfig(physics="mjx")`); before each, the cascaded
 controller turns the discrete action into rotor thrusts. After each, the hull sphere is checked
 against the static scene analytically (the physics model simulates no contacts: the first one
 ends the episode).
@@ -16,7 +17,7 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
-from uav_rl import collision, scene, sensor, task, worlds
+from uav_rl import collision, rigid_body, scene, sensor, task, worlds
 from uav_rl.config import EnvConfig
 from uav_rl.quadrotor import GRAVITY_M_S2, MASS_KG, quat_to_mat, rotor_thrusts, yaw_of
 
@@ -56,6 +57,8 @@ class Env:
         fwd, yaw = np.meshgrid(cfg.forward_speeds_m_s, cfg.yaw_rates_rad_s, indexing="ij")
         self._action_table = jp.asarray(np.stack([fwd.ravel(), yaw.ravel()], -1), jp.float32)
         self._data0 = mjx.make_data(self.mjx_model, device=device)
+        # the quad's own step, or None for the generic mjx.step (cfg.physics == "mjx")
+        self._rigid = rigid_body.Rigid.from_model(self.mj_model) if cfg.physics == "rigid" else None
 
     @property
     def num_actions(self) -> int:
@@ -148,9 +151,23 @@ class Env:
             hit = hit | collision.collides(geom, pos, cfg.quad_radius_m)
             return (data, hit), None
 
-        (data, hit), _ = jax.lax.scan(
-            substep, (state.data, jp.zeros((), bool)), None, length=cfg.substeps
-        )
+        def rigid_substep(carry, _):  # only what the quad's step reads and writes
+            qpos, qvel, _, hit = carry
+            ctrl = rotor_thrusts(qpos, qvel, forward, yaw_rate, cfg.flight_altitude_m)
+            qpos, qvel = self._rigid.step(qpos, qvel, ctrl)
+            hit = hit | collision.collides(geom, qpos[:3], cfg.quad_radius_m)
+            return (qpos, qvel, ctrl, hit), None
+
+        no_hit = jp.zeros((), bool)
+        if self._rigid is None:
+            (data, hit), _ = jax.lax.scan(substep, (state.data, no_hit), None, length=cfg.substeps)
+        else:
+            d = state.data
+            (qpos, qvel, ctrl, hit), _ = jax.lax.scan(
+                rigid_substep, (d.qpos, d.qvel, d.ctrl, no_hit), None, length=cfg.substeps
+            )
+            time = d.time + cfg.substeps * self.mj_model.opt.timestep
+            data = d.replace(qpos=qpos, qvel=qvel, ctrl=ctrl, time=time)
         finite = jp.all(jp.isfinite(data.qpos)) & jp.all(jp.isfinite(data.qvel))
         # A non-finite state never reaches an observation: keep the last finite one.
         data = jax.tree.map(lambda new, old: jp.where(finite, new, old), data, state.data)
