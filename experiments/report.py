@@ -214,8 +214,12 @@ def _section_bench_train() -> list[str]:
         out += [
             f"From `results/{path.name}`: {_prov(r)}.",
             "",
+            "Per seed, test split, argmax policy; compile, training and process start to trained "
+            "exclude the evaluation.",
+            "",
             "| preset | seeds (vmapped) | compile s | training s | process start to trained s "
-            "| iterations | stopped by | test goal rate (1,000) | collisions |",
+            "| iterations | stopped by | test goal rate (1,000 after the first 100) "
+            "| collisions (1,000) |",
             "|---|---:|---:|---:|---:|---|---|---|---|",
         ]
         for p in r["presets"]:
