@@ -93,3 +93,42 @@ def test_freezes_after_done(greedy_runs):
         flown = np.linalg.norm(np.diff(xy[i, : end + 1], axis=0), axis=-1).sum()
         assert six["path_length"][i] == pytest.approx(flown, rel=1e-4, abs=1e-4)
     np.testing.assert_allclose(xy[:, 0], six["start"][:, :2], atol=1e-6)
+
+
+def test_one_compile_serves_every_policy_mode_and_env_instance(test_env):
+    """Two networks' params, both modes and a second env of the same config share one compiled
+    rollout; each mode's episodes equal those of a rollout compiled for that mode alone."""
+    from uav_rl import env as env_lib
+    from uav_rl import policy
+    from uav_rl.ppo import networks as nets
+    from uav_rl.ppo.config import PPOConfig
+
+    ppo = PPOConfig(hidden_sizes=(16,))
+    networks = nets.make_networks(test_env.num_actions, ppo.hidden_sizes)
+    params = [networks.init(jax.random.key(i), test_env.config.obs_size) for i in (0, 1)]
+    act = policy.act_fn(networks, ppo)
+    key = jax.random.key(5)
+    same_config = env_lib.Env(test_env.config)
+    assert same_config == test_env and hash(same_config) == hash(test_env)
+    before = evaluation._rollout._cache_size()
+    runs = {
+        (i, det): evaluation.run_episodes(
+            e, act, key, 3, policy_params=policy.act_params(p, det), batch_size=BATCH
+        )
+        for i, p in enumerate(params)
+        for det, e in ((True, test_env), (False, same_config))
+    }
+    assert evaluation._rollout._cache_size() == before + 1
+    for det in (True, False):  # the mode as a compile-time constant, as before
+        alone = evaluation.run_episodes(
+            test_env,
+            policy.act_fn(networks, ppo, det),
+            key,
+            3,
+            policy_params=params[1],
+            batch_size=BATCH,
+        )
+        for k, v in alone.items():
+            np.testing.assert_array_equal(runs[1, det][k], v, err_msg=k)
+    # the two policies fly differently: the shared program did take each one's params
+    assert not np.array_equal(runs[0, True]["return"], runs[1, True]["return"])

@@ -42,6 +42,7 @@ class Env:
 
     def __init__(self, config: EnvConfig | None = None):
         self.config = cfg = config if config is not None else EnvConfig()
+        self._key = (type(self), cfg, jax.local_devices()[0])
         self.mj_model = scene.build_model(cfg)
         # this process's own first device: in a multi-host job, jax.devices()[0] (MJX's default)
         # belongs to process 0 and other processes cannot reach it
@@ -59,6 +60,14 @@ class Env:
         self._data0 = mjx.make_data(self.mjx_model, device=device)
         # the quad's own step, or None for the generic mjx.step (cfg.physics == "mjx")
         self._rigid = rigid_body.Rigid.from_model(self.mj_model) if cfg.physics == "rigid" else None
+
+    # An env is a pure function of its config: two of the same config are equal, so that
+    # jitted functions taking an env as a static argument compile once for both.
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Env) and self._key == other._key
+
+    def __hash__(self) -> int:
+        return hash(self._key)
 
     @property
     def num_actions(self) -> int:

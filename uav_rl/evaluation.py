@@ -90,10 +90,11 @@ def run_episodes(
     *,
     act_params: Any = None,
     policy_params: Any = None,
-    batch_size: int = 250,
+    batch_size: int = 2048,
 ) -> dict[str, np.ndarray]:
     """Runs exactly `num_episodes` episodes of `act_fn`, `batch_size` at a time (the last batch
-    is padded with repeats, then cut).
+    is padded with repeats, then cut): a test set of up to `batch_size` episodes is one batch,
+    one compiled program whatever its policy, and on a GPU as fast as one episode's steps.
 
     `act_params`, optional, is either a pytree of per-episode arrays with leading axis
     `num_episodes`, or a host function `(start (B, 3), goal (B, 3), world) -> pytree` with

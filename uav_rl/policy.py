@@ -18,6 +18,8 @@ import pathlib
 from collections.abc import Callable
 
 import jax
+import jax.numpy as jp
+from flax import struct
 
 from uav_rl.config import EnvConfig
 from uav_rl.env import Env, make_env
@@ -43,15 +45,33 @@ def make_policy(
     return jax.jit(policy)
 
 
+@struct.dataclass
+class ActParams:
+    """A policy's network params and its mode as data (`deterministic`: bool ()), for
+    `act_fn(networks, ppo)`: one compiled rollout then serves every policy, seed and mode."""
+
+    net: nets.Params
+    deterministic: jax.Array
+
+
+def act_params(params: nets.Params, deterministic: bool = True) -> ActParams:
+    return ActParams(params, jp.asarray(deterministic, bool))
+
+
 @functools.lru_cache(maxsize=32)
 def act_fn(networks: nets.Networks, ppo: PPOConfig, deterministic: bool = True):
     """`act(state, key, params) -> action` of an env `State` for
-    `evaluation.run_episodes(..., policy_params=params)`: one function object per network and
-    mode, so every policy of that network shares one compiled rollout."""
+    `evaluation.run_episodes(..., policy_params=params)`: one function object per network (and
+    `deterministic`), so every policy of that network shares one compiled rollout. Given
+    `ActParams` (`act_params(params, deterministic)`) the mode comes from them instead, and one
+    compiled rollout serves both modes."""
 
-    def act(state, key: jax.Array, params: nets.Params) -> jax.Array:
+    def act(state, key: jax.Array, params: nets.Params | ActParams) -> jax.Array:
+        mode = deterministic
+        if isinstance(params, ActParams):
+            params, mode = params.net, params.deterministic
         logits = networks.logits(params, nets.flatten_obs(state.obs, ppo.distance_scale_m))
-        return nets.sample_action(key, logits, deterministic)
+        return nets.sample_action(key, logits, mode)
 
     return act
 

@@ -102,8 +102,14 @@ def kl_divergence(logits_p: jax.Array, logits_q: jax.Array) -> jax.Array:
     return jp.sum(jp.exp(logp) * (logp - logq), axis=-1)
 
 
-def sample_action(key: jax.Array, logits: jax.Array, deterministic: bool = False) -> jax.Array:
-    """int32 actions (...): argmax if `deterministic`, else a categorical draw."""
-    if deterministic:
-        return jp.argmax(logits, axis=-1).astype(jp.int32)
-    return jax.random.categorical(key, logits).astype(jp.int32)
+def sample_action(
+    key: jax.Array, logits: jax.Array, deterministic: bool | jax.Array = False
+) -> jax.Array:
+    """int32 actions (...): argmax if `deterministic`, else a categorical draw. `deterministic`
+    may be a traced bool (), so that one compiled program serves both modes."""
+    if isinstance(deterministic, bool):
+        if deterministic:
+            return jp.argmax(logits, axis=-1).astype(jp.int32)
+        return jax.random.categorical(key, logits).astype(jp.int32)
+    greedy = jp.argmax(logits, axis=-1).astype(jp.int32)
+    return jp.where(deterministic, greedy, jax.random.categorical(key, logits).astype(jp.int32))

@@ -40,7 +40,14 @@ import numpy as np
 from uav_rl import evaluation
 from uav_rl.config import EnvConfig
 from uav_rl.env import Env, make_env
-from uav_rl.policy import act_fn, load_config, load_env_config, make_env_for, resolve_run
+from uav_rl.policy import (
+    act_fn,
+    act_params,
+    load_config,
+    load_env_config,
+    make_env_for,
+    resolve_run,
+)
 from uav_rl.ppo import checkpoint, curves, distributed
 from uav_rl.ppo.config import TrainConfig
 from uav_rl.ppo.train import STOP_REASONS, Trainer, make_trainer, state_sharding, stop_code_for
@@ -450,11 +457,11 @@ def evaluate_params(
     split = env.config.split
     total = num_episodes + extra_episodes
     num_seeds = jax.tree.leaves(params)[0].shape[0]
-    act = act_fn(trainer.networks, trainer.config.ppo, deterministic)
+    act = act_fn(trainer.networks, trainer.config.ppo)  # the mode is data: one compile for both
     per_seed = []
     shortest = None  # the same episodes for every seed: planned once
     for s in range(num_seeds):
-        p = jax.tree.map(lambda x, s=s: x[s], params)
+        p = act_params(jax.tree.map(lambda x, s=s: x[s], params), deterministic)
         t0 = time.perf_counter()
         eps = evaluation.run_episodes(env, act, jax.random.key(EVAL_KEY), total, policy_params=p)
         wall = time.perf_counter() - t0
