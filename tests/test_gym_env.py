@@ -1,11 +1,14 @@
 """Gymnasium adapters: the API checker, spaces, seeding, the time limit, registration and the
-SAME_STEP vector env. Every test uses one short-episode config, so each jitted function compiles
-once for the module (`uav_rl.gym_env` caches them per config)."""
+SAME_STEP vector env; and episodes that end in a collision, at the goal and at the time limit,
+step by step against `uav_rl.Env`. Two configs, so that each jitted function compiles once per
+config for the module (`uav_rl.gym_env` caches them per config): a short-episode one, and for
+the comparisons the default, the config of the session's jitted `env` functions."""
 
 import subprocess
 import sys
 
 import jax
+import jax.numpy as jp
 import numpy as np
 import pytest
 
@@ -15,6 +18,8 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 from gymnasium.vector import AutoresetMode  # noqa: E402
 
 import uav_rl  # noqa: E402  (importing it registers the env id)
+from tests.test_env import _facing  # noqa: E402
+from uav_rl.env import OUTCOMES  # noqa: E402
 from uav_rl.gym_env import ENV_ID, OpenSpaceEnv, register  # noqa: E402
 
 STEPS = 3  # the time limit of every env here: a truncation after three steps
@@ -22,7 +27,7 @@ HOVER = 2  # forward 0 m/s, yaw rate 0: no collision within STEPS from any start
 
 
 @pytest.fixture(scope="module")
-def env():
+def short_env():
     # Through `gymnasium.make`, so the checker also finds a spec to rebuild the env from.
     return gym.make(ENV_ID, config=uav_rl.EnvConfig(max_episode_steps=STEPS)).unwrapped
 
@@ -37,26 +42,26 @@ def vec_env():
 # The distance has no upper bound, which the checker warns about. Rendering needs a GL backend
 # chosen before mujoco is imported: its checks run in test_rgb_array_frames' process.
 @pytest.mark.filterwarnings("ignore:.*maximum value is infinity")
-def test_check_env_passes(env):
-    assert isinstance(env, OpenSpaceEnv)
-    check_env(env, skip_render_check=True)
+def test_check_env_passes(short_env):
+    assert isinstance(short_env, OpenSpaceEnv)
+    check_env(short_env, skip_render_check=True)
 
 
-def test_spaces(env):
-    obs_space = env.observation_space
+def test_spaces(short_env):
+    obs_space = short_env.observation_space
     assert isinstance(obs_space, gym.spaces.Dict)
     assert obs_space["depth"].shape == (9, 12) and obs_space["depth"].dtype == np.float32
     assert obs_space["heading"].shape == () and obs_space["distance"].shape == ()
     assert obs_space["heading"].high == np.float32(np.pi)
     assert obs_space["distance"].low == 0 and obs_space["distance"].high == np.inf
-    assert env.action_space == gym.spaces.Discrete(15)
+    assert short_env.action_space == gym.spaces.Discrete(15)
 
 
-def test_reset_seed_is_reproducible(env):
-    obs_a, info_a = env.reset(seed=7)
-    obs_b, info_b = env.reset(seed=7)
-    obs_c, info_c = env.reset(seed=8)
-    assert obs_a in env.observation_space
+def test_reset_seed_is_reproducible(short_env):
+    obs_a, info_a = short_env.reset(seed=7)
+    obs_b, info_b = short_env.reset(seed=7)
+    obs_c, info_c = short_env.reset(seed=8)
+    assert obs_a in short_env.observation_space
     for k in obs_a:
         np.testing.assert_array_equal(obs_a[k], obs_b[k])
     np.testing.assert_array_equal(info_a["goal"], info_b["goal"])
@@ -68,11 +73,11 @@ def test_reset_seed_is_reproducible(env):
     np.testing.assert_allclose(obs_a["depth"], np.asarray(jax_state.obs["depth"]), atol=1e-6)
 
 
-def test_steps_until_time_limit(env):
-    env.reset(seed=0)
+def test_steps_until_time_limit(short_env):
+    short_env.reset(seed=0)
     for t in range(1, STEPS + 1):
-        obs, reward, terminated, truncated, info = env.step(HOVER)
-        assert obs in env.observation_space
+        obs, reward, terminated, truncated, info = short_env.step(HOVER)
+        assert obs in short_env.observation_space
         assert isinstance(reward, float) and np.isfinite(reward)
         assert type(terminated) is bool and type(truncated) is bool
         assert info["steps"] == t and not info["collision"]
@@ -81,10 +86,10 @@ def test_steps_until_time_limit(env):
 
 
 @pytest.mark.parametrize("action", [15, -1, 2.0, True, "3", np.array([1, 2])])
-def test_bad_action_raises(env, action):
-    env.reset(seed=0)
+def test_bad_action_raises(short_env, action):
+    short_env.reset(seed=0)
     with pytest.raises(ValueError, match=r"\[0, 15\)"):
-        env.step(action)
+        short_env.step(action)
 
 
 def test_make_passes_kwargs():
@@ -140,11 +145,11 @@ def test_vector_env_bad_actions_raise(vec_env):
             vec_env.step(actions)
 
 
-def test_render_modes(env):
-    assert env.metadata["render_modes"] == ["rgb_array"]
-    assert env.render_mode is None
+def test_render_modes(short_env):
+    assert short_env.metadata["render_modes"] == ["rgb_array"]
+    assert short_env.render_mode is None
     with pytest.warns(UserWarning, match='render_mode="rgb_array"'):
-        assert env.render() is None  # gymnasium's way
+        assert short_env.render() is None  # gymnasium's way
     rgb = OpenSpaceEnv(uav_rl.EnvConfig(max_episode_steps=STEPS), render_mode="rgb_array")
     with pytest.raises(gym.error.ResetNeeded):
         rgb.render()
@@ -199,3 +204,77 @@ def test_rgb_array_frames():
         [sys.executable, "-c", RGB_ARRAY], env=gl_env(), capture_output=True, text=True
     )
     assert proc.returncode == 0 and "ok" in proc.stdout, proc.stderr[-3000:]
+
+
+@pytest.fixture(scope="module")
+def default_env():
+    """The adapter on the default config: the config of the session's `env`."""
+    return gym.make(ENV_ID).unwrapped
+
+
+def _check_step(got, ours):
+    """One adapter step `got` (obs, reward, terminated, truncated, info) against the JAX env's
+    state `ours` after the same action: the same observation and reward, `terminated` the env's
+    done less truncation, `truncated` its time limit, the same outcome flags."""
+    obs, reward, terminated, truncated, info = got
+    for k, v in ours.obs.items():
+        np.testing.assert_array_equal(obs[k], np.asarray(v), err_msg=k)
+    assert reward == float(ours.reward)
+    assert truncated == bool(ours.info["truncated"])
+    assert terminated == (bool(ours.done) and not truncated)
+    assert {k: info[k] for k in OUTCOMES} == {k: bool(ours.info[k]) for k in OUTCOMES}
+    assert info["steps"] == int(ours.info["steps"])
+    assert info["return"] == float(ours.info["return"])
+
+
+# tests/test_brax_env.py's flight: hover, turn left, then 2 m/s straight on; from key 10 the quad
+# hits a pillar on step 20.
+KEY, ACTIONS, COLLISION_STEP = 10, [2, 2, 8, 8, 9, 9] + [12] * 18, 20
+
+
+def test_collision_terminates_as_in_the_env(default_env, env, jit_reset, jit_step):
+    obs, info = default_env.reset(seed=KEY)
+    ours = jit_reset(jax.random.PRNGKey(KEY))
+    for k, v in ours.obs.items():
+        np.testing.assert_array_equal(obs[k], np.asarray(v), err_msg=k)
+    for a in ACTIONS:
+        got = default_env.step(a)
+        ours = jit_step(ours, jp.int32(a))
+        _check_step(got, ours)
+        if got[2] or got[3]:
+            break
+    _, reward, terminated, truncated, info = got
+    assert info["steps"] == COLLISION_STEP and terminated and not truncated
+    assert info["collision"] and not info["goal_reached"]
+    assert reward < env.config.collision_reward / 2  # the penalty is in the step's reward
+
+
+def test_goal_terminates_and_time_limit_truncates_as_in_the_env(
+    default_env, env, jit_reset, jit_step
+):
+    """The quad placed 1.2 m short of the goal, facing it (as in test_brax_env), flies into the
+    goal disk; and a state one step before the time limit ends truncated, not terminated."""
+    _, info = default_env.reset(seed=KEY)
+    start = jit_reset(jax.random.PRNGKey(KEY))
+    np.testing.assert_array_equal(info["goal"], np.asarray(start.info["goal"]))
+    goal = np.asarray(start.info["goal"][:2])
+    ours = _facing(start, goal, 1.2, goal - np.asarray(start.info["start"][:2]))
+    default_env._state = ours  # the adapter steps from the same placed state
+    for _ in range(8):
+        got = default_env.step(12)
+        ours = jit_step(ours, jp.int32(12))
+        _check_step(got, ours)
+        if got[2] or got[3]:
+            break
+    _, reward, terminated, truncated, info = got
+    assert terminated and not truncated and info["goal_reached"] and not info["collision"]
+    assert reward > env.config.goal_reward / 2
+
+    limit = env.config.max_episode_steps
+    last = start.replace(info={**start.info, "steps": jp.int32(limit - 1)})
+    default_env._state = last
+    got = default_env.step(HOVER)
+    ours = jit_step(last, jp.int32(HOVER))
+    _check_step(got, ours)
+    _, _, terminated, truncated, info = got
+    assert truncated and not terminated and info["steps"] == limit
