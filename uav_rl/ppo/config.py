@@ -112,6 +112,10 @@ class TrainConfig:
     multiple of num_envs (truncate_episodes)."""
     chunk_steps: int = 16
     """complete_episodes: steps of every env between two checks of the batch's size."""
+    sgd_unroll: int = 1
+    """Minibatch updates per iteration of the SGD loop: more cuts an accelerator's per-loop
+    overhead (many small minibatches, the paper preset) and costs compile time; the updates,
+    their order and results are the same for any value."""
     bootstrap_truncated: bool = False
     """At a time-limit truncation, bootstrap the target with the value of the final observation
     (True) or treat it as terminal, as RLlib 1.x did (False)."""
@@ -155,7 +159,7 @@ class TrainConfig:
             raise ConfigError(owner, "ppo", "a PPOConfig", self.ppo)
         if not _is_int(self.seed) or self.seed < 0:
             raise ConfigError(owner, "seed", "an int >= 0", self.seed)
-        for name in ("num_seeds", "num_envs", "train_batch_size", "chunk_steps"):
+        for name in ("num_seeds", "num_envs", "train_batch_size", "chunk_steps", "sgd_unroll"):
             v = getattr(self, name)
             if not (_is_int(v) and v > 0):
                 raise ConfigError(owner, name, "an int > 0", v)

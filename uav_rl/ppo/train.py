@@ -294,14 +294,21 @@ def make_trainer(config: TrainConfig, env: Env | None = None, mesh: Mesh | None 
         num_mb = num_valid // mb
         loss_fn = jax.value_and_grad(losses.ppo_loss, has_aux=True)
 
+        unroll = config.sgd_unroll
+
         def epoch(carry, k):
             params, opt_state = carry
             order = minibatch_order(mask, k)
+            # the epoch's rows in minibatch order, gathered once: minibatch i is rows
+            # [i * mb, (i + 1) * mb) of it
+            shuffled = jax.tree.map(lambda x: x[order], data)
 
-            def minibatch(i, c):
+            def update(i, c):
                 params, opt_state, acc = c
-                idx = on(P(AXIS), jax.lax.dynamic_slice_in_dim(order, i * mb, mb))
-                batch = on(P(AXIS), jax.tree.map(lambda x: x[idx], data))
+                batch = jax.tree.map(
+                    lambda x: jax.lax.dynamic_slice_in_dim(x, i * mb, mb), shuffled
+                )
+                batch = on(P(AXIS), batch)
                 (_, stats), grads = loss_fn(
                     params,
                     networks,
@@ -316,10 +323,16 @@ def make_trainer(config: TrainConfig, env: Env | None = None, mesh: Mesh | None 
                 acc = jax.tree.map(jp.add, acc, stats)
                 return optax.apply_updates(params, updates), opt_state, acc
 
+            def unrolled(j, c):  # `unroll` minibatches per loop iteration
+                for u in range(unroll):
+                    c = update(j * unroll + u, c)
+                return c
+
             zeros = {k: jp.zeros(()) for k in _STAT_KEYS}
-            params, opt_state, acc = jax.lax.fori_loop(
-                0, num_mb, minibatch, (params, opt_state, zeros)
-            )
+            c = jax.lax.fori_loop(0, num_mb // unroll, unrolled, (params, opt_state, zeros))
+            if unroll > 1:  # the rest, one at a time
+                c = jax.lax.fori_loop(num_mb - num_mb % unroll, num_mb, update, c)
+            params, opt_state, acc = c
             mean = jax.tree.map(lambda s: s / jp.maximum(num_mb, 1), acc)
             return (params, opt_state), mean
 
