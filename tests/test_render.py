@@ -4,6 +4,7 @@ imported: the environment's MUJOCO_GL, else the first of EGL and OSMesa that sta
 import functools
 import os
 import pathlib
+import re
 import shutil
 import subprocess
 import sys
@@ -50,8 +51,12 @@ def gl_env(gl: str | None = None) -> dict[str, str]:
 
 
 @pytest.mark.slow
-def test_render_cli_writes_a_video(tmp_path):
-    out = tmp_path / "greedy.gif"
+def test_render_cli_writes_an_mp4(tmp_path):
+    """The MP4 path (imageio-ffmpeg, in the test extra): one frame per state of the episode,
+    the first before any step, each of the size asked for."""
+    imageio = pytest.importorskip("imageio.v2")
+    pytest.importorskip("imageio_ffmpeg")
+    out = tmp_path / "greedy.mp4"
     cmd = [
         sys.executable,
         "-m",
@@ -69,11 +74,27 @@ def test_render_cli_writes_a_video(tmp_path):
     ]
     res = subprocess.run(cmd, env=gl_env(), capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
-    assert "episode 0:" in res.stdout and out.exists()
+    (steps,) = re.findall(r"episode 0: \w+ after (\d+) steps", res.stdout)
+    assert f"wrote {out}" in res.stdout and not list(tmp_path.glob("*.gif"))
+    with imageio.get_reader(out, format="FFMPEG") as reader:
+        frames = list(reader.iter_data())  # list(reader) takes its length, inf, as a size hint
+    assert int(steps) >= 2 and len(frames) == int(steps) + 1
+    assert all(f.shape == (120, 160, 3) and f.dtype == np.uint8 for f in frames)
+    assert np.std(frames[0]) > 1  # a scene, not a blank frame
+
+
+def test_gif_path_writes_every_frame(tmp_path):
+    """A .gif path: Pillow, each frame as given, at the frame rate asked for."""
     from PIL import Image
 
-    with Image.open(out) as im:
-        assert im.size == (160, 120) and im.n_frames >= 2
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 256, (3, 24, 32, 3), dtype=np.uint8)
+    frames[1] = 0  # frames that differ, so the GIF keeps all three
+    path = render.write_video(frames, str(tmp_path / "v.gif"), fps=5)
+    assert path == str(tmp_path / "v.gif")
+    with Image.open(path) as im:
+        assert im.size == (32, 24) and im.n_frames == 3
+        assert im.info["duration"] == 200
 
 
 def test_main_never_reexecutes(monkeypatch):
