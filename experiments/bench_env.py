@@ -9,6 +9,11 @@ compile-and-warm-up run):
             reward, termination, auto-reset (fresh start/goal, second depth render).
   full_no_final_obs: the same with AutoReset(env, final_obs=False): one render per step.
   physics:  the same model's raw `mjx.step`, vmapped, `substeps` per env step, constant ctrl.
+  rigid:    the reference path against the default: the full step with `physics="mjx"`
+            (full_mjx), the raw rigid-body step (physics_rigid, like `physics`), the env
+            state's bytes per env, the chip's measured copy bandwidth (a jitted elementwise pass
+            over a 2 GiB array) and the bound it puts on env steps/s (state read and written once
+            per step), with the full step's ratio to each.
   sensor:   our analytic 9x12 depth caster alone; and `mjx.ray` (108 rays) for reference.
   scaling:  the full step at a fixed N with 10 / 50 / 200 obstacles and 9x12 / 32x32 / 64x64 images.
   worlds:   the full step (final_obs=True, and False: worlds_no_final_obs) of a world per env
@@ -33,7 +38,7 @@ import numpy as np
 from mujoco import mjx
 
 import uav_rl
-from uav_rl import provenance, scene, sensor, worlds
+from uav_rl import provenance, rigid_body, scene, sensor, worlds
 from uav_rl.layout import DEFAULT_LAYOUT, Box, Pillar
 
 
@@ -117,6 +122,36 @@ def bench_physics(env, n, steps, reps):
 
     t = timeit(run, data, reps=reps)
     return n * steps * env.config.substeps / t  # physics substeps per second
+
+
+def bench_rigid_physics(env, n, steps, reps):
+    """Raw rigid-body substeps per second (`rigid_body.Rigid.step`), as `bench_physics`."""
+    rigid = rigid_body.Rigid.from_model(env.mj_model)
+    data = jax.vmap(lambda k: env.reset(k).data)(jax.random.split(jax.random.PRNGKey(0), n))
+    ctrl = jp.full((n, env.mj_model.nu), 3.62)
+
+    @jax.jit
+    def run(qpos, qvel):
+        def body(c, _):
+            return jax.vmap(rigid.step)(*c, ctrl), None
+
+        return jax.lax.scan(body, (qpos, qvel), None, length=steps * env.config.substeps)[0]
+
+    t = timeit(run, data.qpos, data.qvel, reps=reps)
+    return n * steps * env.config.substeps / t
+
+
+def state_bytes_per_env(env) -> int:
+    """Bytes of one env's `AutoReset` state (what a step reads and writes)."""
+    state = jax.eval_shape(uav_rl.AutoReset(env).reset, jax.random.PRNGKey(0))
+    return int(sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(state)))
+
+
+def copy_bandwidth(reps) -> float:
+    """Bytes/s of a jitted elementwise pass over 2 GiB (read once, written once)."""
+    x = jp.ones((2**29,), jp.float32)
+    f = jax.jit(lambda x: x * 1.0000001)
+    return 2 * x.size * 4 / timeit(f, x, reps=reps)
 
 
 def _poses(env, n):
@@ -296,6 +331,20 @@ def main():
         if "worlds" in args.sections:
             for row in world_rows(env, world_envs, fixed, n, args.steps, args.reps):
                 record(**row)
+        if "rigid" in args.sections:
+            mjx_env = uav_rl.make_env(physics="mjx")
+            record(
+                section="full_mjx",
+                num_envs=n,
+                env_steps_per_s=bench_full(mjx_env, n, args.steps, args.reps),
+            )
+            sub = bench_rigid_physics(env, n, args.steps, args.reps)
+            record(
+                section="physics_rigid",
+                num_envs=n,
+                physics_steps_per_s=sub,
+                physics_env_steps_per_s=sub / env.config.substeps,
+            )
     if "scaling" in args.sections:
         n = args.scaling_envs
         for k in (10, 50, 200):
@@ -353,6 +402,29 @@ def main():
     if full:
         best = max(full, key=full.get)
         result["best"] = {"num_envs": best, "env_steps_per_s": full[best]}
+    if "rigid" in args.sections:
+        by = lambda sec, key: {r["num_envs"]: r[key] for r in result["rows"] if r["section"] == sec}
+        ref, rigid = (
+            by("full_mjx", "env_steps_per_s"),
+            by("physics_rigid", "physics_env_steps_per_s"),
+        )
+        bw, nbytes = copy_bandwidth(args.reps), state_bytes_per_env(env)
+        bound = bw / (2 * nbytes)
+        result["memory_bound"] = {
+            "copy_bandwidth_bytes_per_s": bw,
+            "state_bytes_per_env": nbytes,
+            "env_steps_per_s_bound": bound,
+            "note": "the env state read and written once per step at the measured copy rate",
+        }
+        result["full_over_mjx_full"] = {str(n): full[n] / ref[n] for n in full if n in ref}
+        result["full_over_raw_mjx_physics"] = {str(n): full[n] / phys[n] for n in full if n in phys}
+        result["full_over_raw_rigid_physics"] = {
+            str(n): full[n] / rigid[n] for n in full if n in rigid
+        }
+        result["full_over_memory_bound"] = {str(n): full[n] / bound for n in full}
+        for key in ("full_over_mjx_full", "full_over_raw_mjx_physics", "full_over_memory_bound"):
+            print(key, {k: round(v, 3) for k, v in result[key].items()})
+        print(f"memory bound: {bound:,.0f} env steps/s ({nbytes} B/env, {bw / 1e12:.2f} TB/s)")
 
     out = args.out or os.path.join(
         os.path.dirname(__file__), "results", f"bench_env_{provenance.device_slug()}.json"

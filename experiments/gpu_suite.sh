@@ -17,12 +17,19 @@
 #   generalize       experiments/generalize.py, paper-map and random-world policies x 3 seeds,
 #                    trained at once, 1,000 held-out episodes per family: 254 s (H200)
 #   worlds-bench     bench_env.py's worlds section at 65,536 envs and the obstacle sweep: 210 s
+#   env-bench        bench_env.py's full step (rigid-body physics, the default) against
+#                    physics="mjx", raw mjx.step and the memory-bandwidth bound, 65,536 and
+#                    262,144 envs
+#   cold-start       bench_cold_start.py: `python -m uav_rl.train --preset fast` cold and warm,
+#                    and the evaluator on a shipped policy (3 seeds x 2 modes x 1,000 episodes)
+#   paper-speed      bench_paper_iteration.py: the paper preset's s/iteration, 5 seeds, for the
+#                    SGD loop variants
 #
 # Results land in $OUT/results/ with the layout of experiments/results/ (copy them over), the
 # logs in $OUT/logs/, and everything once more in $OUT/results.tgz.
 set -u
 OUT=${OUT:?set OUT to a directory}
-PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench}
+PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed}
 R=$OUT/results
 mkdir -p "$R/figures" "$OUT/logs"
 export PYTHONUNBUFFERED=1
@@ -64,4 +71,9 @@ part generalize 480 python experiments/generalize.py --parallel --policies paper
   --runs-dir "$OUT/runs/generalize" --out "$R/generalize_$slug.json"
 part worlds-bench 300 python experiments/bench_env.py --sections worlds --num-envs 65536 \
   --out "$R/bench_env_worlds_$slug.json"
+part env-bench 420 python experiments/bench_env.py --sections full physics rigid \
+  --num-envs 65536 262144 --out "$R/bench_env_$slug.json"
+part cold-start 300 python experiments/bench_cold_start.py --out "$R/bench_cold_start_$slug.json"
+part paper-speed 400 python experiments/bench_paper_iteration.py \
+  --out "$R/bench_paper_iteration_$slug.json"
 tar -czf "$OUT/results.tgz" -C "$OUT" results logs

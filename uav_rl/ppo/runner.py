@@ -438,6 +438,10 @@ def _tensorboard_add(writer, rec: dict[str, Any]) -> None:
             writer.add_scalar(f"seed{rec['seed']}/training/{k}", v, int(rec["iteration"]))
 
 
+_SHORTEST: dict[tuple[Env, int, int], np.ndarray] = {}
+"""SPL references of `evaluate_params`'s episodes by (env, key, number of episodes)."""
+
+
 def evaluate_params(
     trainer: Trainer,
     params: Any,
@@ -459,14 +463,16 @@ def evaluate_params(
     num_seeds = jax.tree.leaves(params)[0].shape[0]
     act = act_fn(trainer.networks, trainer.config.ppo)  # the mode is data: one compile for both
     per_seed = []
-    shortest = None  # the same episodes for every seed: planned once
+    # episode i's start, goal and world depend on the key and i alone: the same for every seed
+    # and mode, so planned once per process
+    shortest = _SHORTEST.get((env, EVAL_KEY, total))
     for s in range(num_seeds):
         p = act_params(jax.tree.map(lambda x, s=s: x[s], params), deterministic)
         t0 = time.perf_counter()
         eps = evaluation.run_episodes(env, act, jax.random.key(EVAL_KEY), total, policy_params=p)
         wall = time.perf_counter() - t0
         if shortest is None:
-            shortest = evaluation.shortest_paths(env, eps)
+            shortest = _SHORTEST[env, EVAL_KEY, total] = evaluation.shortest_paths(env, eps)
         rec = {"seed": trainer.config.seed + s, **evaluation.summarize(eps, shortest)}
         sets = {"first": slice(0, num_episodes), "extra": slice(num_episodes, total)}
         rec["sets"] = {

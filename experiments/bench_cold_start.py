@@ -1,0 +1,171 @@
+"""From a cold start: `python -m uav_rl.train --preset fast` timed as a user runs it, twice, and
+the evaluator on its own.
+
+    python experiments/bench_cold_start.py                 # the fast preset, cold then warm
+    python experiments/bench_cold_start.py --train-args --max-iterations 2 --eval-episodes 20 \\
+        --extra-eval-episodes 0 --num-envs 64 --train-batch-size 2048 --minibatch-size 512
+
+1. The train command runs twice in fresh processes that share one new, empty compilation cache
+   (`UAV_RL_COMPILE_CACHE`): the first run compiles everything, the second finds it cached.
+   Each line the process prints is time-stamped as it arrives, which splits the wall-clock
+   from process start to exit into start-up (imports, env, init: to the iteration's compile),
+   compile, training (to the last iteration's line), evaluation (to the last "eval" line, with
+   curves and the SPL planner) and writing (to exit).
+2. The evaluator (`runner.evaluate_params`, what training and `python -m uav_rl.evaluate` call)
+   on a shipped policy's seeds: argmax then sampled then argmax again over `--episodes` test
+   episodes, each seed's wall-clock, and how many rollouts were compiled in all.
+Writes experiments/results/bench_cold_start_<device>.json (or --out) with provenance inside.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+
+from uav_rl import provenance
+
+
+def timed_lines(cmd: list[str], env: dict[str, str]) -> tuple[list[tuple[float, str]], float, int]:
+    """Runs `cmd`; returns its output lines with their arrival time (s from process start), the
+    wall-clock to exit and the exit status."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, bufsize=1
+    )
+    lines = []
+    for line in proc.stdout:
+        lines.append((time.perf_counter() - t0, line.rstrip("\n")))
+        print(f"  {lines[-1][0]:7.2f} s | {lines[-1][1]}", flush=True)
+    rc = proc.wait()
+    return lines, time.perf_counter() - t0, rc
+
+
+def breakdown(lines: list[tuple[float, str]], total: float) -> dict[str, float]:
+    """Start-up, compile, train, evaluate, write (s) from the time-stamped log of a train run."""
+    compiled = next((t, line) for t, line in lines if "compiled the iteration in" in line)
+    compile_s = float(re.search(r"in ([\d.]+) s", compiled[1]).group(1))
+    iters = [t for t, line in lines if re.match(r"iter \d+/\d+", line)]
+    evals = [t for t, line in lines if line.startswith("eval seed")]
+    end_train = iters[-1] if iters else compiled[0]
+    end_eval = evals[-1] if evals else end_train
+    return {
+        "startup_s": compiled[0] - compile_s,
+        "compile_s": compile_s,
+        "train_s": end_train - compiled[0],
+        "evaluate_s": end_eval - end_train,
+        "write_s": total - end_eval,
+        "total_s": total,
+        "iterations": len(iters),
+    }
+
+
+def bench_command(train_args: list[str], runs: int, root: str) -> list[dict]:
+    cache = os.path.join(root, "compile_cache")
+    env = {**os.environ, "UAV_RL_COMPILE_CACHE": cache, "PYTHONUNBUFFERED": "1"}
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)  # it would win over ours
+    out = []
+    for i in range(runs):
+        run_dir = os.path.join(root, f"run{i}")
+        cmd = [sys.executable, "-m", "uav_rl.train", *train_args, "--out", run_dir]
+        print(f"run {i} ({'cold' if i == 0 else 'warm'} cache): {' '.join(cmd)}", flush=True)
+        lines, total, rc = timed_lines(cmd, env)
+        if rc:
+            raise SystemExit(f"train exited with status {rc}")
+        rec = {"run": i, "cache": "cold" if i == 0 else "warm", **breakdown(lines, total)}
+        with open(os.path.join(run_dir, "eval.json")) as f:
+            ev = json.load(f)
+        rec["test_goal_rate"] = ev["goal_rate"]
+        rec["test_goal_rate_sampled"] = ev.get("sampled", {}).get("goal_rate")
+        rec["log"] = [f"{t:.2f} {line}" for t, line in lines]
+        out.append(rec)
+        print(json.dumps({k: v for k, v in rec.items() if k != "log"}), flush=True)
+    return out
+
+
+def bench_evaluator(policy_name: str, episodes: int) -> dict:
+    import jax
+
+    from uav_rl import evaluation
+    from uav_rl.policy import load_config, make_env_for, resolve_run
+    from uav_rl.ppo import checkpoint, runner
+
+    run = resolve_run(policy_name)
+    config = load_config(run)
+    params, _ = checkpoint.restore_params(run / "checkpoints")
+    env = make_env_for(run, split="test")
+    trainer = runner.make_trainer(config.replace(num_seeds=len(jax.tree.leaves(params)[0])), env)
+    before = evaluation._rollout._cache_size()
+    calls = []
+    for deterministic in (True, False, True):
+        t0 = time.perf_counter()
+        res = runner.evaluate_params(
+            trainer, params, num_episodes=episodes, deterministic=deterministic, env=env
+        )
+        per_seed = res.get("per_seed", [res])
+        calls.append(
+            {
+                "deterministic": deterministic,
+                "wall_s": time.perf_counter() - t0,
+                "per_seed_rollout_s": [r["eval_wall_s"] for r in per_seed],
+                "goal_rate": res["goal_rate"],
+            }
+        )
+        print(json.dumps(calls[-1]), flush=True)
+    return {
+        "policy": policy_name,
+        "episodes": episodes,
+        "num_seeds": len(per_seed),
+        "rollouts_compiled": evaluation._rollout._cache_size() - before,
+        "calls": calls,
+        # every rollout after the first one of the process: compiled already
+        "rollout_s_after_compile": [s for c in calls for s in c["per_seed_rollout_s"]][1:],
+    }
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--runs", type=int, default=2, help="train commands (the first one cold)")
+    p.add_argument("--policy", default="pretrained:fast", help="the evaluator's policy")
+    p.add_argument("--episodes", type=int, default=1000, help="the evaluator's test episodes")
+    p.add_argument("--out", default=None)
+    p.add_argument(
+        "--train-args",
+        nargs=argparse.REMAINDER,
+        default=["--preset", "fast"],
+        help="the train command's flags (default: --preset fast); must come last",
+    )
+    args = p.parse_args()
+    result = {**provenance.provenance(), "train_args": args.train_args}
+    with tempfile.TemporaryDirectory() as root:
+        result["train_command"] = bench_command(args.train_args, args.runs, root)
+    result["evaluator"] = bench_evaluator(args.policy, args.episodes)
+    out = args.out or os.path.join(
+        os.path.dirname(__file__), "results", f"bench_cold_start_{provenance.device_slug()}.json"
+    )
+    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
+    with open(out + ".tmp", "w") as f:
+        json.dump(result, f, indent=2)
+    os.replace(out + ".tmp", out)
+    print(f"\nwrote {out}")
+    for r in result["train_command"]:
+        print(
+            f"{r['cache']:>5}: {r['total_s']:.1f} s = start-up {r['startup_s']:.1f} + compile "
+            f"{r['compile_s']:.1f} + train {r['train_s']:.1f} ({r['iterations']} iterations) + "
+            f"evaluate {r['evaluate_s']:.1f} + write {r['write_s']:.1f}"
+        )
+    ev = result["evaluator"]
+    print(
+        f"evaluator: {ev['episodes']} episodes x {ev['num_seeds']} seeds x 3 calls, "
+        f"{ev['rollouts_compiled']} rollout(s) compiled; after compile "
+        f"{min(ev['rollout_s_after_compile']):.3f}-{max(ev['rollout_s_after_compile']):.3f} s"
+    )
+
+
+if __name__ == "__main__":
+    main()
