@@ -50,7 +50,7 @@ def breakdown(lines: list[tuple[float, str]], total: float) -> dict[str, float]:
     """Start-up, compile, train, evaluate, write (s) from the time-stamped log of a train run."""
     compiled = next((t, line) for t, line in lines if "compiled the iteration in" in line)
     compile_s = float(re.search(r"in ([\d.]+) s", compiled[1]).group(1))
-    iters = [t for t, line in lines if re.match(r"iter \d+/\d+", line)]
+    iters = [t for t, line in lines if re.match(r"iter\s+\d+/\d+", line)]
     evals = [t for t, line in lines if line.startswith("eval seed")]
     end_train = iters[-1] if iters else compiled[0]
     end_eval = evals[-1] if evals else end_train
