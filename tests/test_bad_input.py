@@ -220,15 +220,17 @@ def test_bad_evaluate_input_exits_2_with_one_line(argv, fragments, files, capsys
     assert all(f in line for f in fragments), line
 
 
-def test_a_process_sees_one_line_and_status_2(files):
-    """The same through a real process (stdout a pipe: tyro then draws its box in ASCII)."""
-    for argv in (["--resume", str(files["MISSING"])], ["--num-envs", "4.5"]):
-        proc = subprocess.run(
-            [sys.executable, "-m", "uav_rl.train", *argv], capture_output=True, text=True
-        )
-        err = proc.stderr.strip().splitlines()
-        assert proc.returncode == 2 and "Traceback" not in proc.stderr
-        assert len(err) == 1 and err[0].startswith("python -m uav_rl.train: error: "), err
+def test_a_process_sees_one_line_and_status_2():
+    """The same through the real `python -m` entry, once for the whole suite (stdout a pipe:
+    tyro then draws its error box in ASCII, which must still come out as one line)."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "uav_rl.train", "--num-envs", "4.5"], capture_output=True, text=True
+    )
+    err = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert len(err) == 1 and err[0] == (
+        "python -m uav_rl.train: error: --num-envs must be an int; got '4.5'"
+    ), err
 
 
 # Every CLI, each through its own main(argv) in this process: an unknown flag, a missing run

@@ -2,9 +2,13 @@
 
 Each executes in memory from the committed file, with a temporary working directory for what it
 writes (the quickstart's run directory); the committed outputs, a full run's, are never touched.
+All of them start at once, each in its own kernel process: most of their time is XLA compiling
+on one core, so on a 2-core machine they overlap. Each test waits for its own notebook.
 """
 
+import os
 import pathlib
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
@@ -12,18 +16,36 @@ nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
 NOTEBOOKS = pathlib.Path(__file__).resolve().parents[1] / "notebooks"
+NAMES = ["quickstart.ipynb", "sensor.ipynb", "worlds.ipynb"]
+
+
+def execute(name: str, workdir: pathlib.Path):
+    """Runs notebook `name` in reduced mode in `workdir`; the executed notebook (also written
+    to `workdir`, for a look after a failure). Raises CellExecutionError, with the cell and
+    traceback, on an error."""
+    nb = nbformat.read(NOTEBOOKS / name, as_version=4)
+    client = nbclient.NotebookClient(
+        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(workdir)}}
+    )
+    try:
+        client.execute(env={**os.environ, "UAV_RL_NOTEBOOK_FULL": "0"})  # the kernel's
+    finally:
+        nbformat.write(nb, workdir / name)
+    return nb
+
+
+@pytest.fixture(scope="module")
+def executions(tmp_path_factory):
+    """name -> Future of `execute(name, ...)`, every notebook started when first asked for."""
+    with ThreadPoolExecutor(len(NAMES)) as pool:
+        yield {
+            name: pool.submit(execute, name, tmp_path_factory.mktemp(name.removesuffix(".ipynb")))
+            for name in NAMES
+        }
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["quickstart.ipynb", "sensor.ipynb", "worlds.ipynb"])
-def test_notebook_runs_in_reduced_mode(name, tmp_path, monkeypatch):
-    monkeypatch.setenv("UAV_RL_NOTEBOOK_FULL", "0")  # the kernel inherits this environment
-    nb = nbformat.read(NOTEBOOKS / name, as_version=4)
-    client = nbclient.NotebookClient(
-        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
-    )
-    try:
-        client.execute()  # raises CellExecutionError, with the cell and traceback, on an error
-    finally:
-        nbformat.write(nb, tmp_path / name)  # what ran, for a look after a failure
+@pytest.mark.parametrize("name", NAMES)
+def test_notebook_runs_in_reduced_mode(name, executions):
+    nb = executions[name].result()
     assert any("mode: reduced" in o.get("text", "") for o in nb.cells[1].outputs)

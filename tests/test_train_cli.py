@@ -1,5 +1,7 @@
 """`python -m uav_rl.train` / `uav_rl.evaluate` end to end on a tiny budget: every file of the
-run directory, resuming, evaluating, loading the policy; bad flags exit 2 with one line."""
+run directory of a two-seed run evaluated with argmax and sampled actions, resuming, evaluating,
+loading each seed's policy; a one-seed run on random worlds. Bad flags exit 2 with one line (in
+process here; tests/test_bad_input.py has the full table and a real process)."""
 
 import json
 import shutil
@@ -14,7 +16,8 @@ import pytest
 from uav_rl import evaluate as eval_cli
 from uav_rl import train as train_cli
 from uav_rl.config import EnvConfig
-from uav_rl.policy import load_policy, make_env_for
+from uav_rl.policy import load_params, load_policy, make_env_for
+from uav_rl.ppo import checkpoint, runner
 
 TINY = [
     "--num-envs", "4",
@@ -24,8 +27,8 @@ TINY = [
     "--checkpoint-every", "1",
     "--eval-episodes", "3",
     "--extra-eval-episodes", "2",
-    "--no-eval-sampled",
 ]  # fmt: skip
+SEEDS = 2  # the shared run's: the seed axis through training, checkpoints, evaluation, loading
 METRIC_KEYS = {
     "iteration", "env_steps", "episodes", "mean_return", "goal_rate", "collision_rate",
     "timeout_rate", "mean_episode_length", "policy_loss", "vf_loss", "kl", "kl_coeff", "entropy",
@@ -45,12 +48,39 @@ def run_module(module, *args, env=None, timeout=600):
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory, cache_env):
+    """Two iterations of two seeds, evaluated with argmax and (the default) sampled actions."""
     out = tmp_path_factory.mktemp("runs") / "smoke"
-    proc = run_module("uav_rl.train", "--out", out, "--max-iterations", "2", *TINY, env=cache_env)
+    proc = run_module(
+        "uav_rl.train", "--out", out, "--max-iterations", "2", "--num-seeds", SEEDS, *TINY,
+        env=cache_env,
+    )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("iter ")]
     assert len(lines) == 2 and "steps/s" in lines[0] and "goal" in lines[0]
+    assert all(f"seeds {SEEDS}/{SEEDS}" in ln for ln in lines)
     return out
+
+
+OUTCOME_RATES = ("goal_rate", "collision_rate", "timeout_rate", "nonfinite_rate")
+
+
+def check_evaluation(ev, deterministic):
+    """An eval.json section of the two-seed run: per-seed summaries of 3 + 2 test episodes of
+    seeds 0 and 1, each with its outcome rates summing to 1, and their means at the top."""
+    assert ev["deterministic"] is deterministic and ev["split"] == "test"
+    per_seed = ev["per_seed"]
+    assert [p["seed"] for p in per_seed] == list(range(SEEDS))
+    for p in per_seed:
+        assert p["num_episodes"] == 5
+        assert p["sets"]["first"]["num_episodes"] == 3 and p["sets"]["extra"]["num_episodes"] == 2
+        assert sum(p[k] for k in OUTCOME_RATES) == pytest.approx(1.0)
+        for k in ("goal_rate_ci95", "collision_rate_ci95", "timeout_rate_ci95"):
+            lo, hi = p[k]
+            assert 0.0 <= lo <= p[k[: -len("_ci95")]] <= hi <= 1.0
+    for k in (*OUTCOME_RATES, "spl"):
+        assert ev[k] == pytest.approx(np.mean([p[k] for p in per_seed]))
+        assert 0.0 <= ev[k] <= 1.0
+    assert sum(ev[k] for k in OUTCOME_RATES) == pytest.approx(1.0)
 
 
 @pytest.mark.slow
@@ -58,28 +88,43 @@ def test_run_directory(run_dir):
     cfg = json.loads((run_dir / "config.json").read_text())
     assert {"preset", "train", "env", "provenance"} <= set(cfg)
     assert cfg["preset"] == "paper" and cfg["train"]["num_envs"] == 4
-    assert cfg["train"]["ppo"]["lr"] == 5e-5
+    assert cfg["train"]["ppo"]["lr"] == 5e-5 and cfg["train"]["num_seeds"] == SEEDS
+    assert cfg["train"]["eval_sampled"] is True  # the default
 
     records = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines()]
-    assert [r["iteration"] for r in records] == [1, 2]
+    assert [(r["iteration"], r["seed"]) for r in records] == [(1, 0), (1, 1), (2, 0), (2, 1)]
     assert all(METRIC_KEYS <= set(r) for r in records)
-    assert records[1]["env_steps"] > records[0]["env_steps"] > 0
-    assert records[0]["stop_reason"] is None and records[1]["stop_reason"] == "max_iterations"
+    for first, second in zip(records[:SEEDS], records[SEEDS:], strict=True):
+        assert second["env_steps"] > first["env_steps"] > 0
+        assert first["stop_reason"] is None and second["stop_reason"] == "max_iterations"
     assert all(r["batch_steps"] >= 256 for r in records)
+    assert records[0]["mean_return"] != records[1]["mean_return"]  # two seeds, two rollouts
 
     steps = sorted(int(p.name) for p in (run_dir / "checkpoints").iterdir() if p.name.isdigit())
     assert steps == [1, 2]
+    params, _ = checkpoint.restore_params(run_dir / "checkpoints")
+    assert {x.shape[0] for x in jax.tree.leaves(params)} == {SEEDS}  # a seed axis on every leaf
+    seed0, seed1 = (jax.tree.leaves(jax.tree.map(lambda x, s=s: x[s], params)) for s in (0, 1))
+    assert not all(np.array_equal(a, b) for a, b in zip(seed0, seed1, strict=True))
 
     ev = json.loads((run_dir / "eval.json").read_text())
-    for k in ("goal_rate", "collision_rate", "timeout_rate", "spl"):
-        assert 0.0 <= ev[k] <= 1.0
-    for k in ("goal_rate_ci95", "collision_rate_ci95", "timeout_rate_ci95"):
-        lo, hi = ev[k]
-        assert 0.0 <= lo <= hi <= 1.0
-    assert ev["num_episodes"] == 5 and ev["split"] == "test" and ev["deterministic"]
-    assert ev["sets"]["first"]["num_episodes"] == 3 and ev["sets"]["extra"]["num_episodes"] == 2
-    assert ev["training"]["per_seed"][0]["stop_reason"] == "max_iterations"
-    assert "sampled" not in ev  # --no-eval-sampled
+    check_evaluation(ev, deterministic=True)
+    check_evaluation(ev["sampled"], deterministic=False)
+    training = ev["training"]["per_seed"]
+    assert [(p["seed"], p["stop_reason"], p["iterations"]) for p in training] == [
+        (s, "max_iterations", 2) for s in range(SEEDS)
+    ]
+
+    # evaluations.jsonl: one record per seed and mode, each eval.json's per-seed summary
+    logged = runner.read_jsonl(run_dir / "evaluations.jsonl")
+    assert sorted((r["deterministic"], r["seed"]) for r in logged) == [
+        (d, s) for d in (False, True) for s in range(SEEDS)
+    ]
+    for r in logged:
+        section = ev if r["deterministic"] else ev["sampled"]
+        summary = section["per_seed"][r["seed"]]
+        assert r["event"] == "eval" and r["iteration"] == 2 and r["split"] == "test"
+        assert {k: r[k] for k in OUTCOME_RATES} == {k: summary[k] for k in OUTCOME_RATES}
 
     png = (run_dir / "curves.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
@@ -87,29 +132,29 @@ def test_run_directory(run_dir):
 
 @pytest.mark.slow
 def test_resume_evaluate_and_load(run_dir, cache_env):
-    # Drop the last checkpoint and its metrics line: resuming from iteration 1 must give the
-    # same iteration 2 (same config, so the persistent XLA cache serves the compiled step).
+    # Drop the last checkpoint and its metrics lines: resuming from iteration 1 must give both
+    # seeds the same iteration 2 (same config, so the persistent XLA cache serves the compiled
+    # step), and evaluate again, replacing evaluations.jsonl's records of it.
     metrics = run_dir / "metrics.jsonl"
     before = metrics.read_text().splitlines()
-    metrics.write_text(before[0] + "\n")
+    metrics.write_text("".join(line + "\n" for line in before[:SEEDS]))
     shutil.rmtree(run_dir / "checkpoints" / "2")
     proc = run_module("uav_rl.train", "--resume", run_dir, env=cache_env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "resumed" in proc.stdout and "at iteration 1" in proc.stdout
     after = [json.loads(x) for x in metrics.read_text().splitlines()]
-    first = json.loads(before[1])
-    assert [r["iteration"] for r in after] == [1, 2]
+    assert [(r["iteration"], r["seed"]) for r in after] == [(1, 0), (1, 1), (2, 0), (2, 1)]
     volatile = {"sps", "wall_s"}
-    assert {k: v for k, v in after[1].items() if k not in volatile} == {
-        k: v for k, v in first.items() if k not in volatile
-    }
+    stable = lambda r: {k: v for k, v in r.items() if k not in volatile}
+    assert [stable(r) for r in after[SEEDS:]] == [stable(json.loads(x)) for x in before[SEEDS:]]
+    assert len(runner.read_jsonl(run_dir / "evaluations.jsonl")) == 2 * SEEDS
 
     trained = (run_dir / "eval.json").read_text()
     proc = run_module("uav_rl.evaluate", run_dir, "--episodes", "5", env=cache_env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     ev = json.loads((run_dir / "eval_test_argmax_5.json").read_text())
-    assert ev["num_episodes"] == 5 and ev["deterministic"] and ev["split"] == "test"
-    assert ev["checkpoint_step"] == 2
+    assert ev["deterministic"] and ev["split"] == "test" and ev["checkpoint_step"] == 2
+    assert [(p["seed"], p["num_episodes"]) for p in ev["per_seed"]] == [(0, 5), (1, 5)]
     assert (run_dir / "eval.json").read_text() == trained  # training's, never overwritten
     assert eval_cli.parse([str(run_dir), "--stochastic"]).deterministic is False
 
@@ -124,6 +169,19 @@ def test_resume_evaluate_and_load(run_dir, cache_env):
     sampled = load_policy(run_dir, deterministic=False)
     assert sampled({k: v[0] for k, v in obs.items()}, jax.random.PRNGKey(2)).shape == ()
 
+    # each seed's own params; past the last seed, an error naming the range
+    second = load_policy(run_dir, seed_index=1)
+    assert second({k: v[0] for k, v in obs.items()}, jax.random.PRNGKey(1)).shape == ()
+    params, _ = checkpoint.restore_params(run_dir / "checkpoints")
+    for s in range(SEEDS):
+        jax.tree.map(
+            lambda a, b, s=s: np.testing.assert_array_equal(a[s], b),
+            params,
+            load_params(run_dir, seed_index=s),
+        )
+    with pytest.raises(ValueError, match=r"seed_index must be in \[0, 2\); got 2"):
+        load_policy(run_dir, seed_index=SEEDS)
+
 
 def test_evaluate_bad_flags(tmp_path, capsys):
     for argv, name in [
@@ -135,21 +193,6 @@ def test_evaluate_bad_flags(tmp_path, capsys):
         assert e.value.code == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and name in err[0], err
-
-
-@pytest.mark.parametrize(
-    ("argv", "names"),
-    [
-        (["--preset", "slow"], ["--preset", "paper", "fast"]),
-        (["--num-envs", "-3"], ["--num-envs", "> 0"]),
-    ],
-)
-def test_bad_flags_exit_2_with_one_line(argv, names):
-    proc = run_module("uav_rl.train", *argv, timeout=120)
-    assert proc.returncode == 2
-    err = proc.stderr.strip().splitlines()
-    assert len(err) == 1 and "Traceback" not in proc.stderr
-    assert all(n in err[0] for n in names), err[0]
 
 
 @pytest.mark.parametrize(
@@ -190,7 +233,7 @@ def test_train_on_random_worlds_and_evaluate_on_a_held_out_family(tmp_path, cach
     tiny = [a for a in TINY if a not in ("--extra-eval-episodes", "2")]
     proc = run_module(
         "uav_rl.train", "--world", "random", "--out", out, "--max-iterations", "1",
-        *tiny, "--extra-eval-episodes", "0", env=cache_env,
+        *tiny, "--extra-eval-episodes", "0", "--no-eval-sampled", env=cache_env,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
     cfg = json.loads((out / "config.json").read_text())
@@ -199,7 +242,9 @@ def test_train_on_random_worlds_and_evaluate_on_a_held_out_family(tmp_path, cach
     env = make_env_for(out)
     assert env.config == EnvConfig.from_dict(cfg["env"]) and not env.worlds.fixed
     own = json.loads((out / "eval.json").read_text())
-    assert own["world"] == "random" and own["num_episodes"] == 3
+    assert own["world"] == "random" and own["num_episodes"] == 3 and own["seed"] == 0
+    assert "sampled" not in own  # --no-eval-sampled
+    assert [r["deterministic"] for r in runner.read_jsonl(out / "evaluations.jsonl")] == [True]
 
     f = tmp_path / "forest.json"
     proc = run_module(
