@@ -3,7 +3,10 @@
 evaluation, bit for bit on the CPU.
 
 One chain of processes: a run is killed at the first point, resumed and killed at the next, ...,
-and resumed a last time to its end; then compared with a reference run of the same seed. Each
+and resumed a last time to its end; then compared with a reference run of the same seed, which
+trains meanwhile in a process of its own (most of either is one core compiling or stepping, so
+on a 2-core machine they overlap): what each kill left is recorded, and checked once the
+reference is done. Each
 killed process is `python -m uav_rl.train` run through `DRIVER`, which SIGKILLs it (signal 9,
 as from outside) at a named point; one point is a SIGKILL from this test at a moment of its
 choosing. After each kill the run directory must hold only what the reference wrote (complete
@@ -158,12 +161,26 @@ def driver_cmd(point, *args):
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory, cache_env):
+    """The uninterrupted run, started in the background: a function that waits for it to end
+    and returns its run directory."""
     out = tmp_path_factory.mktemp("ref") / "run"
-    proc = subprocess.run(
-        train_cmd("--out", out, *TINY), capture_output=True, text=True, env=cache_env
+    proc = subprocess.Popen(
+        train_cmd("--out", out, *TINY),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=cache_env,
     )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return out
+
+    def finished():
+        _, err = proc.communicate(timeout=600)
+        assert proc.returncode == 0, err[-3000:]
+        return out
+
+    yield finished
+    if proc.poll() is None:
+        proc.kill()
+        proc.communicate()
 
 
 def kill_externally(cmd, run, env, iteration):
@@ -178,37 +195,48 @@ def kill_externally(cmd, run, env, iteration):
     return proc.returncode, err.decode()
 
 
-def check_litter(point, run, ref_rows):
-    """The run directory after a kill at `point`: complete rows are the reference's; the
-    point's own litter is there (so the kill happened where it was meant to)."""
-    text = (run / "metrics.jsonl").read_text() if (run / "metrics.jsonl").exists() else ""
-    done = rows(run / "metrics.jsonl")
+def litter(point, run):
+    """What a kill at `point` left in the run directory, for `check_litter`: metrics.jsonl's
+    text and complete rows, the checkpoint directory's names, and the point's own litter."""
+    kind, _, n = point.partition(":")
+    tmp = run / "checkpoints" / (n + checkpoint.TMP_SUFFIX)
+    return {
+        "text": (run / "metrics.jsonl").read_text() if (run / "metrics.jsonl").exists() else "",
+        "done": rows(run / "metrics.jsonl"),
+        "names": steps_on_disk(run),
+        "metrics_tmp": (run / "metrics.jsonl.tmp").exists(),
+        "tmp_dir": tmp.is_dir(),
+        "tmp_committed": (tmp / "commit_success.txt").exists(),
+        "eval": (run / "eval.json").exists(),
+    }
+
+
+def check_litter(point, left, ref_rows):
+    """The run directory after a kill at `point` (`litter`): complete rows are the
+    reference's; the point's own litter is there (so the kill happened where it was meant to)."""
+    text, done, names = left["text"], left["done"], left["names"]
     assert done == ref_rows[: len(done)], point
     assert [r["iteration"] for r in done] == list(range(1, len(done) + 1)), point
-    names = steps_on_disk(run)
     kind, _, n = point.partition(":")
     if kind == "half":
         assert not text.endswith("\n") and len(done) == int(n) - 1
     elif kind == "rewrite":
-        assert (run / "metrics.jsonl.tmp").exists()
+        assert left["metrics_tmp"]
     elif kind in ("tmp", "commit"):
-        tmp = run / "checkpoints" / (n + checkpoint.TMP_SUFFIX)
-        assert tmp.is_dir() and n not in names, names
-        assert (tmp / "commit_success.txt").exists() == (kind == "commit")
+        assert left["tmp_dir"] and n not in names, names
+        assert left["tmp_committed"] == (kind == "commit")
     elif kind == "delete":
         assert n in names and len([s for s in names if s.isdigit()]) == 3, names
     elif kind == "compute":
         assert str(len(done) + 1) not in names
     elif kind == "eval":
-        assert not (run / "eval.json").exists() and len(done) == len(ref_rows)
+        assert not left["eval"] and len(done) == len(ref_rows)
 
 
 @pytest.mark.slow
 def test_kill_anywhere_then_resume_is_exact(reference, cache_env, tmp_path):
     run = tmp_path / "run"
-    ref_rows = rows(reference / "metrics.jsonl")
-    assert [r["iteration"] for r in ref_rows] == list(range(1, 9))
-    tried = []
+    tried, left = [], []
     for i, point in enumerate(CHAIN):
         args = ["--out", run, *TINY] if i == 0 else ["--resume", run]
         if point.startswith("external:"):
@@ -219,24 +247,30 @@ def test_kill_anywhere_then_resume_is_exact(reference, cache_env, tmp_path):
             )
             rc, err = proc.returncode, proc.stderr
         assert rc == -signal.SIGKILL, (point, rc, err[-3000:])
-        check_litter(point, run, ref_rows)
+        left.append(litter(point, run))
         tried.append(point)
     proc = subprocess.run(train_cmd("--resume", run), capture_output=True, text=True, env=cache_env)
     assert proc.returncode == 0, proc.stderr[-3000:]
 
+    ref_dir = reference()
+    ref_rows = rows(ref_dir / "metrics.jsonl")
+    assert [r["iteration"] for r in ref_rows] == list(range(1, 9))
+    for point, what in zip(tried, left, strict=True):
+        check_litter(point, what, ref_rows)
+
     # The same rows, once each, whole; the same checkpoints (bitwise), nothing left over.
     assert rows(run / "metrics.jsonl") == ref_rows
     assert (run / "metrics.jsonl").read_text().endswith("\n")
-    assert steps_on_disk(run) == steps_on_disk(reference) == ["7", "8"]
+    assert steps_on_disk(run) == steps_on_disk(ref_dir) == ["7", "8"]
     assert not (run / "metrics.jsonl.tmp").exists()
     for step in (7, 8):
         a = checkpoint.restore_arrays(run / "checkpoints", step)
-        b = checkpoint.restore_arrays(reference / "checkpoints", step)
+        b = checkpoint.restore_arrays(ref_dir / "checkpoints", step)
         assert a.keys() == b.keys()
         for k in a:
             assert a[k].dtype == b[k].dtype and np.array_equal(a[k], b[k]), (step, k)
     ev = json.loads((run / "eval.json").read_text())
-    assert stable(ev) == stable(json.loads((reference / "eval.json").read_text()))
+    assert stable(ev) == stable(json.loads((ref_dir / "eval.json").read_text()))
     # Every segment's rows were the reference's (check_litter) and so is the end: all exact.
     print(f"kill points tried {len(tried)}, resumed exactly {len(tried)}: {', '.join(tried)}")
 
