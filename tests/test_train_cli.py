@@ -47,7 +47,37 @@ def run_module(module, *args, env=None, timeout=600):
 
 
 @pytest.fixture(scope="module")
-def run_dir(tmp_path_factory, cache_env):
+def worlds_run(tmp_path_factory, cache_env):
+    """One iteration of one seed on random worlds, argmax evaluation only, started in the
+    background with the shared run (`run_dir`), so that on a 2-core machine their compiles
+    overlap: a function that waits for it and returns its run directory."""
+    out = tmp_path_factory.mktemp("runs") / "worlds"
+    tiny = [a for a in TINY if a not in ("--extra-eval-episodes", "2")]
+    args = [
+        "--world", "random", "--out", out, "--max-iterations", "1",
+        *tiny, "--extra-eval-episodes", "0", "--no-eval-sampled",
+    ]  # fmt: skip
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "uav_rl.train", *map(str, args)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=cache_env,
+    )
+
+    def finished():
+        _, err = proc.communicate(timeout=600)
+        assert proc.returncode == 0, err[-3000:]
+        return out
+
+    yield finished
+    if proc.poll() is None:
+        proc.kill()
+        proc.communicate()
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory, cache_env, worlds_run):
     """Two iterations of two seeds, evaluated with argmax and (the default) sampled actions."""
     out = tmp_path_factory.mktemp("runs") / "smoke"
     proc = run_module(
@@ -226,16 +256,10 @@ def test_flags_override_the_preset():
 
 
 @pytest.mark.slow
-def test_train_on_random_worlds_and_evaluate_on_a_held_out_family(tmp_path, cache_env):
+def test_train_on_random_worlds_and_evaluate_on_a_held_out_family(worlds_run, tmp_path, cache_env):
     """`--world random` trains on sampled worlds, config.json records the env, and evaluate
     flies a family the run never saw, writing to --out and leaving eval.json alone."""
-    out = tmp_path / "worlds"
-    tiny = [a for a in TINY if a not in ("--extra-eval-episodes", "2")]
-    proc = run_module(
-        "uav_rl.train", "--world", "random", "--out", out, "--max-iterations", "1",
-        *tiny, "--extra-eval-episodes", "0", "--no-eval-sampled", env=cache_env,
-    )  # fmt: skip
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = worlds_run()
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["preset"] == "worlds" and cfg["env"]["world"]["family"] == "random"
     assert cfg["train"]["max_iterations"] == 1  # the flag over the preset's 400
