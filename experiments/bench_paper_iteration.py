@@ -84,11 +84,45 @@ def run_variant(label: str, num_seeds: int, iterations: int, root: str) -> dict:
     return rec
 
 
+def split(num_seeds: int, reps: int) -> dict:
+    """In this process: the paper preset's vmapped iteration and its rollout alone (the same
+    state, jitted apart), median of `reps` after a warm-up; the rest of the iteration is GAE
+    and SGD."""
+    import jax
+    import numpy as np
+
+    import uav_rl
+    from uav_rl.ppo import runner
+    from uav_rl.ppo.config import preset
+
+    config = preset("paper").replace(num_seeds=num_seeds, stop_patience=0)
+    trainer = runner.make_trainer(config, uav_rl.make_env())
+    init, _ = runner._seed_fns(trainer, num_seeds)
+    ts = init(runner._seed_keys(config))
+    iteration = jax.jit(jax.vmap(trainer.iteration))
+    rollout = jax.jit(jax.vmap(trainer.rollout))
+    keys = jax.random.split(jax.random.PRNGKey(0), num_seeds)
+
+    def timed(fn, *args):
+        jax.block_until_ready(fn(*args))
+        times = []
+        for _ in range(reps):
+            t = time.perf_counter()
+            jax.block_until_ready(fn(*args))
+            times.append(time.perf_counter() - t)
+        return float(np.median(times))
+
+    it_s = timed(iteration, ts)
+    roll_s = timed(rollout, ts, keys)
+    return {"iteration_s": it_s, "rollout_s": roll_s, "gae_and_sgd_s": it_s - roll_s}
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     p.add_argument("--num-seeds", type=int, default=5)
     p.add_argument("--iterations", type=int, default=12)
+    p.add_argument("--split-reps", type=int, default=5, help="0: no rollout / SGD split")
     p.add_argument("--out", default=None)
     args = p.parse_args()
     result = {
@@ -111,6 +145,12 @@ def main():
             with open(out + ".tmp", "w") as f:  # after each variant: a cut-off run keeps the rest
                 json.dump(result, f, indent=2)
             os.replace(out + ".tmp", out)
+    if args.split_reps:
+        result["split"] = split(args.num_seeds, args.split_reps)
+        print(json.dumps(result["split"]))
+        with open(out + ".tmp", "w") as f:
+            json.dump(result, f, indent=2)
+        os.replace(out + ".tmp", out)
     print(f"\nwrote {out}")
     for r in result["variants"]:
         if "error" in r:

@@ -172,8 +172,14 @@ class Env:
             (data, hit), _ = jax.lax.scan(substep, (state.data, no_hit), None, length=cfg.substeps)
         else:
             d = state.data
+            # unrolled: a few small elementwise kernels per substep, which XLA fuses across
+            # substeps instead of running a loop of launches
             (qpos, qvel, ctrl, hit), _ = jax.lax.scan(
-                rigid_substep, (d.qpos, d.qvel, d.ctrl, no_hit), None, length=cfg.substeps
+                rigid_substep,
+                (d.qpos, d.qvel, d.ctrl, no_hit),
+                None,
+                length=cfg.substeps,
+                unroll=True,
             )
             time = d.time + cfg.substeps * self.mj_model.opt.timestep
             data = d.replace(qpos=qpos, qvel=qvel, ctrl=ctrl, time=time)
