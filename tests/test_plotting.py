@@ -63,9 +63,10 @@ def test_plot_cli_draws_a_policy(tmp_path, capsys):
     from uav_rl import plot
 
     out = tmp_path / "greedy.png"
-    plot.main(["--policy", "greedy", "--episodes", "3", "--out", str(out)])
+    # 4 episodes: the batch of test_baselines' greedy rollout, whose compiled program this reuses
+    plot.main(["--policy", "greedy", "--episodes", "4", "--out", str(out)])
     assert out.stat().st_size > 10_000
-    assert "/3 goals; wrote" in capsys.readouterr().out
+    assert "/4 goals; wrote" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(
