@@ -97,7 +97,7 @@ def split(num_seeds: int, reps: int) -> dict:
 
     config = preset("paper").replace(num_seeds=num_seeds, stop_patience=0)
     trainer = runner.make_trainer(config, uav_rl.make_env())
-    init, _ = runner._seed_fns(trainer, num_seeds)
+    init, step = runner._seed_fns(trainer, num_seeds)
     ts = init(runner._seed_keys(config))
     iteration = jax.jit(jax.vmap(trainer.iteration))
     rollout = jax.jit(jax.vmap(trainer.rollout))
@@ -114,7 +114,21 @@ def split(num_seeds: int, reps: int) -> dict:
 
     it_s = timed(iteration, ts)
     roll_s = timed(rollout, ts, keys)
-    return {"iteration_s": it_s, "rollout_s": roll_s, "gae_and_sgd_s": it_s - roll_s}
+    # the CLI's step (guarded for stopped seeds, the state donated) with its host work
+    state = jax.tree.map(lambda x: x.copy(), ts)
+    times = []
+    for _ in range(reps + 1):
+        t = time.perf_counter()
+        state, m = step(state)
+        m = jax.device_get(m)
+        runner.check_finite(m, state.params, config.seed)
+        times.append(time.perf_counter() - t)
+    return {
+        "iteration_s": it_s,
+        "rollout_s": roll_s,
+        "gae_and_sgd_s": it_s - roll_s,
+        "cli_step_s": float(np.median(times[1:])),
+    }
 
 
 def main():

@@ -156,6 +156,38 @@ def run_episodes(
     return {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
 
 
+def warm_up(
+    env: Env,
+    act_fn: ActFn,
+    key: jax.Array,
+    num_episodes: int,
+    *,
+    policy_params: Any,
+    batch_size: int = 2048,
+) -> dict[str, np.ndarray]:
+    """Compiles what `run_episodes(env, act_fn, key, num_episodes, policy_params=...)` runs
+    (its resets and its rollout, for any params of the same structure) without flying: the
+    rollout starts from states marked done, so its scan skips every step. Returns the episodes'
+    `start`, `goal` (N, 3) and `world_id` (N,), all that `shortest_paths` reads. Run it in a
+    thread while something else keeps the device busy (training), and the evaluation after
+    finds everything compiled."""
+    batch = min(batch_size, num_episodes)
+    keys = jax.vmap(jax.random.fold_in, (None, 0))(key, jp.arange(num_episodes))
+    reset_keys, act_keys = jax.vmap(jax.random.split, out_axes=1)(keys)
+    out = []
+    for first in range(0, num_episodes, batch):
+        idx = np.minimum(np.arange(first, first + batch), num_episodes - 1)
+        state = _reset(env, reset_keys[idx])
+        info = jax.device_get(state.info)
+        out.append({"start": info["start"], "goal": info["goal"], "world_id": info["world"].id})
+        out[-1] = {k: v[: num_episodes - first] for k, v in out[-1].items()}
+    done = state.replace(done=jp.ones_like(state.done))
+    jax.block_until_ready(
+        _rollout(env, act_fn, False, done, act_keys[idx], None, policy_params)[0].done
+    )
+    return {k: np.concatenate([c[k] for c in out]) for k in out[0]}
+
+
 def shortest_paths(env: Env, episodes: dict[str, Any], workers: int | None = None) -> np.ndarray:
     """(N,) the SPL reference of each episode of `run_episodes`: the shortest horizontal path
     (m) from its start to within the goal radius of its goal, among its own world's obstacles

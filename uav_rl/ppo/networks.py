@@ -113,3 +113,71 @@ def sample_action(
         return jax.random.categorical(key, logits).astype(jp.int32)
     greedy = jp.argmax(logits, axis=-1).astype(jp.int32)
     return jp.where(deterministic, greedy, jax.random.categorical(key, logits).astype(jp.int32))
+
+
+class Twin(NamedTuple):
+    """The policy and value MLPs as one stacked MLP, for SGD: each layer's two weight matrices
+    stacked on a leading axis of 2 (the value output padded with zero columns to the policy's
+    width), so that a layer of both networks is one batched matmul instead of two. `logits` /
+    `value` compute what `Networks`' do on `stack(params)`; the padding's gradient is exactly
+    zero, so optimizer steps on stacked params (Adam, global-norm clipping) equal those on the
+    params themselves."""
+
+    num_layers: int  # hidden layers + 1
+
+    @staticmethod
+    def of(networks: Networks) -> Twin | None:
+        """The twin of `networks`, or None if its two MLPs differ in their hidden layers."""
+        if tuple(networks.policy.hidden_sizes) != tuple(networks.value_net.hidden_sizes):
+            return None
+        return Twin(len(networks.policy.hidden_sizes) + 1)
+
+    def stack(self, params: Params) -> Params:
+        """{"kernel": [(2, in, out)] per layer, "bias": [(2, out)]} from {"policy", "value"}."""
+        out = {"kernel": [], "bias": []}
+        for i in range(self.num_layers):
+            pi, v = params["policy"][f"Dense_{i}"], params["value"][f"Dense_{i}"]
+            for name in ("kernel", "bias"):
+                a, b = pi[name], v[name]
+                b = jp.pad(b, [(0, 0)] * (b.ndim - 1) + [(0, a.shape[-1] - b.shape[-1])])
+                out[name].append(jp.stack([a, b]))
+        return out
+
+    def unstack(self, stacked: Params, like: Params) -> Params:
+        """The {"policy", "value"} params of `stacked`, with the structure of `like`."""
+        out = {"policy": {}, "value": {}}
+        for i in range(self.num_layers):
+            name = f"Dense_{i}"
+            for net, k in (("policy", 0), ("value", 1)):
+                out[net][name] = {
+                    p: stacked[p][i][k][..., : like[net][name][p].shape[-1]]
+                    for p in ("kernel", "bias")
+                }
+        return out
+
+    def _forward(self, stacked: Params, x: jax.Array) -> jax.Array:
+        """(2, ..., A): both networks' outputs for flat observations x (..., D)."""
+        h = jp.einsum("...i,kij->k...j", x, stacked["kernel"][0])
+        h = h + _expand(stacked["bias"][0], h.ndim)
+        for i in range(1, self.num_layers):
+            h = jp.einsum("k...i,kij->k...j", jp.tanh(h), stacked["kernel"][i])
+            h = h + _expand(stacked["bias"][i], h.ndim)
+        return h
+
+    def logits(self, stacked: Params, x: jax.Array) -> jax.Array:
+        return self._forward(stacked, x)[0]
+
+    def value(self, stacked: Params, x: jax.Array) -> jax.Array:
+        return self._forward(stacked, x)[1, ..., 0]  # XLA merges the two forwards into one
+
+
+def _expand(bias: jax.Array, ndim: int) -> jax.Array:
+    """(2, out) -> (2, 1, ..., 1, out) for broadcasting against (2, ..., out) of `ndim` dims."""
+    return bias.reshape(bias.shape[:1] + (1,) * (ndim - 2) + bias.shape[1:])
+
+
+def map_params(tree: Any, fn, keys: tuple[str, ...] = ("policy", "value")) -> Any:
+    """`tree` (e.g. an optax state) with `fn` applied to each subtree that is a dict of `keys`
+    (params; ("kernel", "bias") for `Twin.stack`'s)."""
+    is_params = lambda x: isinstance(x, dict) and set(x) == set(keys)
+    return jax.tree.map(lambda x: fn(x) if is_params(x) else x, tree, is_leaf=is_params)

@@ -29,6 +29,7 @@ import json
 import math
 import os
 import pathlib
+import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -260,6 +261,11 @@ def train_run(
     writer = summary_writer(str(out / "tensorboard")) if summary_writer is not None else None
     history = []  # this process's records (process 0 reads metrics.jsonl instead)
 
+    warm = None  # the test evaluation compiled and planned in the background
+    if config.eval_episodes + config.extra_eval_episodes > 0:
+        warm = _warm_evaluation(
+            trainer, ts.params, config.eval_episodes + config.extra_eval_episodes
+        )
     t0 = time.perf_counter()
     compiled = step.lower(ts).compile()
     log(f"compiled the iteration in {time.perf_counter() - t0:.1f} s")
@@ -315,6 +321,7 @@ def train_run(
         if main:
             write_eval(out, result)
         return result
+    warm.join()
     # On the host: every process evaluates on its own device (in step, so none waits long).
     params = jax.device_get(ts.params)
     result = evaluate_params(trainer, params, **episodes, log=log)
@@ -436,6 +443,29 @@ def _tensorboard_add(writer, rec: dict[str, Any]) -> None:
         v = _json_value(v)
         if isinstance(v, int | float) and k not in ("iteration", "seed"):
             writer.add_scalar(f"seed{rec['seed']}/training/{k}", v, int(rec["iteration"]))
+
+
+def _warm_evaluation(trainer: Trainer, params: Any, total: int) -> threading.Thread:
+    """A started thread that compiles `evaluate_params`' rollout for `total` test episodes
+    (params [S, ...] of the trained structure) and plans their SPL references, while training
+    runs: on an accelerator that takes the evaluation's compile off the critical path. Best
+    effort: if it fails, the evaluation compiles and plans as it would have."""
+    one = jax.device_get(jax.tree.map(lambda x: x[0], params))  # host arrays, as evaluated
+
+    def work():
+        try:
+            env = make_env(trainer.env.config, split="test")
+            act = act_fn(trainer.networks, trainer.config.ppo)
+            eps = evaluation.warm_up(
+                env, act, jax.random.key(EVAL_KEY), total, policy_params=act_params(one, True)
+            )
+            _SHORTEST.setdefault((env, EVAL_KEY, total), evaluation.shortest_paths(env, eps))
+        except Exception:  # noqa: BLE001 - the evaluation itself will raise what matters
+            pass
+
+    thread = threading.Thread(target=work, name="uav_rl-warm-evaluation", daemon=True)
+    thread.start()
+    return thread
 
 
 _SHORTEST: dict[tuple[Env, int, int], np.ndarray] = {}
