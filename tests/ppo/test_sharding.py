@@ -38,65 +38,46 @@ def _run(cfg, devices: int, iterations: int = 2):
     return ts, metrics, compiled
 
 
-def _cases():
+def two_device_worker() -> None:
+    """Runs under XLA_FLAGS=--xla_force_host_platform_device_count=2 (`python -c`)."""
     from tests.ppo.conftest import fake_config
 
+    assert len(jax.devices()) == 2
     base = fake_config()
-    return {
+    cases = {
         "complete_episodes, 2 seeds": base.replace(num_seeds=2),
         "truncate_episodes": base.replace(
             batch_mode="truncate_episodes", train_batch_size=32, bootstrap_truncated=True
         ),
     }
-
-
-def two_device_worker(name: str) -> None:
-    """Case `name` of `_cases()`, under XLA_FLAGS=--xla_force_host_platform_device_count=2
-    (`python -c`)."""
-    assert len(jax.devices()) == 2
-    cfg = _cases()[name]
-    one, m1, _ = _run(cfg, 1)
-    two, m2, compiled = _run(cfg, 2)
-    # Each device holds half of the envs; params are replicated.
-    leaf = jax.tree.leaves(two.env_state)[0]
-    assert leaf.sharding.spec == P(None, distributed.AXIS), leaf.sharding
-    assert {s.data.shape[1] for s in leaf.addressable_shards} == {cfg.num_envs // 2}
-    assert jax.tree.leaves(two.params)[0].sharding.is_fully_replicated
-    assert "all-reduce" in compiled.as_text()  # the minibatch gradient mean
-    for a, b in zip(jax.tree.leaves(one.params), jax.tree.leaves(two.params), strict=True):
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
-    for it, (a, b) in enumerate(zip(m1, m2, strict=True)):
-        for k in a:
-            np.testing.assert_allclose(a[k], b[k], rtol=1e-4, atol=1e-6, err_msg=f"{it} {k}")
-    np.testing.assert_array_equal(np.asarray(one.env_steps), np.asarray(two.env_steps))
-    print(f"same on 1 and 2 devices: {name}", flush=True)
+    for name, cfg in cases.items():
+        one, m1, _ = _run(cfg, 1)
+        two, m2, compiled = _run(cfg, 2)
+        # Each device holds half of the envs; params are replicated.
+        leaf = jax.tree.leaves(two.env_state)[0]
+        assert leaf.sharding.spec == P(None, distributed.AXIS), leaf.sharding
+        assert {s.data.shape[1] for s in leaf.addressable_shards} == {cfg.num_envs // 2}
+        assert jax.tree.leaves(two.params)[0].sharding.is_fully_replicated
+        assert "all-reduce" in compiled.as_text()  # the minibatch gradient mean
+        for a, b in zip(jax.tree.leaves(one.params), jax.tree.leaves(two.params), strict=True):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+        for it, (a, b) in enumerate(zip(m1, m2, strict=True)):
+            for k in a:
+                np.testing.assert_allclose(a[k], b[k], rtol=1e-4, atol=1e-6, err_msg=f"{it} {k}")
+        np.testing.assert_array_equal(np.asarray(one.env_steps), np.asarray(two.env_steps))
+        print(f"same on 1 and 2 devices: {name}", flush=True)
 
 
 @pytest.mark.slow
 def test_two_devices_train_like_one():
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
     env["JAX_PLATFORMS"] = "cpu"
-    code = "import sys; from tests.ppo.test_sharding import two_device_worker as w; w(sys.argv[1])"
-    # one process per case, all at once: each mostly compiles, on one core
-    procs = {
-        name: subprocess.Popen(
-            [sys.executable, "-c", code, name],
-            cwd=ROOT,
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for name in _cases()
-    }
-    try:
-        for name, proc in procs.items():
-            out, err = proc.communicate(timeout=600)
-            assert proc.returncode == 0, (name, err[-4000:])
-            assert f"same on 1 and 2 devices: {name}" in out, out
-    finally:
-        for proc in procs.values():
-            proc.kill()
+    code = "from tests.ppo.test_sharding import two_device_worker; two_device_worker()"
+    proc = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600
+    )
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert proc.stdout.count("same on 1 and 2 devices") == 2, proc.stdout
 
 
 def test_state_sharding_puts_the_env_axis_on_the_mesh(fake_complete):
