@@ -49,6 +49,9 @@ class Args:
     """Evaluate this seed of the run only (0 .. num_seeds - 1); default every seed."""
     step: int | None = None
     """Checkpoint step to evaluate; default the newest."""
+    eval_key: int = runner.EVAL_KEY
+    """Episode i uses fold_in(key(eval_key), i); the default is the test set every run,
+    `uav_rl.render` and `uav_rl.plot` fly."""
     out: pathlib.Path | None = None
     """Where to write the result (JSON); default RUN_DIR/eval_[WORLD_]SPLIT_MODE_EPISODES.json
     (with _seedK / _stepN where given); for a shipped policy eval_NAME_... in the working
@@ -86,6 +89,7 @@ def parse(argv: list[str]) -> Args:
             episodes=args.episodes,
             seed_index=args.seed_index,
             step=args.step,
+            eval_key=None if args.eval_key == runner.EVAL_KEY else args.eval_key,
         )
         out = cli.default_output(args.run_dir, "eval", ".json", tags)
     if out.resolve() == (run / "eval.json").resolve():
@@ -104,6 +108,7 @@ def main(argv: list[str] | None = None) -> None:
         world=args.world,
         seed_index=args.seed_index,
         step=args.step,
+        eval_key=args.eval_key,
         out=args.out,
     )
     print(f"wrote {args.out}")

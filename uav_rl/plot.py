@@ -58,6 +58,9 @@ class PlotArgs:
     """Argmax actions (--deterministic) or sampled ones (--stochastic)."""
     seed_index: int | None = None
     """Which seed of the run flies (0 .. num_seeds - 1); default 0."""
+    eval_key: int = 0
+    """Episode i uses fold_in(key(eval_key), i): the default is `python -m uav_rl.evaluate`'s
+    test set; another key draws other episodes."""
 
 
 def parse(argv: list[str]) -> PlotArgs:
@@ -81,6 +84,7 @@ def parse(argv: list[str]) -> PlotArgs:
         deterministic=args.deterministic if trained else None,
         episodes=args.episodes,
         seed_index=args.seed_index,
+        eval_key=args.eval_key or None,
     )
     source = args.run_dir if trained else args.policy
     out = cli.default_output(source, "trajectories", ".png", tags, run=trained)
@@ -100,6 +104,7 @@ def main(argv: list[str] | None = None) -> None:
         seed_index=args.seed_index or 0,
         deterministic=args.deterministic,
         world=args.world,
+        eval_key=args.eval_key,
     )
     goals = int(eps["goal_reached"].sum())
     print(f"{goals}/{args.episodes} goals; wrote {args.out}")

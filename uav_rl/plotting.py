@@ -118,11 +118,13 @@ def policy_episodes(
     seed_index: int = 0,
     deterministic: bool = True,
     world: str | None = None,
+    eval_key: int | None = None,
 ) -> tuple[dict[str, np.ndarray], str, Any]:
     """Test episodes with trajectories of a run directory's policy, or of a baseline
     (`policy="greedy"` / `"oracle"`), on the run's env (the paper's for a baseline) or on world
     family `world`. Episode i is the same start, goal and world as episode i of
-    `python -m uav_rl.evaluate` (key fold_in(key(EVAL_KEY), i)). Returns the episodes of
+    `python -m uav_rl.evaluate` (key fold_in(key(EVAL_KEY), i); `eval_key` for another key).
+    Returns the episodes of
     `evaluation.run_episodes(..., record_trajectory=True)`, a title and the env."""
     import jax
 
@@ -134,7 +136,7 @@ def policy_episodes(
     where = {"split": split, **({"world": world} if world else {})}
     is_run = policy not in ("greedy", "oracle")
     env = make_env_for(policy, **where) if is_run and _is_run(policy) else make_env(**where)
-    key = jax.random.key(EVAL_KEY)
+    key = jax.random.key(EVAL_KEY if eval_key is None else eval_key)
     kwargs = dict(record_trajectory=True)
     if policy == "greedy":
         act = baselines.greedy_policy(env)
@@ -208,6 +210,7 @@ def trajectories_figure(
     seed_index: int = 0,
     deterministic: bool = True,
     world: str | None = None,
+    eval_key: int | None = None,
 ):
     """The arena (Fig. 2) with `episodes` test trajectories of a run directory's policy (or of
     `"greedy"` / `"oracle"`), coloured by outcome; saved to `path` when given. In sampled worlds
@@ -220,6 +223,7 @@ def trajectories_figure(
         seed_index=seed_index,
         deterministic=deterministic,
         world=world,
+        eval_key=eval_key,
     )
     if env.worlds.fixed:
         fig = arena_figure(env.config.layout, eps, title=title, path=None, max_episodes=episodes)

@@ -481,6 +481,7 @@ def evaluate_params(
     split: str = "test",
     deterministic: bool = True,
     env: Env | None = None,
+    eval_key: int = EVAL_KEY,
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Runs `num_episodes + extra_episodes` episodes of each seed's policy (params with a
@@ -495,14 +496,14 @@ def evaluate_params(
     per_seed = []
     # episode i's start, goal and world depend on the key and i alone: the same for every seed
     # and mode, so planned once per process
-    shortest = _SHORTEST.get((env, EVAL_KEY, total))
+    shortest = _SHORTEST.get((env, eval_key, total))
     for s in range(num_seeds):
         p = act_params(jax.tree.map(lambda x, s=s: x[s], params), deterministic)
         t0 = time.perf_counter()
-        eps = evaluation.run_episodes(env, act, jax.random.key(EVAL_KEY), total, policy_params=p)
+        eps = evaluation.run_episodes(env, act, jax.random.key(eval_key), total, policy_params=p)
         wall = time.perf_counter() - t0
         if shortest is None:
-            shortest = _SHORTEST[env, EVAL_KEY, total] = evaluation.shortest_paths(env, eps)
+            shortest = _SHORTEST[env, eval_key, total] = evaluation.shortest_paths(env, eps)
         rec = {"seed": trainer.config.seed + s, **evaluation.summarize(eps, shortest)}
         sets = {"first": slice(0, num_episodes), "extra": slice(num_episodes, total)}
         rec["sets"] = {
@@ -524,7 +525,7 @@ def evaluate_params(
         "split": split,
         "world": env.config.world.family,
         "deterministic": deterministic,
-        "eval_key": EVAL_KEY,
+        "eval_key": eval_key,
         "episodes_first": num_episodes,
         "episodes_extra": extra_episodes,
     }
@@ -562,6 +563,7 @@ def evaluate_run(
     world: str | None = None,
     step: int | None = None,
     seed_index: int | None = None,
+    eval_key: int = EVAL_KEY,
     out: str | pathlib.Path | None = None,
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
@@ -585,6 +587,7 @@ def evaluate_run(
         extra_episodes=extra_episodes,
         deterministic=deterministic,
         env=make_env_for(run_dir, split=split, **({"world": world} if world else {})),
+        eval_key=eval_key,
         log=log,
     )
     result.update(checkpoint_step=step, seed_index=seed_index)
