@@ -70,9 +70,10 @@ def _json_value(v: Any) -> Any:
     return v
 
 
-def append_jsonl(path: pathlib.Path, record: dict[str, Any]) -> None:
-    """Appends one JSON line with a single write, then flushes and fsyncs."""
-    line = json.dumps({k: _json_value(v) for k, v in record.items()}) + "\n"
+def append_jsonl(path: pathlib.Path, *records: dict[str, Any]) -> None:
+    """Appends one JSON line per record with a single write, then flushes and fsyncs (once: an
+    iteration's seeds together)."""
+    line = "".join(json.dumps({k: _json_value(v) for k, v in r.items()}) + "\n" for r in records)
     with open(path, "a") as f:
         f.write(line)
         f.flush()
@@ -115,16 +116,17 @@ def _csv_columns(record: dict[str, Any]) -> list[str]:
     return [k for k, v in record.items() if not isinstance(_json_value(v), list | dict)]
 
 
-def append_csv(path: pathlib.Path, record: dict[str, Any]) -> None:
-    """Appends `record` as one CSV row in the columns of the file's header (its scalar keys, in
-    order, written first when the file is new) with a single write, then flushes and fsyncs."""
+def append_csv(path: pathlib.Path, *records: dict[str, Any]) -> None:
+    """Appends each record as one CSV row in the columns of the file's header (the first
+    record's scalar keys, in order, written first when the file is new) with a single write,
+    then flushes and fsyncs."""
     header = ""
     if path.exists():
         with open(path) as f:
             header = f.readline()
-    rows = [] if header else [_csv_columns(record)]
+    rows = [] if header else [_csv_columns(records[0])]
     columns = next(csv.reader([header])) if header else rows[0]
-    rows.append(_csv_row(columns, record))
+    rows.extend(_csv_row(columns, r) for r in records)
     with open(path, "a") as f:
         f.write(_csv_text(rows))
         f.flush()
@@ -290,11 +292,11 @@ def train_run(
             rec["stop_reason"] = STOP_REASONS[int(rec["stop_code"])] if rec["stop_code"] else None
             del rec["stop_code"]
             records.append(rec)
-            if main:
-                append_jsonl(metrics_path, rec)
-                append_csv(progress_path, rec)
             if writer is not None:
                 _tensorboard_add(writer, rec)
+        if main and records:  # one write and one fsync per file and iteration
+            append_jsonl(metrics_path, *records)
+            append_csv(progress_path, *records)
         history.extend(records)
         done_here += 1
         log(_line(records, config, elapsed_s=wall, iteration_s=(now - t_start) / done_here))
