@@ -22,6 +22,7 @@ jitted without vmap (a vmapped while loop pays for its batched predicate).
 
 from __future__ import annotations
 
+import concurrent.futures
 import csv
 import functools
 import io
@@ -236,8 +237,10 @@ def train_run(
     metrics_path = out / "metrics.jsonl"
     progress_path = out / "progress.csv"
     wall0 = 0.0
+    abstract = jax.eval_shape(init, keys)
+    # the iteration compiles from the state's shapes in a thread, while the state is built
+    compiling = concurrent.futures.ThreadPoolExecutor(1).submit(_compile, step, abstract)
     if resume and checkpoint.latest_step(ckpt_dir) is not None:
-        abstract = jax.eval_shape(init, keys)
         ts, meta, ckpt_step = checkpoint.restore(ckpt_dir, abstract, config=config)
         wall0 = float(meta["wall_s"])
         if main:
@@ -268,9 +271,8 @@ def train_run(
         warm = _warm_evaluation(
             trainer, ts.params, config.eval_episodes + config.extra_eval_episodes
         )
-    t0 = time.perf_counter()
-    compiled = step.lower(ts).compile()
-    log(f"compiled the iteration in {time.perf_counter() - t0:.1f} s")
+    compiled, compile_s = compiling.result()
+    log(f"compiled the iteration in {compile_s:.1f} s")
     mngr = checkpoint.manager(ckpt_dir, config.keep_checkpoints)
     t_start = time.perf_counter()
     done_here = 0  # iterations of this process: the mean iteration time for the estimate
@@ -445,6 +447,12 @@ def _tensorboard_add(writer, rec: dict[str, Any]) -> None:
         v = _json_value(v)
         if isinstance(v, int | float) and k not in ("iteration", "seed"):
             writer.add_scalar(f"seed{rec['seed']}/training/{k}", v, int(rec["iteration"]))
+
+
+def _compile(step, abstract) -> tuple[Any, float]:
+    """`step` compiled for states like `abstract`, and the seconds that took."""
+    t0 = time.perf_counter()
+    return step.lower(abstract).compile(), time.perf_counter() - t0
 
 
 def _warm_evaluation(trainer: Trainer, params: Any, total: int) -> threading.Thread:
