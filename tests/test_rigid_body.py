@@ -113,10 +113,12 @@ def test_wrench_is_the_mixer():
     assert not RIGID.wrench[:2].any()
 
 
-def test_env_paths_agree():
-    """One episode's observations, rewards and flags on `physics="rigid"` and `"mjx"`."""
-    envs = [uav_rl.make_env(physics=p) for p in ("rigid", "mjx")]
-    steps = [jax.jit(e.step) for e in envs]
+def test_env_paths_agree(env, jit_step):
+    """One episode's observations, rewards and flags on `physics="rigid"` (the suite's env)
+    and `"mjx"`."""
+    assert env.config.physics == "rigid"
+    envs = [env, uav_rl.make_env(physics="mjx")]
+    steps = [jit_step, jax.jit(envs[1].step)]
     states = [e.reset(jax.random.key(3)) for e in envs]
     actions = np.random.default_rng(1).integers(0, CFG.num_actions, 40)
     for a in actions:

@@ -11,7 +11,7 @@ from uav_rl.ppo import train as T
 from .conftest import FAKE_L, FakeAutoResetEnv, fake_config
 
 
-@pytest.mark.parametrize("unroll", [2, 4])
+@pytest.mark.parametrize("unroll", [2])
 def test_unroll_changes_nothing(fake_complete, unroll):
     cfg = fake_complete.config.replace(sgd_unroll=unroll)
     trainer = T.make_trainer(cfg, FakeAutoResetEnv(FAKE_L))

@@ -289,19 +289,7 @@ def make_trainer(config: TrainConfig, env: Env | None = None, mesh: Mesh | None 
 
     rollout = rollout_complete if complete else rollout_truncate
 
-    twin = nets.Twin.of(networks)
-
     def sgd(params, opt_state, kl_coeff, data: losses.Minibatch, mask, num_valid, key):
-        if twin is not None:  # both networks stacked: half the matmuls of each update
-            stacked, stacked_opt = twin.stack(params), nets.map_params(opt_state, twin.stack)
-            new, new_opt, stats = sgd_on(
-                twin, stacked, stacked_opt, kl_coeff, data, mask, num_valid, key
-            )
-            unstack = lambda p: twin.unstack(p, params)
-            return unstack(new), nets.map_params(new_opt, unstack, ("kernel", "bias")), stats
-        return sgd_on(networks, params, opt_state, kl_coeff, data, mask, num_valid, key)
-
-    def sgd_on(networks, params, opt_state, kl_coeff, data, mask, num_valid, key):
         mb = ppo.minibatch_size
         num_mb = num_valid // mb
         loss_fn = jax.value_and_grad(losses.ppo_loss, has_aux=True)
