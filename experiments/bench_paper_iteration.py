@@ -90,6 +90,7 @@ def split(num_seeds: int, reps: int) -> dict:
     and SGD."""
     import jax
     import numpy as np
+    from bench_env import timeit  # this folder's
 
     import uav_rl
     from uav_rl.ppo import runner
@@ -103,17 +104,8 @@ def split(num_seeds: int, reps: int) -> dict:
     rollout = jax.jit(jax.vmap(trainer.rollout))
     keys = jax.random.split(jax.random.PRNGKey(0), num_seeds)
 
-    def timed(fn, *args):
-        jax.block_until_ready(fn(*args))
-        times = []
-        for _ in range(reps):
-            t = time.perf_counter()
-            jax.block_until_ready(fn(*args))
-            times.append(time.perf_counter() - t)
-        return float(np.median(times))
-
-    it_s = timed(iteration, ts)
-    roll_s = timed(rollout, ts, keys)
+    it_s = timeit(iteration, ts, reps=reps)
+    roll_s = timeit(rollout, ts, keys, reps=reps)
     # the CLI's step (guarded for stopped seeds, the state donated) with its host work
     state = jax.tree.map(lambda x: x.copy(), ts)
     times = []

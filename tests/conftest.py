@@ -50,3 +50,29 @@ def cache_env(tmp_path_factory):
         "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
         "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
     }
+
+
+def train_in_background(args, env, result):
+    """For a fixture to `yield from`: starts `python -m uav_rl.train ARGS` with `env`, yields a
+    function that waits for it to succeed and returns `result` (e.g. its run directory), and
+    kills it at teardown if it still runs."""
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "uav_rl.train", *map(str, args)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+
+    def finished():
+        _, err = proc.communicate(timeout=600)
+        assert proc.returncode == 0, err[-3000:]
+        return result
+
+    yield finished
+    if proc.poll() is None:
+        proc.kill()
+        proc.communicate()

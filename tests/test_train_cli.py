@@ -19,6 +19,8 @@ from uav_rl.config import EnvConfig
 from uav_rl.policy import load_params, load_policy, make_env_for
 from uav_rl.ppo import checkpoint, runner
 
+from .conftest import train_in_background
+
 TINY = [
     "--num-envs", "4",
     "--train-batch-size", "256",
@@ -57,23 +59,7 @@ def worlds_run(tmp_path_factory, cache_env):
         "--world", "random", "--out", out, "--max-iterations", "1",
         *tiny, "--extra-eval-episodes", "0", "--no-eval-sampled",
     ]  # fmt: skip
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "uav_rl.train", *map(str, args)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=cache_env,
-    )
-
-    def finished():
-        _, err = proc.communicate(timeout=600)
-        assert proc.returncode == 0, err[-3000:]
-        return out
-
-    yield finished
-    if proc.poll() is None:
-        proc.kill()
-        proc.communicate()
+    yield from train_in_background(args, cache_env, out)
 
 
 @pytest.fixture(scope="module")

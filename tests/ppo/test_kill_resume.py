@@ -26,6 +26,8 @@ import pytest
 
 from uav_rl.ppo import checkpoint, runner
 
+from ..conftest import train_in_background
+
 TINY = [
     "--num-envs", "4",
     "--train-batch-size", "128",
@@ -164,23 +166,7 @@ def reference(tmp_path_factory, cache_env):
     """The uninterrupted run, started in the background: a function that waits for it to end
     and returns its run directory."""
     out = tmp_path_factory.mktemp("ref") / "run"
-    proc = subprocess.Popen(
-        train_cmd("--out", out, *TINY),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=cache_env,
-    )
-
-    def finished():
-        _, err = proc.communicate(timeout=600)
-        assert proc.returncode == 0, err[-3000:]
-        return out
-
-    yield finished
-    if proc.poll() is None:
-        proc.kill()
-        proc.communicate()
+    yield from train_in_background(["--out", out, *TINY], cache_env, out)
 
 
 def kill_externally(cmd, run, env, iteration):
