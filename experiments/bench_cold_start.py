@@ -148,10 +148,7 @@ def main():
     out = args.out or os.path.join(
         os.path.dirname(__file__), "results", f"bench_cold_start_{provenance.device_slug()}.json"
     )
-    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
-    with open(out + ".tmp", "w") as f:
-        json.dump(result, f, indent=2)
-    os.replace(out + ".tmp", out)
+    provenance.write_result(out, result)
     print(f"\nwrote {out}")
     for r in result["train_command"]:
         print(

@@ -429,10 +429,7 @@ def main():
     out = args.out or os.path.join(
         os.path.dirname(__file__), "results", f"bench_env_{provenance.device_slug()}.json"
     )
-    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
-    with open(out + ".tmp", "w") as f:
-        json.dump(result, f, indent=2)
-    os.replace(out + ".tmp", out)
+    provenance.write_result(out, result)
     print(f"\nwrote {out}")
     print(f"{'section':<20}{'N':>8}  {'what':<40}{'per s':>14}  note")
     for r in result["rows"]:

@@ -142,21 +142,16 @@ def main():
         "results",
         f"bench_paper_iteration_{provenance.device_slug()}.json",
     )
-    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
     with tempfile.TemporaryDirectory() as root:
         for label in args.variants:
             rec = run_variant(label, args.num_seeds, args.iterations, root)
             result["variants"].append(rec)
             print(json.dumps(rec), flush=True)
-            with open(out + ".tmp", "w") as f:  # after each variant: a cut-off run keeps the rest
-                json.dump(result, f, indent=2)
-            os.replace(out + ".tmp", out)
+            provenance.write_result(out, result)  # after each variant: a cut-off run keeps the rest
     if args.split_reps:
         result["split"] = split(args.num_seeds, args.split_reps)
         print(json.dumps(result["split"]))
-        with open(out + ".tmp", "w") as f:
-            json.dump(result, f, indent=2)
-        os.replace(out + ".tmp", out)
+        provenance.write_result(out, result)
     print(f"\nwrote {out}")
     for r in result["variants"]:
         if "error" in r:

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import time
 
@@ -183,9 +182,7 @@ def add_time_efficiency(rows: list[dict], rule: str) -> None:
 
 
 def write(result: dict, out: str) -> None:
-    with open(out + ".tmp", "w") as f:
-        json.dump(result, f, indent=2, default=str)
-    os.replace(out + ".tmp", out)
+    provenance.write_result(out, result)
 
 
 def main():

@@ -18,7 +18,6 @@ import time
 PROCESS_START = time.perf_counter()
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import os  # noqa: E402
 import re  # noqa: E402
 import tempfile  # noqa: E402
@@ -123,13 +122,10 @@ def main():
     out = args.out or os.path.join(
         os.path.dirname(__file__), "results", f"bench_train_{provenance.device_slug()}.json"
     )
-    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
     with tempfile.TemporaryDirectory() as root:
         for name in args.presets:
             result["presets"].append(bench_preset(name, args.num_seeds, overrides, root))
-            with open(out + ".tmp", "w") as f:  # after each preset: a cut-off run keeps the rest
-                json.dump(result, f, indent=2, default=str)
-            os.replace(out + ".tmp", out)
+            provenance.write_result(out, result)  # after each preset: a cut-off run keeps the rest
     print(f"\nwrote {out}\ndevice: {result['device']}")
     print(
         f"{'preset':<8}{'seed':>5}{'stop':>16}{'iters':>7}{'env steps':>12}{'train s':>9}"

@@ -41,7 +41,6 @@ os.environ.setdefault("SCIPY_ARRAY_API", "1")
 
 import argparse  # noqa: E402
 import importlib.metadata  # noqa: E402
-import json  # noqa: E402
 import pathlib  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -281,10 +280,7 @@ def main(argv: list[str] | None = None) -> None:
                 row[f"{section}_wall_s"] = round(time.perf_counter() - t0, 1)
                 print(f"N={n:>6} {section:<14} {_fmt(row[section])}", flush=True)
             result["rows"].append(row)
-            with open(out + ".tmp", "w") as f:
-                json.dump(result, f, indent=2)
-                f.write("\n")
-            os.replace(out + ".tmp", out)
+            provenance.write_result(out, result)
     finally:
         if scene_path:
             os.unlink(scene_path)

@@ -62,3 +62,15 @@ def provenance() -> dict:
         "command": " ".join([os.path.basename(sys.executable), *sys.argv]),
         "commit": commit(),
     }
+
+
+def write_result(path: str, result: dict) -> None:
+    """`result` as indented JSON at `path` (folders made), atomically: a temporary file beside
+    it renamed over it, so a benchmark cut off mid-write keeps its previous file."""
+    import json
+
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    with open(path + ".tmp", "w") as f:
+        json.dump(result, f, indent=2, default=str)
+        f.write("\n")
+    os.replace(path + ".tmp", path)
