@@ -152,15 +152,20 @@ class NonFiniteError(RuntimeError):
     it, so the newest checkpoint is the last good one."""
 
 
+@jax.jit
+def _finite_per_seed(params: Any) -> Any:
+    """Per leaf, (S,) whether each seed's entries are all finite: one program, not one per leaf
+    (the op-by-op version cost ~23 ms an iteration on a 2-core CPU)."""
+    return jax.tree.map(lambda x: jp.all(jp.isfinite(x), axis=tuple(range(1, x.ndim))), params)
+
+
 def check_finite(metrics: dict[str, Any], params: Any, seed0: int) -> None:
     """NonFiniteError naming the iteration, seed and quantity if a loss statistic in `metrics`
     (host arrays [S]) or a leaf of `params` ([S, ...]) is not finite."""
     losses = ("total_loss", "policy_loss", "vf_loss", "kl", "entropy")
     bad = {k: ~np.isfinite(np.asarray(metrics[k])) for k in losses if k in metrics}
     leaves = jax.tree_util.tree_leaves_with_path(params)
-    finite = jax.device_get(
-        [jp.all(jp.isfinite(x), axis=tuple(range(1, x.ndim))) for _, x in leaves]
-    )
+    finite = jax.tree.leaves(jax.device_get(_finite_per_seed(params)))
     for (path, _), ok in zip(leaves, finite, strict=True):
         bad["params" + jax.tree_util.keystr(path)] = ~np.asarray(ok)
     for name, flags in bad.items():
