@@ -82,3 +82,18 @@ def test_restores_on_another_device_count(tmp_path):
     np.testing.assert_array_equal(params["x"], np.arange(8.0).reshape(4, 2))
     np.testing.assert_array_equal(params["w"], np.ones(3))
     assert checkpoint.restore_arrays(ckpt)["x"].shape == (4, 2)
+
+
+def test_params_restore_is_quiet_but_other_warnings_pass(caplog):
+    """Orbax's "Metadata file does not exist" on a params-only restore is dropped, only there."""
+    import logging
+
+    from uav_rl.policy import resolve_run
+
+    absl = logging.getLogger("absl")
+    with caplog.at_level(logging.WARNING, logger="absl"):
+        params, _ = checkpoint.restore_params(resolve_run("pretrained:fast") / "checkpoints")
+        assert set(params) == {"policy", "value"}
+        assert not [r for r in caplog.records if "Metadata file" in r.getMessage()]
+        absl.warning("Metadata file does not exist: elsewhere")  # outside a restore: kept
+    assert [r for r in caplog.records if "elsewhere" in r.getMessage()]

@@ -16,7 +16,9 @@ a flat {path: array} dict without them and rebuilt against an abstract state on 
 
 from __future__ import annotations
 
+import contextlib
 import json
+import logging
 import pathlib
 import shutil
 from typing import Any
@@ -218,11 +220,30 @@ def restore_arrays(directory: str | pathlib.Path, step: int | None = None) -> di
     return {k: np.asarray(v) for k, v in out["state"].items()}
 
 
+class _DropMissingMetadata(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not str(record.msg).startswith("Metadata file does not exist")
+
+
+@contextlib.contextmanager
+def _quiet_missing_item_metadata():
+    """Orbax warns "Metadata file does not exist: .../params/_CHECKPOINT_METADATA" on every
+    restore of one item of a composite checkpoint (it writes that file for the whole step
+    only); the restore is complete without it, so only that warning is dropped."""
+    log = logging.getLogger("absl")
+    drop = _DropMissingMetadata()
+    log.addFilter(drop)
+    try:
+        yield
+    finally:
+        log.removeFilter(drop)
+
+
 def restore_params(
     directory: str | pathlib.Path, step: int | None = None
 ) -> tuple[Any, dict[str, Any]]:
     """(params, meta) of checkpoint `step` (default the newest), as nested dicts of arrays."""
-    with _reader(directory) as m:
+    with _reader(directory) as m, _quiet_missing_item_metadata():
         step = _step_or_raise(m, directory, step)
         target = _local_target(m, step, "params")
         out = m.restore(
