@@ -89,7 +89,7 @@ def parse(argv: list[str]) -> Args:
             episodes=args.episodes,
             seed_index=args.seed_index,
             step=args.step,
-            eval_key=None if args.eval_key == runner.EVAL_KEY else args.eval_key,
+            eval_key=args.eval_key,
         )
         out = cli.default_output(args.run_dir, "eval", ".json", tags)
     if out.resolve() == (run / "eval.json").resolve():

@@ -81,6 +81,18 @@ def _rollout(
     return final, (jp.concatenate([first, path]) if record else jp.zeros((0,) + first.shape[1:]))
 
 
+def _batches(env: Env, key: jax.Array, num_episodes: int, batch_size: int):
+    """Yields (first, idx (B,), reset state [B], act keys (B,)) per batch of B =
+    min(batch_size, N) episodes; episode i resets from and acts with keys split from
+    fold_in(key, i), and the last batch is padded with repeats of episode N - 1."""
+    batch = min(batch_size, num_episodes)
+    keys = jax.vmap(jax.random.fold_in, (None, 0))(key, jp.arange(num_episodes))
+    reset_keys, act_keys = jax.vmap(jax.random.split, out_axes=1)(keys)  # (N,) each
+    for first in range(0, num_episodes, batch):
+        idx = np.minimum(np.arange(first, first + batch), num_episodes - 1)
+        yield first, idx, _reset(env, reset_keys[idx]), act_keys[idx]
+
+
 def run_episodes(
     env: Env,
     act_fn: ActFn,
@@ -118,13 +130,8 @@ def run_episodes(
         raise ValueError(
             f"num_episodes and batch_size must be >= 1; got {num_episodes}, {batch_size}"
         )
-    batch = min(batch_size, num_episodes)
-    keys = jax.vmap(jax.random.fold_in, (None, 0))(key, jp.arange(num_episodes))
-    reset_keys, act_keys = jax.vmap(jax.random.split, out_axes=1)(keys)  # (N,) each
     chunks = []
-    for first in range(0, num_episodes, batch):
-        idx = np.minimum(np.arange(first, first + batch), num_episodes - 1)
-        state = _reset(env, reset_keys[idx])
+    for first, idx, state, batch_act_keys in _batches(env, key, num_episodes, batch_size):
         if callable(act_params):
             params = act_params(
                 np.asarray(state.info["start"]),
@@ -136,7 +143,7 @@ def run_episodes(
         else:
             params = None
         final, xy = _rollout(
-            env, act_fn, record_trajectory, state, act_keys[idx], params, policy_params
+            env, act_fn, record_trajectory, state, batch_act_keys, params, policy_params
         )
         info = jax.device_get(final.info)
         out = {name: info[flag] > 0 for name, flag in OUTCOME_KEYS.items()}
@@ -171,20 +178,14 @@ def warm_up(
     `start`, `goal` (N, 3) and `world_id` (N,), all that `shortest_paths` reads. Run it in a
     thread while something else keeps the device busy (training), and the evaluation after
     finds everything compiled."""
-    batch = min(batch_size, num_episodes)
-    keys = jax.vmap(jax.random.fold_in, (None, 0))(key, jp.arange(num_episodes))
-    reset_keys, act_keys = jax.vmap(jax.random.split, out_axes=1)(keys)
     out = []
-    for first in range(0, num_episodes, batch):
-        idx = np.minimum(np.arange(first, first + batch), num_episodes - 1)
-        state = _reset(env, reset_keys[idx])
+    for first, _, state, keys in _batches(env, key, num_episodes, batch_size):
         info = jax.device_get(state.info)
         out.append({"start": info["start"], "goal": info["goal"], "world_id": info["world"].id})
         out[-1] = {k: v[: num_episodes - first] for k, v in out[-1].items()}
-    done = state.replace(done=jp.ones_like(state.done))
-    jax.block_until_ready(
-        _rollout(env, act_fn, False, done, act_keys[idx], None, policy_params)[0].done
-    )
+        last = state.replace(done=jp.ones_like(state.done)), keys  # any batch compiles it
+    final, _ = _rollout(env, act_fn, False, *last, None, policy_params)
+    jax.block_until_ready(final.done)
     return {k: np.concatenate([c[k] for c in out]) for k in out[0]}
 
 

@@ -58,7 +58,7 @@ class PlotArgs:
     """Argmax actions (--deterministic) or sampled ones (--stochastic)."""
     seed_index: int | None = None
     """Which seed of the run flies (0 .. num_seeds - 1); default 0."""
-    eval_key: int = 0
+    eval_key: int = cli.EVAL_KEY
     """Episode i uses fold_in(key(eval_key), i): the default is `python -m uav_rl.evaluate`'s
     test set; another key draws other episodes."""
 
@@ -78,17 +78,7 @@ def parse(argv: list[str]) -> PlotArgs:
     trained = cli.check_flown(PROG, args)
     if args.out is not None:
         return args
-    tags = cli.output_tags(
-        world=args.world,
-        split=args.split,
-        deterministic=args.deterministic if trained else None,
-        episodes=args.episodes,
-        seed_index=args.seed_index,
-        eval_key=args.eval_key or None,
-    )
-    source = args.run_dir if trained else args.policy
-    out = cli.default_output(source, "trajectories", ".png", tags, run=trained)
-    return dataclasses.replace(args, out=out)
+    return dataclasses.replace(args, out=cli.flown_output(args, trained, "trajectories", ".png"))
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -39,7 +39,7 @@ import tyro
 
 from uav_rl import worlds
 from uav_rl.ppo import cli
-from uav_rl.ppo.runner import EVAL_KEY
+from uav_rl.ppo.cli import EVAL_KEY
 
 PROG = "python -m uav_rl.render"
 
@@ -276,18 +276,7 @@ def parse(argv: list[str]) -> RenderArgs:
     trained = cli.check_flown(PROG, args)
     if args.out is not None:
         return args
-    tags = cli.output_tags(
-        world=args.world,
-        split=args.split,
-        deterministic=args.deterministic if trained else None,
-        episodes=args.episodes,
-        seed_index=args.seed_index,
-        eval_key=None if args.eval_key == EVAL_KEY else args.eval_key,
-    )
-    source = args.run_dir if trained else args.policy
-    return dataclasses.replace(
-        args, out=cli.default_output(source, "video", ".mp4", tags, run=trained)
-    )
+    return dataclasses.replace(args, out=cli.flown_output(args, trained, "video", ".mp4"))
 
 
 def run(args: RenderArgs) -> None:

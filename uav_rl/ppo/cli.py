@@ -21,6 +21,11 @@ from uav_rl import worlds
 
 T = TypeVar("T")
 
+EVAL_KEY = 0
+"""Evaluation episode i is drawn from fold_in(jax.random.key(EVAL_KEY), i): the same test
+starts and goals for every run and for `experiments/eval_baselines.py` (and the default of
+every CLI's `--eval-key`)."""
+
 
 def fail(prog: str, message: str) -> NoReturn:
     """Prints `prog: error: message` to stderr and exits with status 2 (argparse's)."""
@@ -250,8 +255,10 @@ def output_tags(
     eval_key: int | None = None,
 ) -> list[str]:
     """What names a default output: [WORLD,] SPLIT, argmax|sampled, EPISODES[, seedK][, stepN]
-    [, keyK]; a flag not given (None) is left out, and so is the mode of a baseline (None)."""
+    [, keyK]; a flag not given (None) is left out, and so are the mode of a baseline (None) and
+    the default `EVAL_KEY`."""
     mode = None if deterministic is None else "argmax" if deterministic else "sampled"
+    eval_key = None if eval_key == EVAL_KEY else eval_key
     given = {"seed": seed_index, "step": step, "key": eval_key}
     tags = [
         world,
@@ -261,6 +268,21 @@ def output_tags(
         *(f"{k}{v}" for k, v in given.items() if v is not None),
     ]
     return [t for t in tags if t is not None]
+
+
+def flown_output(args: Any, trained: bool, stem: str, ext: str) -> pathlib.Path:
+    """The default output of `render` / `plot` (args with world, split, deterministic,
+    episodes, seed_index, eval_key, run_dir and policy) for a trained policy or a baseline."""
+    tags = output_tags(
+        world=args.world,
+        split=args.split,
+        deterministic=args.deterministic if trained else None,
+        episodes=args.episodes,
+        seed_index=args.seed_index,
+        eval_key=args.eval_key,
+    )
+    source = args.run_dir if trained else args.policy
+    return default_output(source, stem, ext, tags, run=trained)
 
 
 def default_output(source: str, stem: str, ext: str, tags: Sequence[str], *, run: bool = True):

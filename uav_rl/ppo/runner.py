@@ -51,16 +51,13 @@ from uav_rl.policy import (
     resolve_run,
 )
 from uav_rl.ppo import checkpoint, curves, distributed
+from uav_rl.ppo.cli import EVAL_KEY
 from uav_rl.ppo.config import TrainConfig
 from uav_rl.ppo.train import STOP_REASONS, Trainer, make_trainer, state_sharding, stop_code_for
 from uav_rl.provenance import provenance
 
 TENSORBOARD_INSTALL = 'pip install -e ".[tensorboard]"'
 """How to get tensorboardX: the `tensorboard` extra."""
-
-EVAL_KEY = 0
-"""Evaluation episode i is drawn from fold_in(jax.random.key(EVAL_KEY), i): the same test
-starts and goals for every run and for `experiments/eval_baselines.py`."""
 
 
 def _json_value(v: Any) -> Any:
