@@ -132,7 +132,12 @@ def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--runs", type=int, default=2, help="train commands (the first one cold)")
     p.add_argument("--policy", default="pretrained:fast", help="the evaluator's policy")
-    p.add_argument("--episodes", type=int, default=1000, help="the evaluator's test episodes")
+    p.add_argument(
+        "--episodes", type=int, default=1000, help="the evaluator's test episodes (0: skip it)"
+    )
+    p.add_argument(
+        "--xla-flags", default="", help="added to XLA_FLAGS of every process (e.g. autotuning)"
+    )
     p.add_argument("--out", default=None)
     p.add_argument(
         "--train-args",
@@ -141,10 +146,13 @@ def main():
         help="the train command's flags (default: --preset fast); must come last",
     )
     args = p.parse_args()
-    result = {**provenance.provenance(), "train_args": args.train_args}
+    if args.xla_flags:  # before JAX starts here; the train processes inherit it
+        os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {args.xla_flags}".strip()
+    result = {**provenance.provenance(), "train_args": args.train_args, "xla_flags": args.xla_flags}
     with tempfile.TemporaryDirectory() as root:
         result["train_command"] = bench_command(args.train_args, args.runs, root)
-    result["evaluator"] = bench_evaluator(args.policy, args.episodes)
+    if args.episodes:
+        result["evaluator"] = bench_evaluator(args.policy, args.episodes)
     out = args.out or os.path.join(
         os.path.dirname(__file__), "results", f"bench_cold_start_{provenance.device_slug()}.json"
     )
@@ -156,7 +164,9 @@ def main():
             f"{r['compile_s']:.1f} + train {r['train_s']:.1f} ({r['iterations']} iterations) + "
             f"evaluate {r['evaluate_s']:.1f} + write {r['write_s']:.1f}"
         )
-    ev = result["evaluator"]
+    ev = result.get("evaluator")
+    if ev is None:
+        return
     print(
         f"evaluator: {ev['episodes']} episodes x {ev['num_seeds']} seeds x 3 calls, "
         f"{ev['rollouts_compiled']} rollout(s) compiled; after compile "

@@ -28,6 +28,7 @@ from uav_rl import provenance
 # label -> (train flags, extra XLA flags)
 VARIANTS = {
     "unroll1": (["--sgd-unroll", "1"], ""),
+    "unroll1_autotune0": (["--sgd-unroll", "1"], "--xla_gpu_autotune_level=0"),
     "unroll4": (["--sgd-unroll", "4"], ""),
     "unroll13": (["--sgd-unroll", "13"], ""),
     "unroll4_cmdbuf_while": (
@@ -106,14 +107,14 @@ def split(num_seeds: int, reps: int) -> dict:
 
     it_s = timeit(iteration, ts, reps=reps)
     roll_s = timeit(rollout, ts, keys, reps=reps)
-    # the CLI's step (guarded for stopped seeds, the state donated) with its host work
+    # the CLI's step (guarded for stopped seeds, with the params' finite flags) and its checks
     state = jax.tree.map(lambda x: x.copy(), ts)
     times = []
     for _ in range(reps + 1):
         t = time.perf_counter()
-        state, m = step(state)
-        m = jax.device_get(m)
-        runner.check_finite(m, state.params, config.seed)
+        state, m, finite = step(state)
+        m, finite = jax.device_get((m, finite))
+        runner.check_finite(m, finite, config.seed)
         times.append(time.perf_counter() - t)
     return {
         "iteration_s": it_s,

@@ -129,7 +129,7 @@ def bench_train(env, name: str, devices: int, overrides: dict, args) -> dict:
     t_start = time.perf_counter()
     while stop is None:
         t = time.perf_counter()
-        ts, m = compiled(ts)
+        ts, m, _ = compiled(ts)
         m = jax.tree.map(lambda x: runner._json_value(x[0]), jax.device_get(m))
         now = time.perf_counter()
         keys = ("iteration", "env_steps", "iteration_env_steps", "episodes", "goal_rate")

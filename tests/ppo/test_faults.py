@@ -86,14 +86,16 @@ def test_check_finite_names_iteration_seed_and_leaf():
         runner.NonFiniteError,
         match=r"iteration 4: non-finite params\['policy'\]\['w'\] \(seed 11\)",
     ):
-        runner.check_finite(metrics, params, seed0=10)
+        runner.check_finite(metrics, runner.finite_per_seed(params), seed0=10)
     metrics["total_loss"] = np.array([np.nan, 2.0])
     with pytest.raises(
         runner.NonFiniteError, match=r"iteration 4: non-finite total_loss \(seed 10\)"
     ):
-        runner.check_finite(metrics, params, seed0=10)
+        runner.check_finite(metrics, runner.finite_per_seed(params), seed0=10)
     runner.check_finite(
-        {"iteration": np.array([1]), "kl": np.array([0.0])}, {"w": jp.ones((1, 3))}, seed0=0
+        {"iteration": np.array([1]), "kl": np.array([0.0])},
+        runner.finite_per_seed({"w": jp.ones((1, 3))}),
+        seed0=0,
     )
 
 
@@ -135,7 +137,7 @@ def test_nonfinite_state_is_counted_and_never_reaches_the_learner(env):
     assert m["mean_return"] < -900  # a failure: the collision penalty
     runner.check_finite(
         jax.tree.map(lambda x: np.asarray(x)[None], m),
-        jax.tree.map(lambda x: x[None], ts.params),
+        runner.finite_per_seed(jax.tree.map(lambda x: x[None], ts.params)),
         0,
     )
     assert np.isfinite(np.asarray(ts.env_state.data.qvel)).all()

@@ -14,11 +14,12 @@ def test_seeds_run_apart_and_a_stopped_seed_freezes(fake_complete):
     init, step = runner._seed_fns(fake_complete.trainer, 2)
     ts = init(runner._seed_keys(cfg))
     assert ts.iteration.shape == (2,)
-    ts, m = step(ts)
+    ts, m, finite = step(ts)
+    assert all(np.asarray(f).tolist() == [True, True] for f in jax.tree.leaves(finite))
     assert not np.array_equal(m["policy_loss"][0], m["policy_loss"][1])
     ts = ts.replace(stop_code=jp.array([0, 1], jp.int32))  # seed 1 has stopped
     frozen = jax.tree.map(lambda x: x[1], ts)
-    ts, m = step(ts)
+    ts, m, _ = step(ts)
     np.testing.assert_array_equal(m["iteration"], [2, 0])  # zero metrics mark a frozen seed
     now = jax.tree_util.tree_leaves_with_path(jax.tree.map(lambda x: x[1], ts))
     differ = [

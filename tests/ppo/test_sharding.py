@@ -33,7 +33,7 @@ def _run(cfg, devices: int, iterations: int = 2):
     compiled = step.lower(ts).compile()
     metrics = []
     for _ in range(iterations):
-        ts, m = compiled(ts)
+        ts, m, _ = compiled(ts)
         metrics.append(jax.device_get(m))
     return ts, metrics, compiled
 

@@ -149,47 +149,60 @@ class NonFiniteError(RuntimeError):
     it, so the newest checkpoint is the last good one."""
 
 
-@jax.jit
-def _finite_per_seed(params: Any) -> Any:
-    """Per leaf, (S,) whether each seed's entries are all finite: one program, not one per leaf
-    (the op-by-op version cost ~23 ms an iteration on a 2-core CPU)."""
+def finite_per_seed(params: Any) -> Any:
+    """Per leaf of `params` ([S, ...]), (S,) whether each seed's entries are all finite; the
+    CLI's step computes it inside the iteration's program (`_seed_fns`)."""
     return jax.tree.map(lambda x: jp.all(jp.isfinite(x), axis=tuple(range(1, x.ndim))), params)
 
 
-def check_finite(metrics: dict[str, Any], params: Any, seed0: int) -> None:
-    """NonFiniteError naming the iteration, seed and quantity if a loss statistic in `metrics`
-    (host arrays [S]) or a leaf of `params` ([S, ...]) is not finite."""
+def nonfinite(metrics: dict[str, Any], finite: Any, seed0: int) -> str | None:
+    """What is not finite after an iteration ("iteration I: non-finite Q (seed S)"), or None:
+    a loss statistic in `metrics` (host arrays [S]) or a params leaf whose `finite_per_seed`
+    flags `finite` hold a False."""
     losses = ("total_loss", "policy_loss", "vf_loss", "kl", "entropy")
     bad = {k: ~np.isfinite(np.asarray(metrics[k])) for k in losses if k in metrics}
-    leaves = jax.tree_util.tree_leaves_with_path(params)
-    finite = jax.tree.leaves(jax.device_get(_finite_per_seed(params)))
-    for (path, _), ok in zip(leaves, finite, strict=True):
+    for path, ok in jax.tree_util.tree_leaves_with_path(jax.device_get(finite)):
         bad["params" + jax.tree_util.keystr(path)] = ~np.asarray(ok)
     for name, flags in bad.items():
         if flags.any():
             s = int(np.argmax(flags))
             it = int(np.asarray(metrics["iteration"])[s])
-            raise NonFiniteError(f"iteration {it}: non-finite {name} (seed {seed0 + s})")
+            return f"iteration {it}: non-finite {name} (seed {seed0 + s})"
+    return None
+
+
+def check_finite(metrics: dict[str, Any], finite: Any, seed0: int) -> None:
+    """NonFiniteError with `nonfinite`'s message if anything is not finite."""
+    message = nonfinite(metrics, finite, seed0)
+    if message is not None:
+        raise NonFiniteError(message)
 
 
 def _seed_fns(trainer: Trainer, num_seeds: int):
-    """(init(keys [S]) -> state [S], step(state [S]) -> (state, metrics [S])), both jitted; with
-    `trainer.mesh`, states laid out by `state_sharding` and metrics replicated."""
+    """(init(keys [S]) -> state [S], step(state [S]) -> (state, metrics [S], finite)), both
+    jitted; `finite` is `finite_per_seed` of the new params. With `trainer.mesh`, states laid out
+    by `state_sharding`, metrics and flags replicated. The step does not donate its input: the
+    CLI checkpoints a state while the next iteration runs from it."""
     init = jax.vmap(trainer.init)
     if num_seeds == 1:
         add = lambda t: jax.tree.map(lambda x: x[None], t)
         drop = lambda t: jax.tree.map(lambda x: x[0], t)
-        step = lambda ts: add(trainer.iteration(drop(ts)))
+        iterate = lambda ts: add(trainer.iteration(drop(ts)))
     else:
-        step = jax.vmap(trainer.guarded_iteration)
+        iterate = jax.vmap(trainer.guarded_iteration)
+
+    def step(ts):
+        ts, metrics = iterate(ts)
+        return ts, metrics, finite_per_seed(ts.params)
+
     if trainer.mesh is None:
-        return jax.jit(init), jax.jit(step, donate_argnums=0)
+        return jax.jit(init), jax.jit(step)
     keys = jax.ShapeDtypeStruct((num_seeds, 2), jp.uint32)
     shard = state_sharding(jax.eval_shape(init, keys), trainer.mesh, lead=1)
     rep = distributed.replicated(trainer.mesh)
     return (
         jax.jit(init, in_shardings=rep, out_shardings=shard),
-        jax.jit(step, in_shardings=(shard,), out_shardings=(shard, rep), donate_argnums=0),
+        jax.jit(step, in_shardings=(shard,), out_shardings=(shard, rep, rep)),
     )
 
 
@@ -276,15 +289,20 @@ def train_run(
     compiled, compile_s = compiling.result()
     log(f"compiled the iteration in {compile_s:.1f} s")
     mngr = checkpoint.manager(ckpt_dir, config.keep_checkpoints)
-    t_start = time.perf_counter()
+    t_start = t_last = time.perf_counter()
     done_here = 0  # iterations of this process: the mean iteration time for the estimate
-    stopped = np.asarray(ts.stop_code) > 0
-    while not stopped.all():
-        t_iter = time.perf_counter()
-        ts, m = compiled(ts)
-        m = jax.device_get(m)
+    # Each iteration is dispatched as soon as the one before has finished, before that one's
+    # records, files and checkpoint are written: the host work runs while the device trains.
+    pending = compiled(ts) if not (np.asarray(ts.stop_code) > 0).all() else None
+    while pending is not None:
+        ts, m, finite = pending
+        m, finite, stop_code = jax.device_get((m, finite, ts.stop_code))
+        stopped = stop_code > 0
+        healthy = nonfinite(m, finite, config.seed) is None
+        pending = compiled(ts) if healthy and not stopped.all() else None
         now = time.perf_counter()
         wall = wall0 + now - t_start
+        t_iter, t_last = t_last, now
         records = []
         for s in range(config.num_seeds):
             if m["iteration"][s] == 0:  # this seed had already stopped
@@ -304,9 +322,8 @@ def train_run(
         history.extend(records)
         done_here += 1
         log(_line(records, config, elapsed_s=wall, iteration_s=(now - t_start) / done_here))
-        check_finite(m, ts.params, config.seed)  # before its checkpoint: the last stays good
-        stopped = np.asarray(ts.stop_code) > 0
-        iteration = int(np.max(np.asarray(ts.iteration)))
+        check_finite(m, finite, config.seed)  # before its checkpoint: the last stays good
+        iteration = int(np.max(np.asarray(m["iteration"])))
         if iteration % config.checkpoint_every == 0 or stopped.all():
             meta = {"wall_s": wall, "iteration": iteration}
             checkpoint.save(mngr, iteration, ts, meta, config=config)

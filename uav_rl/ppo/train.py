@@ -19,7 +19,10 @@ Batching (`TrainConfig.batch_mode`):
 
 SGD: `num_sgd_epochs` epochs, each a fresh random permutation of the valid steps cut into
 floor(valid / minibatch_size) minibatches (the remainder sits out that epoch, as in RLlib's
-multi-GPU optimizer). Advantages are standardised once over the whole batch. The loss
+multi-GPU optimizer). Inside the SGD loop the params and the optimizer's moments are one flat
+vector each (`ravel_pytree`; the state keeps their trees): Adam is elementwise, so this is the
+same arithmetic in one pass per step instead of one per layer (a paper-preset iteration runs
+2,340 steps of a few microseconds each). Advantages are standardised once over the whole batch. The loss
 statistics reported, and the KL that adapts `kl_coeff`, are the means over the last epoch's
 minibatches (what RLlib's learner stats held).
 
@@ -40,6 +43,7 @@ import jax
 import jax.numpy as jp
 import optax
 from flax import struct
+from jax.flatten_util import ravel_pytree
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
@@ -292,7 +296,10 @@ def make_trainer(config: TrainConfig, env: Env | None = None, mesh: Mesh | None 
     def sgd(params, opt_state, kl_coeff, data: losses.Minibatch, mask, num_valid, key):
         mb = ppo.minibatch_size
         num_mb = num_valid // mb
-        loss_fn = jax.value_and_grad(losses.ppo_loss, has_aux=True)
+        opt_state, unravel_opt = ravel_moments(opt_state, params)
+        params, unravel = ravel_pytree(params)  # (P,)
+        flat_loss = lambda p, *args, **kw: losses.ppo_loss(unravel(p), *args, **kw)
+        loss_fn = jax.value_and_grad(flat_loss, has_aux=True)
 
         unroll = config.sgd_unroll
 
@@ -339,7 +346,7 @@ def make_trainer(config: TrainConfig, env: Env | None = None, mesh: Mesh | None 
         (params, opt_state), stats = jax.lax.scan(
             epoch, (params, opt_state), jax.random.split(key, ppo.num_sgd_epochs)
         )
-        return params, opt_state, jax.tree.map(lambda s: s[-1], stats)
+        return unravel(params), unravel_opt(opt_state), jax.tree.map(lambda s: s[-1], stats)
 
     def iteration(ts: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
         rng, k_roll, k_sgd = jax.random.split(ts.rng, 3)
@@ -448,6 +455,28 @@ def make_trainer(config: TrainConfig, env: Env | None = None, mesh: Mesh | None 
 
 
 _STAT_KEYS = ("total_loss", "policy_loss", "vf_loss", "kl", "entropy")
+
+
+def ravel_moments(opt_state: Any, params: Any) -> tuple[Any, Callable[[Any], Any]]:
+    """(flat, unravel): `opt_state` with each subtree of `params`' structure (Adam's moments)
+    raveled as `ravel_pytree(params)` ravels the params, i.e. the state an optax optimizer has
+    for the raveled params; `unravel(flat)` gives `opt_state`'s structure back."""
+    like = jax.tree.structure(params)
+    is_moment = lambda x: jax.tree.structure(x) == like
+    unravel_one = ravel_pytree(params)[1]
+    flat = jax.tree.map(
+        lambda x: ravel_pytree(x)[0] if is_moment(x) else x, opt_state, is_leaf=is_moment
+    )
+
+    def unravel(flat_state: Any) -> Any:
+        return jax.tree.map(
+            lambda t, x: unravel_one(x) if is_moment(t) else x,
+            opt_state,
+            flat_state,
+            is_leaf=is_moment,
+        )
+
+    return flat, unravel
 
 
 def minibatch_order(mask: jax.Array, key: jax.Array) -> jax.Array:
