@@ -47,7 +47,10 @@ def test_flat_adam_is_tree_adam(params, preset):
     for a, b in zip(jax.tree.leaves(back), jax.tree.leaves(tree_state), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
     # and the params moved: the comparison is of trained values
-    moved = max(float(np.abs(a - b).max()) for a, b in zip(*map(jax.tree.leaves, (tree, params))))
+    moved = max(
+        float(np.abs(a - b).max())
+        for a, b in zip(*map(jax.tree.leaves, (tree, params)), strict=True)
+    )
     assert moved > 1e-4
 
 
