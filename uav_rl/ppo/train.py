@@ -23,8 +23,8 @@ multi-GPU optimizer). Inside the SGD loop the params and the optimizer's moments
 vector each (`ravel_pytree`; the state keeps their trees): Adam is elementwise, so this is the
 same arithmetic in one pass per step instead of one per layer (a paper-preset iteration runs
 2,340 steps of a few microseconds each). Advantages are standardised once over the whole
-batch. The loss statistics reported, and the KL that adapts `kl_coeff`, are the means over the last epoch's
-minibatches (what RLlib's learner stats held).
+batch. The loss statistics reported, and the KL that adapts `kl_coeff`, are the means over
+the last epoch's minibatches (what RLlib's learner stats held).
 
 Devices: with a `mesh` (`distributed.make_mesh`), the env axis N of the env state, the buffer
 and the carry is split over the mesh's devices, the flat batch is gathered onto every device
