@@ -19,7 +19,14 @@ from mujoco import mjx
 
 from uav_rl import collision, rigid_body, scene, sensor, task, worlds
 from uav_rl.config import EnvConfig
-from uav_rl.quadrotor import GRAVITY_M_S2, MASS_KG, quat_to_mat, rotor_thrusts, yaw_of
+from uav_rl.quadrotor import (
+    GRAVITY_M_S2,
+    MASS_KG,
+    quat_to_mat,
+    rotor_thrusts,
+    rotor_thrusts_parts,
+    yaw_of,
+)
 
 # Info flags of the step that ended an episode (float32 0/1).
 OUTCOMES = ("goal_reached", "collision", "truncated", "nonfinite")
@@ -56,8 +63,10 @@ class Env:
             raise ValueError(f"scene must have one free joint (nq=7); got nq={self.mj_model.nq}")
         self._qadr = 0
         fwd, yaw = np.meshgrid(cfg.forward_speeds_m_s, cfg.yaw_rates_rad_s, indexing="ij")
-        self._action_table = jp.asarray(np.stack([fwd.ravel(), yaw.ravel()], -1), jp.float32)
-        self._data0 = mjx.make_data(self.mjx_model, device=device)
+        # float32 on the host: a device-side conversion would compile a program for each
+        self._action_table = jax.device_put(
+            np.stack([fwd.ravel(), yaw.ravel()], -1, dtype=np.float32)
+        )
         # the quad's own step, or None for the generic mjx.step (cfg.physics == "mjx")
         self._rigid = rigid_body.Rigid.from_model(self.mj_model) if cfg.physics == "rigid" else None
 
@@ -122,11 +131,12 @@ class Env:
             jp.append(xy, jp.float32(cfg.flight_altitude_m)) for xy in (world.start, world.goal)
         )
         yaw = jax.random.uniform(k_yaw, (), minval=-jp.pi, maxval=jp.pi)
-        qpos = self._data0.qpos.at[self._qadr : self._qadr + 7].set(
+        data0 = mjx.make_data(self.mjx_model)  # inside the caller's jit: constants, no compile
+        qpos = data0.qpos.at[self._qadr : self._qadr + 7].set(
             jp.concatenate([start, jp.array([jp.cos(yaw / 2), 0.0, 0.0, jp.sin(yaw / 2)])])
         )
         hover = jp.full((self.mj_model.nu,), MASS_KG * GRAVITY_M_S2 / self.mj_model.nu, jp.float32)
-        data = self._data0.replace(qpos=qpos, ctrl=hover)
+        data = data0.replace(qpos=qpos, ctrl=hover)
         zero = jp.zeros((), jp.float32)
         info = {
             "goal": goal,
@@ -160,29 +170,31 @@ class Env:
             hit = hit | collision.collides(geom, pos, cfg.quad_radius_m)
             return (data, hit), None
 
-        def rigid_substep(carry, _):  # only what the quad's step reads and writes
-            qpos, qvel, _, hit = carry
-            ctrl = rotor_thrusts(qpos, qvel, forward, yaw_rate, cfg.flight_altitude_m)
-            qpos, qvel = self._rigid.step(qpos, qvel, ctrl)
-            hit = hit | collision.collides(geom, qpos[:3], cfg.quad_radius_m)
-            return (qpos, qvel, ctrl, hit), None
-
         no_hit = jp.zeros((), bool)
         if self._rigid is None:
             (data, hit), _ = jax.lax.scan(substep, (state.data, no_hit), None, length=cfg.substeps)
         else:
+            # Unrolled on the state's components, elementwise (`rotor_thrusts_parts`,
+            # `Rigid.step_parts`): XLA fuses the substeps into a few kernels. The hull is
+            # checked at every substep's position, all at once after them.
             d = state.data
-            # unrolled: a few small elementwise kernels per substep, which XLA fuses across
-            # substeps instead of running a loop of launches
-            (qpos, qvel, ctrl, hit), _ = jax.lax.scan(
-                rigid_substep,
-                (d.qpos, d.qvel, d.ctrl, no_hit),
-                None,
-                length=cfg.substeps,
-                unroll=True,
-            )
+            pos, quat, vel, omega = rigid_body.split_state(d.qpos, d.qvel)
+            visited = []
+            for _ in range(cfg.substeps):
+                ctrl = rotor_thrusts_parts(
+                    pos, quat, vel, omega, forward, yaw_rate, cfg.flight_altitude_m
+                )
+                pos, quat, vel, omega = self._rigid.step_parts(pos, quat, vel, omega, ctrl)
+                visited.append(jp.stack(pos))
+            collides = lambda c: collision.collides(geom, c, cfg.quad_radius_m)
+            hit = jp.any(jax.vmap(collides)(jp.stack(visited)))  # (substeps,) -> ()
             time = d.time + cfg.substeps * self.mj_model.opt.timestep
-            data = d.replace(qpos=qpos, qvel=qvel, ctrl=ctrl, time=time)
+            data = d.replace(
+                qpos=jp.stack([*pos, *quat]),
+                qvel=jp.stack([*vel, *omega]),
+                ctrl=jp.stack(ctrl),
+                time=time,
+            )
         finite = jp.all(jp.isfinite(data.qpos)) & jp.all(jp.isfinite(data.qvel))
         # A non-finite state never reaches an observation: keep the last finite one.
         data = jax.tree.map(lambda new, old: jp.where(finite, new, old), data, state.data)

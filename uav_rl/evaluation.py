@@ -43,8 +43,12 @@ def _select(done: jax.Array, old, new):
 
 
 @functools.partial(jax.jit, static_argnums=(0,))
-def _reset(env: Env, keys: jax.Array) -> State:
-    return jax.vmap(env.reset)(keys)
+def _reset_episodes(env: Env, key: jax.Array, idx: jax.Array) -> tuple[State, jax.Array]:
+    """The reset states [B] and act keys (B,) of episodes `idx` (B,): episode i resets from and
+    acts with the two keys split from fold_in(key, i). One program, keys and resets together."""
+    keys = jax.vmap(jax.random.fold_in, (None, 0))(key, idx)
+    reset_keys, act_keys = jax.vmap(jax.random.split, out_axes=1)(keys)  # (B,) each
+    return jax.vmap(env.reset)(reset_keys), act_keys
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
@@ -86,11 +90,9 @@ def _batches(env: Env, key: jax.Array, num_episodes: int, batch_size: int):
     min(batch_size, N) episodes; episode i resets from and acts with keys split from
     fold_in(key, i), and the last batch is padded with repeats of episode N - 1."""
     batch = min(batch_size, num_episodes)
-    keys = jax.vmap(jax.random.fold_in, (None, 0))(key, jp.arange(num_episodes))
-    reset_keys, act_keys = jax.vmap(jax.random.split, out_axes=1)(keys)  # (N,) each
     for first in range(0, num_episodes, batch):
-        idx = np.minimum(np.arange(first, first + batch), num_episodes - 1)
-        yield first, idx, _reset(env, reset_keys[idx]), act_keys[idx]
+        idx = np.minimum(np.arange(first, first + batch), num_episodes - 1).astype(np.int32)
+        yield first, idx, *_reset_episodes(env, key, idx)
 
 
 def run_episodes(

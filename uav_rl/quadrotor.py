@@ -6,6 +6,11 @@ frame and yaw rate) and holds a fixed altitude:
 
   velocity error -> desired acceleration -> desired thrust vector (attitude + collective thrust)
   -> SO(3) attitude error (Lee et al., 2010) -> body torques -> motor mixing -> motor limits.
+
+`rotor_thrusts_parts` computes it on 3-vectors held as tuples of arrays (one entry per component,
+any batch shape): only elementwise operations, so that XLA fuses a control step's substeps into a
+few kernels instead of launching reductions, small matrix products and concatenations for each
+(`rotor_thrusts` is the same function on (7,) / (6,) arrays).
 """
 
 from __future__ import annotations
@@ -58,8 +63,85 @@ def yaw_of(rot: jp.ndarray) -> jp.ndarray:
     return jp.arctan2(rot[1, 0], rot[0, 0])
 
 
-def _vee(m: jp.ndarray) -> jp.ndarray:
-    return jp.array([m[2, 1], m[0, 2], m[1, 0]])
+Vec = tuple  # a 3-vector as (x, y, z), each an array of the same (batch) shape
+
+
+def dot(a: Vec, b: Vec) -> jp.ndarray:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def cross(a: Vec, b: Vec) -> Vec:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def norm(a: Vec) -> jp.ndarray:
+    return jp.sqrt(dot(a, a))
+
+
+def rot_rows(q: tuple) -> tuple[Vec, Vec, Vec]:
+    """`quat_to_mat` of q = (w, x, y, z) as its three rows."""
+    w, x, y, z = q
+    return (
+        (1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
+        (2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)),
+        (2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)),
+    )
+
+
+_K_ROT = tuple(np.float32(i) * np.float32(ATT_WN**2) for i in INERTIA_KG_M2)
+_K_OMEGA = tuple(
+    np.float32(i) * np.float32(k)
+    for i, k in zip(
+        INERTIA_KG_M2, (2 * ATT_ZETA * ATT_WN, 2 * ATT_ZETA * ATT_WN, YAW_RATE_GAIN), strict=True
+    )
+)
+
+
+def rotor_thrusts_parts(
+    pos: Vec,  # world position
+    quat: tuple,  # (w, x, y, z) body to world
+    vel: Vec,  # linear velocity, world
+    omega: Vec,  # angular velocity, body
+    forward_m_s: jp.ndarray,  # commanded speed along the heading
+    yaw_rate_rad_s: jp.ndarray,  # commanded yaw rate
+    altitude_m: float,
+) -> tuple:
+    """The four rotor thrusts (N) as a tuple, clipped to [0, ROTOR_THRUST_MAX_N], that track
+    the command."""
+    rot = rot_rows(quat)
+    psi = jp.arctan2(rot[1][0], rot[0][0])  # yaw_of
+    hx, hy = jp.cos(psi), jp.sin(psi)
+
+    # Velocity loop, with the turn's centripetal acceleration fed forward.
+    turn = forward_m_s * yaw_rate_rad_s
+    ax = K_VEL_XY * (forward_m_s * hx - vel[0]) + turn * -hy
+    ay = K_VEL_XY * (forward_m_s * hy - vel[1]) + turn * hx
+    limit = jp.minimum(1.0, MAX_ACCEL_XY / (jp.sqrt(ax * ax + ay * ay) + 1e-9))
+    az = K_POS_Z * (altitude_m - pos[2]) - K_VEL_Z * vel[2]
+    force = (MASS_KG * (ax * limit), MASS_KG * (ay * limit), MASS_KG * (az + GRAVITY_M_S2))
+
+    f = norm(force)
+    b3 = (force[0] / f, force[1] / f, force[2] / f)
+    b2 = cross(b3, (hx, hy, jp.zeros_like(hx)))
+    n2 = norm(b2)
+    b2 = (b2[0] / n2, b2[1] / n2, b2[2] / n2)
+    des = (cross(b2, b3), b2, b3)  # the desired rotation's columns
+    col = lambda j: (rot[0][j], rot[1][j], rot[2][j])
+    thrust = dot(force, col(2))
+
+    # e_rot = vee(Rd^T R - R^T Rd) / 2 with (Rd^T R)_ij = des_i . col_j
+    a = lambda i, j: dot(des[i], col(j))
+    e_rot = (0.5 * (a(2, 1) - a(1, 2)), 0.5 * (a(0, 2) - a(2, 0)), 0.5 * (a(1, 0) - a(0, 1)))
+    omega_des = tuple(rot[2][i] * yaw_rate_rad_s for i in range(3))  # R^T [0, 0, yaw rate]
+    gyro = cross(omega, tuple(INERTIA_KG_M2[i] * omega[i] for i in range(3)))
+    torque = tuple(
+        -_K_ROT[i] * e_rot[i] - _K_OMEGA[i] * (omega[i] - omega_des[i]) + gyro[i] for i in range(3)
+    )
+    wrench = (thrust, *torque)
+    return tuple(
+        jp.clip(sum(float(MIX_INV[k, j]) * wrench[j] for j in range(4)), 0.0, ROTOR_THRUST_MAX_N)
+        for k in range(4)
+    )
 
 
 def rotor_thrusts(
@@ -69,31 +151,15 @@ def rotor_thrusts(
     yaw_rate_rad_s: jp.ndarray,  # () commanded yaw rate
     altitude_m: float,
 ) -> jp.ndarray:
-    """The four rotor thrusts (N), clipped to [0, ROTOR_THRUST_MAX_N], that track the command."""
-    rot = quat_to_mat(qpos[3:7])
-    psi = yaw_of(rot)
-    heading = jp.array([jp.cos(psi), jp.sin(psi), 0.0])
-    vel, omega = qvel[:3], qvel[3:]
-
-    # Velocity loop, with the turn's centripetal acceleration fed forward.
-    turn = forward_m_s * yaw_rate_rad_s * jp.array([-heading[1], heading[0]])
-    acc_xy = K_VEL_XY * (forward_m_s * heading[:2] - vel[:2]) + turn
-    acc_xy = acc_xy * jp.minimum(1.0, MAX_ACCEL_XY / (jp.linalg.norm(acc_xy) + 1e-9))
-    acc_z = K_POS_Z * (altitude_m - qpos[2]) - K_VEL_Z * vel[2]
-    force = MASS_KG * jp.array([acc_xy[0], acc_xy[1], acc_z + GRAVITY_M_S2])  # (3,) world
-
-    b3_des = force / jp.linalg.norm(force)
-    b2_des = jp.cross(b3_des, heading)
-    b2_des = b2_des / jp.linalg.norm(b2_des)
-    rot_des = jp.stack([jp.cross(b2_des, b3_des), b2_des, b3_des], axis=1)
-    thrust = force @ rot[:, 2]
-
-    inertia = jp.asarray(INERTIA_KG_M2)
-    e_rot = 0.5 * _vee(rot_des.T @ rot - rot.T @ rot_des)
-    omega_des = rot.T @ jp.array([0.0, 0.0, yaw_rate_rad_s])  # the heading turns about world z
-    k_rot = inertia * ATT_WN**2
-    k_omega = inertia * jp.array([2 * ATT_ZETA * ATT_WN, 2 * ATT_ZETA * ATT_WN, YAW_RATE_GAIN])
-    torque = -k_rot * e_rot - k_omega * (omega - omega_des) + jp.cross(omega, inertia * omega)
-
-    wrench = jp.concatenate([thrust[None], torque])
-    return jp.clip(jp.asarray(MIX_INV, wrench.dtype) @ wrench, 0.0, ROTOR_THRUST_MAX_N)
+    """(4,) the four rotor thrusts (N), clipped to [0, ROTOR_THRUST_MAX_N], that track the
+    command."""
+    parts = rotor_thrusts_parts(
+        tuple(qpos[i] for i in range(3)),
+        tuple(qpos[i] for i in range(3, 7)),
+        tuple(qvel[i] for i in range(3)),
+        tuple(qvel[i] for i in range(3, 6)),
+        forward_m_s,
+        yaw_rate_rad_s,
+        altitude_m,
+    )
+    return jp.stack(parts)

@@ -15,6 +15,10 @@ FLOP per substep against the generic pipeline's kinematics, composite inertia, R
 factorisation and solve. `Rigid.from_model` reads every constant from the compiled model and
 refuses a model this reduction does not hold for (checked against `mjx.step` and `mj_step` in
 tests/test_rigid_body.py). The MJX step stays the reference path: `EnvConfig(physics="mjx")`.
+
+`Rigid.step_parts` works on the state's components held as tuples of arrays (elementwise
+operations only, the wrench matrix's nonzero entries as constants), so that a control step's
+substeps fuse into a few GPU kernels; `Rigid.step` is the same on (7,) / (6,) arrays.
 """
 
 from __future__ import annotations
@@ -25,6 +29,8 @@ import jax
 import jax.numpy as jp
 import mujoco
 import numpy as np
+
+from uav_rl.quadrotor import cross, norm
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,36 +116,66 @@ class Rigid:
         ctrl: jax.Array,  # (nu,)
     ) -> tuple[jax.Array, jax.Array]:
         """(qpos', qvel') after one timestep, as `mj_step` computes them."""
-        dt = jp.float32(self.dt)
-        if self.ctrl_range is not None:
-            lo, hi = (jp.asarray(self.ctrl_range[:, j], jp.float32) for j in (0, 1))
-            ctrl = jp.clip(ctrl, lo, hi)
-        wrench = jp.asarray(self.wrench, jp.float32) @ ctrl  # (6,) body frame
-        pos, quat = qpos[:3], qpos[3:7]
-        vel, omega = qvel[:3], qvel[3:]
-        inertia = jp.asarray(self.inertia, jp.float32)
-        force = _rotate(quat, wrench[:3]) + self.mass * jp.asarray(self.gravity, jp.float32)
-        torque = wrench[3:] - jp.cross(omega, inertia * omega)
-        vel = vel + dt * force / self.mass
-        omega = omega + dt * torque / inertia
-        return jp.concatenate([pos + dt * vel, _integrate_quat(quat, omega, dt)]), jp.concatenate(
-            [vel, omega]
+        pos, quat, vel, omega = self.step_parts(
+            *split_state(qpos, qvel), tuple(ctrl[i] for i in range(ctrl.shape[0]))
         )
+        return jp.stack([*pos, *quat]), jp.stack([*vel, *omega])
+
+    def step_parts(self, pos: tuple, quat: tuple, vel: tuple, omega: tuple, ctrl: tuple):
+        """`step` on components: position (3), quaternion (4, w x y z), linear velocity (3,
+        world), angular velocity (3, body) and ctrl (nu), each a tuple of arrays of one batch
+        shape. Returns (pos, quat, vel, omega) after one timestep."""
+        dt = np.float32(self.dt)
+        if self.ctrl_range is not None:
+            ctrl = tuple(
+                jp.clip(c, np.float32(lo), np.float32(hi))
+                for c, (lo, hi) in zip(ctrl, self.ctrl_range, strict=True)
+            )
+        w32 = self.wrench.astype(np.float32)
+        zero = jp.zeros_like(ctrl[0])
+        wrench = [  # body frame [force; torque], the matrix's zeros left out
+            sum((w32[r, k] * ctrl[k] for k in range(len(ctrl)) if w32[r, k] != 0), zero)
+            for r in range(6)
+        ]
+        inertia = tuple(np.float32(i) for i in self.inertia)
+        mass = np.float32(self.mass)
+        gravity = tuple(np.float32(self.mass) * np.float32(g) for g in self.gravity)
+        rotated = _rotate(quat, tuple(wrench[:3]))
+        force = tuple(rotated[i] + gravity[i] for i in range(3))
+        gyro = cross(omega, tuple(inertia[i] * omega[i] for i in range(3)))
+        torque = tuple(wrench[3 + i] - gyro[i] for i in range(3))
+        vel = tuple(vel[i] + dt * force[i] / mass for i in range(3))
+        omega = tuple(omega[i] + dt * torque[i] / inertia[i] for i in range(3))
+        pos = tuple(pos[i] + dt * vel[i] for i in range(3))
+        return pos, _integrate_quat(quat, omega, dt), vel, omega
 
 
-def _rotate(q: jax.Array, v: jax.Array) -> jax.Array:
-    """(3,) vector `v` rotated by unit quaternion `q` (w, x, y, z): R(q) @ v."""
+def split_state(qpos: jax.Array, qvel: jax.Array) -> tuple[tuple, tuple, tuple, tuple]:
+    """(pos, quat, vel, omega) components of a free joint's qpos (..., 7) and qvel (..., 6)."""
+    part = lambda x, lo, hi: tuple(x[..., i] for i in range(lo, hi))
+    return part(qpos, 0, 3), part(qpos, 3, 7), part(qvel, 0, 3), part(qvel, 3, 6)
+
+
+def _rotate(q: tuple, v: tuple) -> tuple:
+    """Vector `v` rotated by unit quaternion `q` (w, x, y, z): R(q) @ v."""
     w, u = q[0], q[1:]
-    t = 2.0 * jp.cross(u, v)
-    return v + w * t + jp.cross(u, t)
+    t = tuple(2.0 * c for c in cross(u, v))
+    ut = cross(u, t)
+    return tuple(v[i] + w * t[i] + ut[i] for i in range(3))
 
 
-def _integrate_quat(q: jax.Array, omega: jax.Array, dt: jax.Array) -> jax.Array:
+def _integrate_quat(q: tuple, omega: tuple, dt) -> tuple:
     """`mju_quatIntegrate`: q * [cos(a/2), axis sin(a/2)] with a = |omega| dt, normalised."""
-    speed = jp.linalg.norm(omega)
-    axis = omega / jp.where(speed > 0, speed, 1.0)
+    speed = norm(omega)
+    safe = jp.where(speed > 0, speed, 1.0)
     half = 0.5 * dt * speed
-    r = jp.concatenate([jp.cos(half)[None], axis * jp.sin(half)])
-    w1, v1, w2, v2 = q[0], q[1:], r[0], r[1:]
-    out = jp.concatenate([(w1 * w2 - v1 @ v2)[None], w1 * v2 + w2 * v1 + jp.cross(v1, v2)])
-    return out / jp.linalg.norm(out)
+    s = jp.sin(half)
+    w2, v2 = jp.cos(half), tuple(omega[i] / safe * s for i in range(3))
+    w1, v1 = q[0], q[1:]
+    c = cross(v1, v2)
+    out = (
+        w1 * w2 - (v1[0] * v2[0] + v1[1] * v2[1] + v1[2] * v2[2]),
+        *(w1 * v2[i] + w2 * v1[i] + c[i] for i in range(3)),
+    )
+    n = jp.sqrt(sum(x * x for x in out))
+    return tuple(x / n for x in out)

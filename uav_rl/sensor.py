@@ -76,7 +76,10 @@ def geometry_from_model(m: mujoco.MjModel) -> Geometry:
     def stack(rows, k, shape):
         if not rows:
             return jp.zeros((0, *shape), jp.float32)
-        return jp.asarray(np.stack([np.asarray(r[k], np.float64) for r in rows]), jp.float32)
+        # float32 on the host: a device-side conversion would compile a program for each
+        return jax.device_put(
+            np.stack([np.asarray(r[k], np.float64) for r in rows]).astype(np.float32)
+        )
 
     def upright(rots, tol=1e-6):  # local z is world z for every rotation
         return all(abs(r[1][2, 2] - 1.0) < tol for r in rots)
@@ -122,9 +125,9 @@ def camera_from_model(
     rot = np.zeros(9)
     mujoco.mju_quat2Mat(rot, m.cam_quat[cam.id])
     return Camera(
-        rays=jp.asarray(rays, jp.float32),
-        pos_body=jp.asarray(m.cam_pos[cam.id], jp.float32),
-        rot_body=jp.asarray(rot.reshape(3, 3), jp.float32),
+        rays=jax.device_put(rays.astype(np.float32)),
+        pos_body=jax.device_put(m.cam_pos[cam.id].astype(np.float32)),
+        rot_body=jax.device_put(rot.reshape(3, 3).astype(np.float32)),
         max_range_m=float(max_range_m),
     )
 

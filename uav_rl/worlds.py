@@ -457,7 +457,8 @@ class Worlds:
         self._model_geometry = sensor.geometry_from_model(model)
         if self.fixed:
             self._layout = cfg.layout
-            self._rects = jp.asarray(np.stack([r.as_array() for r in cfg.layout.rects(cfg.split)]))
+            rects = np.stack([r.as_array() for r in cfg.layout.rects(cfg.split)])
+            self._rects = jax.device_put(rects.astype(np.float32))  # converted on the host
 
     def sample(self, key: jax.Array) -> World:
         """One episode's world drawn from `key`."""

@@ -75,7 +75,8 @@ if kind == "half":
 elif kind == "compute":
     get, seen = jax.device_get, [0]
     def hook(x):
-        if isinstance(x, dict) and "iteration" in x:
+        m = x[0] if isinstance(x, tuple) and x else x  # the loop fetches (metrics, ...)
+        if isinstance(m, dict) and "iteration" in m:
             seen[0] += 1
             if seen[0] == n:
                 die()

@@ -253,8 +253,14 @@ def train_run(
     progress_path = out / "progress.csv"
     wall0 = 0.0
     abstract = jax.eval_shape(init, keys)
-    # the iteration compiles from the state's shapes in a thread, while the state is built
+    # the iteration compiles from the state's shapes in a thread, while the state is built, and
+    # the test evaluation in another, while the state is built and training runs
     compiling = concurrent.futures.ThreadPoolExecutor(1).submit(_compile, step, abstract)
+    warm = None
+    if config.eval_episodes + config.extra_eval_episodes > 0:
+        warm = _warm_evaluation(
+            trainer, abstract.params, config.eval_episodes + config.extra_eval_episodes
+        )
     if resume and checkpoint.latest_step(ckpt_dir) is not None:
         ts, meta, ckpt_step = checkpoint.restore(ckpt_dir, abstract, config=config)
         wall0 = float(meta["wall_s"])
@@ -281,11 +287,6 @@ def train_run(
     writer = summary_writer(str(out / "tensorboard")) if summary_writer is not None else None
     history = []  # this process's records (process 0 reads metrics.jsonl instead)
 
-    warm = None  # the test evaluation compiled and planned in the background
-    if config.eval_episodes + config.extra_eval_episodes > 0:
-        warm = _warm_evaluation(
-            trainer, ts.params, config.eval_episodes + config.extra_eval_episodes
-        )
     compiled, compile_s = compiling.result()
     log(f"compiled the iteration in {compile_s:.1f} s")
     mngr = checkpoint.manager(ckpt_dir, config.keep_checkpoints)
@@ -476,10 +477,12 @@ def _compile(step, abstract) -> tuple[Any, float]:
 
 def _warm_evaluation(trainer: Trainer, params: Any, total: int) -> threading.Thread:
     """A started thread that compiles `evaluate_params`' rollout for `total` test episodes
-    (params [S, ...] of the trained structure) and plans their SPL references, while training
-    runs: on an accelerator that takes the evaluation's compile off the critical path. Best
-    effort: if it fails, the evaluation compiles and plans as it would have."""
-    one = jax.device_get(jax.tree.map(lambda x: x[0], params))  # host arrays, as evaluated
+    (params [S, ...] of the trained structure, concrete or abstract) and plans their SPL
+    references, while training runs: on an accelerator that takes the evaluation's compile off
+    the critical path. Best effort: if it fails, the evaluation compiles and plans as it would
+    have."""
+    # host arrays of one seed's shapes, as evaluated (the values do not matter)
+    one = jax.tree.map(lambda x: np.zeros(x.shape[1:], x.dtype), params)
 
     def work():
         try:
