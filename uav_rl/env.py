@@ -44,6 +44,12 @@ class State:
     # before the first); return (), path_length () of the episode so far; rng (2,) uint32.
 
 
+SUBSTEP_UNROLL = 2
+"""Rigid-body substeps per loop iteration of a control step. All 10 in one fused kernel made
+XLA's GPU compile of a program with an env step ~15 s longer; one per iteration launches a few
+kernels for each."""
+
+
 class Env:
     """The paper's task. `make_env()` builds one with the defaults."""
 
@@ -174,20 +180,26 @@ class Env:
         if self._rigid is None:
             (data, hit), _ = jax.lax.scan(substep, (state.data, no_hit), None, length=cfg.substeps)
         else:
-            # Unrolled on the state's components, elementwise (`rotor_thrusts_parts`,
-            # `Rigid.step_parts`): XLA fuses the substeps into a few kernels. The hull is
-            # checked at every substep's position, all at once after them.
+            # On the state's components, elementwise (`rotor_thrusts_parts`, `Rigid.step_parts`):
+            # XLA fuses each loop iteration's SUBSTEP_UNROLL substeps into a kernel or two. The
+            # hull is checked at every substep's position, all at once after them.
             d = state.data
-            pos, quat, vel, omega = rigid_body.split_state(d.qpos, d.qvel)
-            visited = []
-            for _ in range(cfg.substeps):
+
+            def rigid_substep(parts, _):
+                pos, quat, vel, omega, _ = parts
                 ctrl = rotor_thrusts_parts(
                     pos, quat, vel, omega, forward, yaw_rate, cfg.flight_altitude_m
                 )
                 pos, quat, vel, omega = self._rigid.step_parts(pos, quat, vel, omega, ctrl)
-                visited.append(jp.stack(pos))
+                return (pos, quat, vel, omega, ctrl), jp.stack(pos)
+
+            parts = (*rigid_body.split_state(d.qpos, d.qvel), tuple(d.ctrl[i] for i in range(4)))
+            parts, visited = jax.lax.scan(
+                rigid_substep, parts, None, length=cfg.substeps, unroll=SUBSTEP_UNROLL
+            )
+            pos, quat, vel, omega, ctrl = parts
             collides = lambda c: collision.collides(geom, c, cfg.quad_radius_m)
-            hit = jp.any(jax.vmap(collides)(jp.stack(visited)))  # (substeps,) -> ()
+            hit = jp.any(jax.vmap(collides)(visited))  # (substeps, 3) -> ()
             time = d.time + cfg.substeps * self.mj_model.opt.timestep
             data = d.replace(
                 qpos=jp.stack([*pos, *quat]),
