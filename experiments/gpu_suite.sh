@@ -24,12 +24,16 @@
 #                    and the evaluator on a shipped policy (3 seeds x 2 modes x 1,000 episodes)
 #   paper-speed      bench_paper_iteration.py: the paper preset's s/iteration, 5 seeds, for the
 #                    SGD loop variants
+#   kernels          count_kernels.py: kernels per loop body of the CLI's step, paper (5 seeds)
+#                    and fast (1 seed): ~60 s
+#   substeps         bench_substeps.py: compile and run time for SUBSTEP_UNROLL 1, 2, 5
+#   cold-start-flags bench_cold_start.py without the evaluator, Triton GEMMs off (cuBLAS)
 #
 # Results land in $OUT/results/ with the layout of experiments/results/ (copy them over), the
 # logs in $OUT/logs/, and everything once more in $OUT/results.tgz.
 set -u
 OUT=${OUT:?set OUT to a directory}
-PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed}
+PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed kernels substeps cold-start-flags}
 R=$OUT/results
 mkdir -p "$R/figures" "$OUT/logs"
 export PYTHONUNBUFFERED=1
@@ -76,4 +80,11 @@ part env-bench 420 python experiments/bench_env.py --sections full physics rigid
 part cold-start 300 python experiments/bench_cold_start.py --out "$R/bench_cold_start_$slug.json"
 part paper-speed 400 python experiments/bench_paper_iteration.py \
   --out "$R/bench_paper_iteration_$slug.json"
+part kernels 150 bash -c "python experiments/count_kernels.py --preset paper --num-seeds 5 \
+  --out $R/count_kernels_paper_$slug.json && python experiments/count_kernels.py --preset fast \
+  --num-seeds 1 --out $R/count_kernels_fast_$slug.json"
+part substeps 300 python experiments/bench_substeps.py --unroll 1 2 5 \
+  --out "$R/bench_substeps_$slug.json"
+part cold-start-flags 150 python experiments/bench_cold_start.py --episodes 0 \
+  --xla-flags=--xla_gpu_enable_triton_gemm=false --out "$R/bench_cold_start_${slug}_cublas.json"
 tar -czf "$OUT/results.tgz" -C "$OUT" results logs

@@ -48,14 +48,7 @@ YAW_RATE_GAIN = 12.0  # 1/s, body-z rate loop
 
 def quat_to_mat(q: jp.ndarray) -> jp.ndarray:
     """(4,) unit quaternion (w, x, y, z) -> (3, 3) rotation matrix (body to world)."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    return jp.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return jp.array(rot_rows((q[0], q[1], q[2], q[3])))
 
 
 def yaw_of(rot: jp.ndarray) -> jp.ndarray:
