@@ -28,12 +28,14 @@
 #                    and fast (1 seed): ~60 s
 #   substeps         bench_substeps.py: compile and run time for SUBSTEP_UNROLL 1, 2, 5
 #   cold-start-flags bench_cold_start.py without the evaluator, Triton GEMMs off (cuBLAS)
+#   compile          bench_compile.py: the fast step's compile whole and as its two halves
+#                    (one after the other, in parallel), default flags / cuBLAS / autotuning off
 #
 # Results land in $OUT/results/ with the layout of experiments/results/ (copy them over), the
 # logs in $OUT/logs/, and everything once more in $OUT/results.tgz.
 set -u
 OUT=${OUT:?set OUT to a directory}
-PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed kernels substeps cold-start-flags}
+PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed kernels substeps cold-start-flags compile}
 R=$OUT/results
 mkdir -p "$R/figures" "$OUT/logs"
 export PYTHONUNBUFFERED=1
@@ -85,6 +87,8 @@ part kernels 150 bash -c "python experiments/count_kernels.py --preset paper --n
   --num-seeds 1 --out $R/count_kernels_fast_$slug.json"
 part substeps 300 python experiments/bench_substeps.py --unroll 1 2 5 \
   --out "$R/bench_substeps_$slug.json"
+part compile 300 python experiments/bench_compile.py --variants default cublas autotune0 \
+  --out "$R/bench_compile_fast_$slug.json"
 part cold-start-flags 150 python experiments/bench_cold_start.py --episodes 0 \
   --xla-flags=--xla_gpu_enable_triton_gemm=false --out "$R/bench_cold_start_${slug}_cublas.json"
 tar -czf "$OUT/results.tgz" -C "$OUT" results logs

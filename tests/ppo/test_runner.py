@@ -48,3 +48,20 @@ def test_csv_rows_follow_the_header_and_nan_is_empty(tmp_path):
     assert path.read_text() == "iteration,loss,why\n1,0.25,\n"
     runner.write_csv(path, [])
     assert not path.exists()
+
+
+def test_rollout_and_learn_compiled_apart_are_the_iteration(fake_complete):
+    """`learn(state, rollout(state, key))` as two programs (e.g. compiled in parallel) gives the
+    iteration's state and metrics."""
+    t = fake_complete.trainer
+    ts = fake_complete.init(jax.random.PRNGKey(2))
+    ref, m_ref = fake_complete.iteration(ts)
+    ro = fake_complete.rollout(ts, jax.random.split(ts.rng, 3)[1])
+    new, m = jax.jit(t.learn)(ts, ro)
+    for a, b in zip(jax.tree.leaves((ref, m_ref)), jax.tree.leaves((new, m)), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-6)
+    assert int(m["episodes"]) > 0  # an iteration that trained on something, and moved the params
+    moved = jax.tree.leaves(
+        jax.tree.map(lambda a, b: float(jp.abs(a - b).max()), ref.params, ts.params)
+    )
+    assert max(moved) > 1e-5

@@ -105,8 +105,10 @@ class TrainState:
 
 class Trainer(NamedTuple):
     """Pure functions of one run (jit / vmap them): `init(key) -> TrainState`,
-    `iteration(state) -> (state, metrics)`, `guarded_iteration(state)` (the same, but a no-op
-    with zero metrics once `state.stop_code > 0`: for vmapped seeds that stop apart),
+    `iteration(state) -> (state, metrics)` (= `learn(state, rollout(state, key))` with the key
+    split from `state.rng`: sampling, then GAE, SGD and the metrics),
+    `guarded_iteration(state)` (the same, but a no-op with zero metrics once
+    `state.stop_code > 0`: for vmapped seeds that stop apart),
     `train(key) -> (state, metrics [max_iterations])`."""
 
     init: Callable[[jax.Array], TrainState]
@@ -114,6 +116,7 @@ class Trainer(NamedTuple):
     guarded_iteration: Callable[[TrainState], tuple[TrainState, dict[str, jax.Array]]]
     train: Callable[[jax.Array], tuple[TrainState, dict[str, jax.Array]]]
     rollout: Callable[[TrainState, jax.Array], Rollout]  # the sampling half of `iteration`
+    learn: Callable[[TrainState, Rollout], tuple[TrainState, dict[str, jax.Array]]]  # the rest
     networks: nets.Networks
     env: AutoReset
     config: TrainConfig
@@ -349,8 +352,11 @@ def make_trainer(config: TrainConfig, env: Env | None = None, mesh: Mesh | None 
         return unravel(params), unravel_opt(opt_state), jax.tree.map(lambda s: s[-1], stats)
 
     def iteration(ts: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
-        rng, k_roll, k_sgd = jax.random.split(ts.rng, 3)
-        env_state, buf, mask, last_value, carry, carry_present, steps = rollout(ts, k_roll)
+        return learn(ts, rollout(ts, jax.random.split(ts.rng, 3)[1]))
+
+    def learn(ts: TrainState, ro: Rollout) -> tuple[TrainState, dict[str, jax.Array]]:
+        rng, _, k_sgd = jax.random.split(ts.rng, 3)  # the middle key drew `ro`
+        env_state, buf, mask, last_value, carry, carry_present, steps = ro
 
         next_values = jp.concatenate([buf.value[1:], last_value[None]])
         next_values = jp.where(buf.done > 0, buf.trunc_value, next_values)
@@ -445,6 +451,7 @@ def make_trainer(config: TrainConfig, env: Env | None = None, mesh: Mesh | None 
         guarded_iteration,
         train,
         rollout,
+        learn,
         networks,
         env,
         config,
