@@ -168,12 +168,14 @@ def case():
     b = losses.Minibatch(
         obs=np.zeros((m, 3), np.float32),
         action=rng.integers(0, a, m).astype(np.int32),
-        behaviour_logits=(logits + rng.normal(scale=0.5, size=(m, a))).astype(np.float32),
+        behaviour_logp=np_log_softmax(logits + rng.normal(scale=0.5, size=(m, a))).astype(
+            np.float32
+        ),
         value_old=(value + rng.normal(scale=2.0, size=m)).astype(np.float32),
         advantage=rng.normal(size=m).astype(np.float32),
         value_target=(value + rng.normal(size=m)).astype(np.float32),
     )
-    lp_new, lp_old = np_log_softmax(logits), np_log_softmax(b.behaviour_logits)
+    lp_new, lp_old = np_log_softmax(logits), b.behaviour_logp.astype(np.float64)
     idx = np.arange(m)
     ratio = np.exp(lp_new[idx, b.action] - lp_old[idx, b.action])
     adv = b.advantage.astype(np.float64)

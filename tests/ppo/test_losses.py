@@ -24,8 +24,14 @@ def softmax(z):
     return e / e.sum(-1, keepdims=True)
 
 
+def minibatch(b):
+    """`losses.Minibatch` of the dict `b`, whose behaviour policy is given by its logits."""
+    rest = {k: v for k, v in b.items() if k != "behaviour_logits"}
+    return losses.Minibatch(**rest, behaviour_logp=jax.nn.log_softmax(b["behaviour_logits"]))
+
+
 def reference(logits, value, b, kl_coeff, clip, vf_clip, vf_coeff, ent_coeff):
-    p_new, p_old = softmax(logits), softmax(b["behaviour_logits"])
+    p_new, p_old = softmax(logits), softmax(b["behaviour_logits"])  # the old policy's logits
     idx = np.arange(len(b["action"]))
     ratio = p_new[idx, b["action"]] / p_old[idx, b["action"]]
     a = b["advantage"]
@@ -57,7 +63,7 @@ def test_loss_terms_match_hand_computation(seed):
     total, stats = losses.ppo_loss(
         {"logits": logits, "value": value},
         LinearNets(),
-        losses.Minibatch(**b),
+        minibatch(b),
         jp.float32(0.2),
         **hyper,
     )
@@ -73,7 +79,7 @@ def test_ratio_one_gradient_is_advantage_weighted_logp():
     b = losses.Minibatch(
         obs=jp.zeros((2, 1)),
         action=jp.array([2, 0]),
-        behaviour_logits=logits,
+        behaviour_logp=jax.nn.log_softmax(logits),
         value_old=jp.zeros(2),
         advantage=jp.array([1.5, -0.5]),
         value_target=jp.zeros(2),

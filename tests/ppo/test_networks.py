@@ -44,3 +44,11 @@ def test_flatten_obs_batched():
     np.testing.assert_allclose(x[:, 109], [1.0, 0.5])
     single = nets.flatten_obs(jax.tree.map(lambda a: a[1], obs), 30.0)
     np.testing.assert_allclose(single, x[1])
+
+
+def test_pick_is_take_along_axis_with_a_one_hot_gradient():
+    x = jax.random.normal(jax.random.PRNGKey(0), (6, 15))
+    a = jax.random.randint(jax.random.PRNGKey(1), (6,), 0, 15)
+    np.testing.assert_array_equal(nets.pick(x, a), jp.take_along_axis(x, a[:, None], axis=-1)[:, 0])
+    grad = jax.grad(lambda x: jp.sum(nets.pick(x, a)))(x)
+    np.testing.assert_array_equal(grad, jax.nn.one_hot(a, 15))

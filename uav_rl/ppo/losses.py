@@ -15,7 +15,8 @@ class Minibatch(NamedTuple):
 
     obs: jax.Array  # (M, D) flat observations
     action: jax.Array  # (M,) int32
-    behaviour_logits: jax.Array  # (M, A) logits of the policy that sampled the action
+    behaviour_logp: jax.Array  # (M, A) log-probabilities (log_softmax of the logits) of the
+    # policy that sampled the action: normalised once per iteration, not per minibatch
     value_old: jax.Array  # (M,) value predicted when sampling
     advantage: jax.Array  # (M,) standardised over the whole train batch
     value_target: jax.Array  # (M,)
@@ -37,15 +38,14 @@ def ppo_loss(
     Returns (total, stats) with stats policy_loss, vf_loss, kl, entropy (minibatch means)."""
     logits = networks.logits(params, batch.obs)
     value = networks.value(params, batch.obs)
-    ratio = jp.exp(
-        nets.log_prob(logits, batch.action) - nets.log_prob(batch.behaviour_logits, batch.action)
-    )
+    logp = jax.nn.log_softmax(logits)
+    ratio = jp.exp(nets.pick(logp, batch.action) - nets.pick(batch.behaviour_logp, batch.action))
     surrogate = jp.minimum(
         batch.advantage * ratio,
         batch.advantage * jp.clip(ratio, 1 - clip_param, 1 + clip_param),
     )
-    kl = nets.kl_divergence(batch.behaviour_logits, logits)
-    ent = nets.entropy(logits)
+    kl = nets.kl_logp(batch.behaviour_logp, logp)
+    ent = nets.entropy_logp(logp)
     vf_unclipped = jp.square(value - batch.value_target)
     vf_clipped = jp.square(
         batch.value_old

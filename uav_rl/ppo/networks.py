@@ -86,19 +86,33 @@ def make_networks(num_actions: int, hidden_sizes: Sequence[int] = (256, 256)) ->
 
 def log_prob(logits: jax.Array, action: jax.Array) -> jax.Array:
     """log pi(action) (...) for logits (..., A) and int actions (...)."""
-    logp = jax.nn.log_softmax(logits)
-    return jp.take_along_axis(logp, action[..., None].astype(jp.int32), axis=-1)[..., 0]
+    return pick(jax.nn.log_softmax(logits), action)
+
+
+def pick(x: jax.Array, action: jax.Array) -> jax.Array:
+    """x[..., action] (...) for x (..., A) and int actions (...), as a one-hot sum: its
+    gradient is elementwise (a gather's is a scatter, more GPU kernels in each SGD step)."""
+    hot = jax.nn.one_hot(action, x.shape[-1], dtype=x.dtype)
+    return jp.sum(jp.where(hot > 0, x, 0.0), axis=-1)
 
 
 def entropy(logits: jax.Array) -> jax.Array:
     """(...) entropy of the categorical with logits (..., A)."""
-    logp = jax.nn.log_softmax(logits)
+    return entropy_logp(jax.nn.log_softmax(logits))
+
+
+def entropy_logp(logp: jax.Array) -> jax.Array:
+    """`entropy` from log-probabilities (..., A)."""
     return -jp.sum(jp.exp(logp) * logp, axis=-1)
 
 
 def kl_divergence(logits_p: jax.Array, logits_q: jax.Array) -> jax.Array:
     """(...) KL(p || q) between categoricals with logits (..., A)."""
-    logp, logq = jax.nn.log_softmax(logits_p), jax.nn.log_softmax(logits_q)
+    return kl_logp(jax.nn.log_softmax(logits_p), jax.nn.log_softmax(logits_q))
+
+
+def kl_logp(logp: jax.Array, logq: jax.Array) -> jax.Array:
+    """`kl_divergence` from log-probabilities (..., A)."""
     return jp.sum(jp.exp(logp) * (logp - logq), axis=-1)
 
 

@@ -376,7 +376,7 @@ def make_trainer(config: TrainConfig, env: Env | None = None, mesh: Mesh | None 
             losses.Minibatch(
                 obs=flat_rows(buf.obs),
                 action=flat_rows(buf.action),
-                behaviour_logits=flat_rows(buf.logits),
+                behaviour_logp=flat_rows(jax.nn.log_softmax(buf.logits)),
                 value_old=flat_rows(buf.value),
                 advantage=flat_rows(adv),
                 value_target=flat_rows(targets),
