@@ -193,7 +193,8 @@ class Env:
                 pos, quat, vel, omega = self._rigid.step_parts(pos, quat, vel, omega, ctrl)
                 return (pos, quat, vel, omega, ctrl), jp.stack(pos)
 
-            parts = (*rigid_body.split_state(d.qpos, d.qvel), tuple(d.ctrl[i] for i in range(4)))
+            ctrl0 = tuple(d.ctrl[i] for i in range(self.mj_model.nu))
+            parts = (*rigid_body.split_state(d.qpos, d.qvel), ctrl0)
             parts, visited = jax.lax.scan(
                 rigid_substep, parts, None, length=cfg.substeps, unroll=SUBSTEP_UNROLL
             )
