@@ -52,7 +52,7 @@ from uav_rl.policy import (
     make_env_for,
     resolve_run,
 )
-from uav_rl.ppo import checkpoint, curves, distributed
+from uav_rl.ppo import checkpoint, distributed
 from uav_rl.ppo.cli import EVAL_KEY
 from uav_rl.ppo.config import TrainConfig
 from uav_rl.ppo.train import STOP_REASONS, Trainer, make_trainer, state_sharding, stop_code_for
@@ -309,6 +309,8 @@ def train_run(
             _compile, step, abstract, lowered
         )
     lowered.wait()
+    # matplotlib's import (~0.4 s) while XLA compiles, off the path to the first iteration
+    threading.Thread(target=_import_curves, name="uav_rl-import-curves", daemon=True).start()
     warm = None
     if config.eval_episodes + config.extra_eval_episodes > 0:
         warm = _warm_evaluation(
@@ -386,15 +388,16 @@ def train_run(
         writer.close()
 
     records = read_jsonl(metrics_path) if main else history
-    if main:
-        curves.plot(records, out / "curves.png")
-        curves.plot(records, out / "curves_env_steps.png", x="env_steps")
+    # the figures are drawn in a thread while the test evaluation runs on the device; a
+    # failure to draw them is raised before the result is returned
+    figures = concurrent.futures.ThreadPoolExecutor(1).submit(_plot_curves, records, out, main)
     training = _training_summary(records, config)
     for s in training["per_seed"]:
         log(f"seed {s['seed']}: stopped by {s['stop_reason']} after {s['iterations']} iterations")
     episodes = dict(num_episodes=config.eval_episodes, extra_episodes=config.extra_eval_episodes)
     if config.eval_episodes + config.extra_eval_episodes == 0:
         result = {"training": training}
+        figures.result()
         if main:
             write_eval(out, result)
         return result
@@ -407,10 +410,25 @@ def train_run(
             trainer, params, **episodes, deterministic=False, log=log
         )
     result["training"] = training
+    figures.result()
     if main:
         write_eval(out, result)
         log_evaluations(out / "evaluations.jsonl", result)
     return result
+
+
+def _import_curves() -> None:
+    from uav_rl.ppo import curves  # noqa: F401
+
+
+def _plot_curves(records: list[dict[str, Any]], out: pathlib.Path, main: bool) -> None:
+    """curves.png and curves_env_steps.png of `records` in `out` (the main process only)."""
+    if not main:
+        return
+    from uav_rl.ppo import curves
+
+    curves.plot(records, out / "curves.png")
+    curves.plot(records, out / "curves_env_steps.png", x="env_steps")
 
 
 def log_evaluations(path: pathlib.Path, result: dict[str, Any]) -> None:
