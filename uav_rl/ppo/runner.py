@@ -558,15 +558,17 @@ def _compile_halves(
     """`_seed_halves`' programs traced and lowered for states like `abstract` (then `lowered`
     is set, also if that fails), then compiled in two threads at once (XLA compiles each
     program on one thread for the most part), as one step `ts -> learn(ts, roll(ts))`, and the
-    seconds that took."""
+    seconds that took. The rollout's compile starts as soon as it is lowered, while the
+    learner is traced."""
     t0 = time.perf_counter()
-    try:
-        lowerings = roll.lower(abstract), learn.lower(abstract, jax.eval_shape(roll, abstract))
-    finally:
-        if lowered is not None:
-            lowered.set()
     with concurrent.futures.ThreadPoolExecutor(2) as pool:
-        roll_c, learn_c = pool.map(lambda lowering: lowering.compile(), lowerings)
+        try:
+            roll_c = pool.submit(roll.lower(abstract).compile)
+            learn_c = pool.submit(learn.lower(abstract, jax.eval_shape(roll, abstract)).compile)
+        finally:
+            if lowered is not None:
+                lowered.set()
+        roll_c, learn_c = roll_c.result(), learn_c.result()
     return (lambda ts: learn_c(ts, roll_c(ts))), time.perf_counter() - t0
 
 
