@@ -46,11 +46,11 @@ def measure(preset_name: str, num_seeds: int, iterations: int, mode: str) -> dic
     from uav_rl.ppo.config import preset
 
     config = preset(preset_name).replace(num_seeds=num_seeds, stop_patience=0)
-    trainer = runner.make_trainer(config, uav_rl.make_env())
+    trainer = runner.cli_trainer(config, uav_rl.make_env())  # on the CLI's mesh
     init, step = runner._seed_fns(trainer, num_seeds)
     keys = runner._seed_keys(config)
     abstract = jax.eval_shape(init, keys)
-    roll, learn = runner._seed_halves(trainer, num_seeds)  # the CLI's two programs
+    roll, learn = runner._seed_halves(trainer, abstract)  # the CLI's two programs
 
     def timed(fn, *args):  # (compiled, lower seconds, compile seconds)
         t0 = time.perf_counter()

@@ -3,7 +3,8 @@
     python experiments/profile_compile.py --preset fast
     XLA_FLAGS=--xla_gpu_force_compilation_parallelism=16 python experiments/profile_compile.py
 
-Compiles `runner._seed_fns`'s step (what `python -m uav_rl.train` compiles) under
+Compiles `runner._seed_fns`'s step on the CLI's mesh (the iteration as one program: what
+`python -m uav_rl.train` compiles as two, `UAV_RL_STEP_PROGRAMS=1` as one) under
 `jax.profiler.trace`, in this fresh process with the compilation cache off, and sums the trace's
 host events of XLA (its C++ `TraceMe` scopes: passes, autotuning, LLVM and PTX codegen; Python
 frames left out) by name: total milliseconds, how many, and on how many threads. Events nest, so
@@ -40,7 +41,7 @@ def main():
     from uav_rl.ppo.config import preset
 
     config = preset(args.preset).replace(num_seeds=args.num_seeds, stop_patience=0)
-    trainer = runner.make_trainer(config, uav_rl.make_env())
+    trainer = runner.cli_trainer(config, uav_rl.make_env())  # on the CLI's mesh
     init, step = runner._seed_fns(trainer, args.num_seeds)
     abstract = jax.eval_shape(init, runner._seed_keys(config))
     lowered = step.lower(abstract)

@@ -74,6 +74,7 @@ def run_dir(tmp_path_factory, cache_env, worlds_run):
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("iter ")]
     assert len(lines) == 2 and "steps/s" in lines[0] and "goal" in lines[0]
     assert all(f"seeds {SEEDS}/{SEEDS}" in ln for ln in lines)
+    assert "(two programs at once)" in proc.stdout  # the CLI's step: rollout and learner apart
     return out
 
 

@@ -21,8 +21,9 @@ from uav_rl.ppo import train as T
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
-def _run(cfg, devices: int, iterations: int = 2):
-    """(final state, metrics per iteration, compiled step) of `iterations` on `devices`."""
+def _run(cfg, devices: int, iterations: int = 2, programs: int = 1):
+    """(final state, metrics per iteration, compiled step) of `iterations` on `devices`, the
+    step as one program or as the CLI's two (`runner._seed_halves`)."""
     from tests.ppo.conftest import FAKE_L, FakeAutoResetEnv
 
     cfg = cfg.replace(devices=devices)
@@ -30,7 +31,10 @@ def _run(cfg, devices: int, iterations: int = 2):
     trainer = T.make_trainer(cfg, FakeAutoResetEnv(FAKE_L), mesh)
     init, step = runner._seed_fns(trainer, cfg.num_seeds)
     ts = init(distributed.place(runner._seed_keys(cfg), distributed.replicated(mesh)))
-    compiled = step.lower(ts).compile()
+    if programs == 2:
+        compiled, _ = runner._compile_halves(*runner._seed_halves(trainer, ts), ts)
+    else:
+        compiled = step.lower(ts).compile()
     metrics = []
     for _ in range(iterations):
         ts, m, _ = compiled(ts)
@@ -65,6 +69,14 @@ def two_device_worker() -> None:
             for k in a:
                 np.testing.assert_allclose(a[k], b[k], rtol=1e-4, atol=1e-6, err_msg=f"{it} {k}")
         np.testing.assert_array_equal(np.asarray(one.env_steps), np.asarray(two.env_steps))
+        # the CLI's step as two programs on the 2-device mesh: the same, laid out the same
+        halves, m2h, _ = _run(cfg, 2, programs=2)
+        for a, b in zip(jax.tree.leaves(two), jax.tree.leaves(halves), strict=True):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+            assert a.sharding.is_equivalent_to(b.sharding, a.ndim)
+        for a, b in zip(m2, m2h, strict=True):
+            for k in a:
+                np.testing.assert_allclose(a[k], b[k], rtol=1e-5, atol=1e-6, err_msg=k)
         print(f"same on 1 and 2 devices: {name}", flush=True)
 
 

@@ -17,9 +17,9 @@ steps/s, the training time so far and an estimate of the time left to the cap (m
 max_env_steps if it comes first; the goal-rate rule may stop the run earlier).
 
 All seeds of a run live in one state with a leading seed axis [S]; with S = 1 the iteration is
-jitted without vmap (a vmapped while loop pays for its batched predicate). Without a mesh the
-iteration runs as two programs, its rollout and its learning half, compiled at once in two
-threads (`STEP_PROGRAMS`).
+jitted without vmap (a vmapped while loop pays for its batched predicate). The iteration runs
+as two programs, its rollout and its learning half, compiled at once in two threads
+(`STEP_PROGRAMS`).
 """
 
 from __future__ import annotations
@@ -55,7 +55,14 @@ from uav_rl.policy import (
 from uav_rl.ppo import checkpoint, distributed
 from uav_rl.ppo.cli import EVAL_KEY
 from uav_rl.ppo.config import TrainConfig
-from uav_rl.ppo.train import STOP_REASONS, Trainer, make_trainer, state_sharding, stop_code_for
+from uav_rl.ppo.train import (
+    STOP_REASONS,
+    Trainer,
+    make_trainer,
+    rollout_sharding,
+    state_sharding,
+    stop_code_for,
+)
 from uav_rl.provenance import provenance
 
 TENSORBOARD_INSTALL = 'pip install -e ".[tensorboard]"'
@@ -150,7 +157,7 @@ def _step_programs() -> int:
 
 
 STEP_PROGRAMS = _step_programs()
-"""How `train_run` compiles the iteration without a mesh: 2, as its rollout and its learning
+"""How `train_run` compiles the iteration: 2, as its rollout and its learning
 half, two programs compiled at once (`_compile_halves`); 1, as one program (`_seed_fns`).
 The same numbers either way (tests/ppo/test_runner.py); UAV_RL_STEP_PROGRAMS overrides."""
 
@@ -220,10 +227,13 @@ def _seed_fns(trainer: Trainer, num_seeds: int):
     )
 
 
-def _seed_halves(trainer: Trainer, num_seeds: int):
-    """`_seed_fns`'s step as two jitted programs, `rollout(state [S]) -> Rollout [S]` and
-    `learn(state, rollout) -> (state, metrics [S], finite)`: learn(ts, rollout(ts)) is step(ts).
-    Two programs compile in two threads at once (`_compile_halves`). Without a mesh only."""
+def _seed_halves(trainer: Trainer, abstract: Any):
+    """`_seed_fns`'s step for states like `abstract` ([S] seeds, concrete or abstract) as two
+    jitted programs, `rollout(state [S]) -> Rollout [S]` and `learn(state, rollout) -> (state,
+    metrics [S], finite)`: learn(ts, rollout(ts)) is step(ts). Two programs compile in two
+    threads at once (`_compile_halves`). With `trainer.mesh`, states laid out by
+    `state_sharding`, rollouts by `rollout_sharding`, metrics and flags replicated."""
+    num_seeds = abstract.iteration.shape[0]
     sample = lambda ts: trainer.rollout(ts, jax.random.split(ts.rng, 3)[1])
     if num_seeds == 1:
         add = lambda t: jax.tree.map(lambda x: x[None], t)
@@ -245,7 +255,25 @@ def _seed_halves(trainer: Trainer, num_seeds: int):
         ts, metrics = learn(ts, ro)
         return ts, metrics, finite_per_seed(ts.params)
 
-    return jax.jit(roll), jax.jit(learn_step)
+    if trainer.mesh is None:
+        return jax.jit(roll), jax.jit(learn_step)
+    # the rollout's shapes: one trace, which the sharded jit below lowers without tracing again
+    shapes = jax.eval_shape(jax.jit(roll), abstract)
+    shard = state_sharding(abstract, trainer.mesh, lead=1)
+    ro_shard = rollout_sharding(shapes, trainer.mesh, lead=1)
+    rep = distributed.replicated(trainer.mesh)
+    return (
+        jax.jit(roll, in_shardings=(shard,), out_shardings=ro_shard),
+        jax.jit(learn_step, in_shardings=(shard, ro_shard), out_shardings=(shard, rep, rep)),
+    )
+
+
+def cli_trainer(config: TrainConfig, env: Env | None = None) -> Trainer:
+    """The trainer `train_run` builds for `config` in one process (default env: the paper's):
+    on the mesh of `config.devices` (`distributed.make_mesh`; one device, a mesh of one), so
+    that benchmarks of the CLI's programs compile what it compiles."""
+    env = env if env is not None else make_env()
+    return make_trainer(config, env, distributed.make_mesh(config))
 
 
 def _seed_keys(config: TrainConfig) -> jax.Array:
@@ -299,8 +327,8 @@ def train_run(
     # the test evaluation in another, while the state is built and training runs. Both start
     # once the iteration is traced: tracing holds the GIL, XLA's compile does not.
     lowered = threading.Event()
-    if STEP_PROGRAMS == 2 and trainer.mesh is None:
-        halves = _seed_halves(trainer, config.num_seeds)
+    if STEP_PROGRAMS == 2:
+        halves = _seed_halves(trainer, abstract)
         compiling = concurrent.futures.ThreadPoolExecutor(1).submit(
             _compile_halves, *halves, abstract, lowered
         )
@@ -343,7 +371,8 @@ def train_run(
     history = []  # this process's records (process 0 reads metrics.jsonl instead)
 
     compiled, compile_s = compiling.result()
-    log(f"compiled the iteration in {compile_s:.1f} s")
+    programs = "two programs at once" if STEP_PROGRAMS == 2 else "one program"
+    log(f"compiled the iteration in {compile_s:.1f} s ({programs})")
     mngr = checkpoint.manager(ckpt_dir, config.keep_checkpoints)
     t_start = t_last = time.perf_counter()
     done_here = 0  # iterations of this process: the mean iteration time for the estimate

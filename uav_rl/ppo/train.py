@@ -157,6 +157,23 @@ def state_sharding(state: TrainState, mesh: Mesh, lead: int = 0) -> TrainState:
     )
 
 
+def rollout_sharding(ro: Rollout, mesh: Mesh, lead: int = 0) -> Rollout:
+    """NamedShardings of a `Rollout` (concrete or abstract, with `lead` leading seed axes), as
+    `state_sharding` lays out the state it comes from: the env axis on `AXIS` (axis 0 of
+    env_state's leaves and last_value, axis 1 of buffer, mask, carry and carry_present),
+    env_steps replicated."""
+    on = lambda axis: lambda _: NamedSharding(mesh, P(*(None,) * (lead + axis), AXIS))
+    return Rollout(
+        env_state=jax.tree.map(on(0), ro.env_state),
+        buffer=jax.tree.map(on(1), ro.buffer),
+        mask=on(1)(ro.mask),
+        last_value=on(0)(ro.last_value),
+        carry=jax.tree.map(on(1), ro.carry),
+        carry_present=on(1)(ro.carry_present),
+        env_steps=NamedSharding(mesh, P()),
+    )
+
+
 def make_trainer(config: TrainConfig, env: Env | None = None, mesh: Mesh | None = None) -> Trainer:
     """The run's pure functions for `config` on `env` (default `make_env()`, the train split;
     wrapped in `AutoReset` here), with the env axis split over `mesh` (default: no sharding
