@@ -32,20 +32,23 @@ FAKE_RUN = [
 
 def poisoned_trainers(monkeypatch, fake_env_cls, what: str, at: int):
     """`runner.make_trainer` on the fake env whose iteration `at` returns a NaN `what` (a loss
-    statistic, or "params")."""
+    statistic, or "params"): its `iteration` (the step as one program) and its `learn` (the
+    CLI's step as two) alike."""
     real = runner.make_trainer
 
     def make(config, env=None, *args, **kwargs):
         t = real(config, fake_env_cls(20), *args, **kwargs)
 
-        def iteration(ts):
-            ts, m = t.iteration(ts)
+        def poison(ts, m):
             nan = lambda x: jp.where(ts.iteration == at, jp.nan, x)
             if what == "params":
                 return ts.replace(params=jax.tree.map(nan, ts.params)), m
             return ts, {**m, what: nan(m[what])}
 
-        return t._replace(iteration=iteration)
+        return t._replace(
+            iteration=lambda ts: poison(*t.iteration(ts)),
+            learn=lambda ts, ro: poison(*t.learn(ts, ro)),
+        )
 
     monkeypatch.setattr(runner, "make_trainer", make)
 
