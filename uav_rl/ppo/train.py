@@ -144,11 +144,17 @@ def make_optimizer(ppo) -> optax.GradientTransformation:
     return optax.chain(optax.clip_by_global_norm(ppo.grad_clip), adam)
 
 
+def _env_axis_on(mesh: Mesh, lead: int):
+    """on(axis)(leaf): the NamedSharding with the env axis, `axis` after `lead` seed axes, on
+    `AXIS`."""
+    return lambda axis: lambda _: NamedSharding(mesh, P(*(None,) * (lead + axis), AXIS))
+
+
 def state_sharding(state: TrainState, mesh: Mesh, lead: int = 0) -> TrainState:
     """NamedShardings of `state` (concrete or abstract, with `lead` leading seed axes): the env
     axis on `AXIS` (axis 0 of env_state's leaves, axis 1 of carry and carry_present), the rest
     replicated."""
-    on = lambda axis: lambda _: NamedSharding(mesh, P(*(None,) * (lead + axis), AXIS))
+    on = _env_axis_on(mesh, lead)
     out = jax.tree.map(lambda _: NamedSharding(mesh, P()), state)
     return out.replace(
         env_state=jax.tree.map(on(0), state.env_state),
@@ -162,7 +168,7 @@ def rollout_sharding(ro: Rollout, mesh: Mesh, lead: int = 0) -> Rollout:
     `state_sharding` lays out the state it comes from: the env axis on `AXIS` (axis 0 of
     env_state's leaves and last_value, axis 1 of buffer, mask, carry and carry_present),
     env_steps replicated."""
-    on = lambda axis: lambda _: NamedSharding(mesh, P(*(None,) * (lead + axis), AXIS))
+    on = _env_axis_on(mesh, lead)
     return Rollout(
         env_state=jax.tree.map(on(0), ro.env_state),
         buffer=jax.tree.map(on(1), ro.buffer),
