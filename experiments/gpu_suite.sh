@@ -37,12 +37,14 @@
 #   profile-compile  profile_compile.py: the host trace of the step's compile, summed by XLA
 #                    scope, default flags and 16 codegen threads
 #   cold-start-par16 bench_cold_start.py without the evaluator, 16 codegen threads
+#   cold-start-quick the train command cold and warm without the evaluator, then cold with the
+#                    step as one program: the two-against-one comparison in ~150 s
 #
 # Results land in $OUT/results/ with the layout of experiments/results/ (copy them over), the
 # logs in $OUT/logs/, and everything once more in $OUT/results.tgz.
 set -u
 OUT=${OUT:?set OUT to a directory}
-PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed kernels substeps cold-start-flags compile compile-parallel compile-halves profile-compile cold-start-one-program env-full cold-start-par16}
+PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed kernels substeps cold-start-flags compile compile-parallel compile-halves profile-compile cold-start-one-program env-full cold-start-par16 cold-start-quick}
 R=$OUT/results
 mkdir -p "$R/figures" "$OUT/logs"
 export PYTHONUNBUFFERED=1
@@ -111,6 +113,10 @@ part env-full 90 python experiments/bench_env.py --sections full --num-envs 6553
 part cold-start-par16 150 python experiments/bench_cold_start.py --episodes 0 \
   --xla-flags=--xla_gpu_force_compilation_parallelism=16 \
   --out "$R/bench_cold_start_${slug}_par16.json"
+part cold-start-quick 200 bash -c "python experiments/bench_cold_start.py --episodes 0 --runs 2 \
+  --out $R/bench_cold_start_${slug}_quick.json && UAV_RL_STEP_PROGRAMS=1 \
+  python experiments/bench_cold_start.py --episodes 0 --runs 1 \
+  --out $R/bench_cold_start_${slug}_quick_one_program.json"
 part cold-start-flags 150 python experiments/bench_cold_start.py --episodes 0 \
   --xla-flags=--xla_gpu_enable_triton_gemm=false --out "$R/bench_cold_start_${slug}_cublas.json"
 tar -czf "$OUT/results.tgz" -C "$OUT" results logs
