@@ -148,7 +148,12 @@ def main():
     args = p.parse_args()
     if args.xla_flags:  # before JAX starts here; the train processes inherit it
         os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {args.xla_flags}".strip()
-    result = {**provenance.provenance(), "train_args": args.train_args, "xla_flags": args.xla_flags}
+    result = {
+        **provenance.provenance(),
+        "train_args": args.train_args,
+        "xla_flags": args.xla_flags,
+        "settings": {k: v for k, v in os.environ.items() if k.startswith("UAV_RL_")},
+    }
     with tempfile.TemporaryDirectory() as root:
         result["train_command"] = bench_command(args.train_args, args.runs, root)
     if args.episodes:

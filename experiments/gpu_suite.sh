@@ -39,12 +39,13 @@
 #   cold-start-par16 bench_cold_start.py without the evaluator, 16 codegen threads
 #   cold-start-quick the train command cold and warm without the evaluator, then cold with the
 #                    step as one program: the two-against-one comparison in ~150 s
+#   cold-start-unroll1  bench_cold_start.py's cold run with UAV_RL_SUBSTEP_UNROLL=1
 #
 # Results land in $OUT/results/ with the layout of experiments/results/ (copy them over), the
 # logs in $OUT/logs/, and everything once more in $OUT/results.tgz.
 set -u
 OUT=${OUT:?set OUT to a directory}
-PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed kernels substeps cold-start-flags compile compile-parallel compile-halves profile-compile cold-start-one-program env-full cold-start-par16 cold-start-quick}
+PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed kernels substeps cold-start-flags compile compile-parallel compile-halves profile-compile cold-start-one-program env-full cold-start-par16 cold-start-quick cold-start-unroll1}
 R=$OUT/results
 mkdir -p "$R/figures" "$OUT/logs"
 export PYTHONUNBUFFERED=1
@@ -117,6 +118,8 @@ part cold-start-quick 200 bash -c "python experiments/bench_cold_start.py --epis
   --out $R/bench_cold_start_${slug}_quick.json && UAV_RL_STEP_PROGRAMS=1 \
   python experiments/bench_cold_start.py --episodes 0 --runs 1 \
   --out $R/bench_cold_start_${slug}_quick_one_program.json"
+part cold-start-unroll1 100 env UAV_RL_SUBSTEP_UNROLL=1 python experiments/bench_cold_start.py \
+  --episodes 0 --runs 1 --out "$R/bench_cold_start_${slug}_unroll1.json"
 part cold-start-flags 150 python experiments/bench_cold_start.py --episodes 0 \
   --xla-flags=--xla_gpu_enable_triton_gemm=false --out "$R/bench_cold_start_${slug}_cublas.json"
 tar -czf "$OUT/results.tgz" -C "$OUT" results logs

@@ -407,3 +407,15 @@ def test_auto_reset_without_final_obs_is_the_same_process(env, batch_fns):
         ):
             jax.tree.map(lambda u, v: np.testing.assert_allclose(u, v, atol=1e-5), x, y)
     assert ended > 0
+
+
+def test_substep_unroll_setting_is_checked(monkeypatch):
+    from uav_rl import env as env_module
+
+    for value, want in (("1", 1), ("2", 2), (" 5 ", 5)):
+        monkeypatch.setenv("UAV_RL_SUBSTEP_UNROLL", value)
+        assert env_module._substep_unroll() == want
+    for bad in ("0", "two", "-1", ""):
+        monkeypatch.setenv("UAV_RL_SUBSTEP_UNROLL", bad)
+        with pytest.raises(ValueError, match="UAV_RL_SUBSTEP_UNROLL must be a whole number"):
+            env_module._substep_unroll()

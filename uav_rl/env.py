@@ -9,6 +9,7 @@ ends the episode).
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import jax
@@ -46,10 +47,18 @@ class State:
     # before the first); return (), path_length () of the episode so far; rng (2,) uint32.
 
 
-SUBSTEP_UNROLL = 2
-"""Rigid-body substeps per loop iteration of a control step. All 10 in one fused kernel made
-XLA's GPU compile of a program with an env step ~15 s longer; one per iteration launches a few
-kernels for each."""
+def _substep_unroll() -> int:
+    value = os.environ.get("UAV_RL_SUBSTEP_UNROLL", "2").strip()
+    if not value.isdigit() or int(value) < 1:
+        raise ValueError(f"UAV_RL_SUBSTEP_UNROLL must be a whole number >= 1; got {value!r}")
+    return int(value)
+
+
+SUBSTEP_UNROLL = _substep_unroll()
+"""Rigid-body substeps per loop iteration of a control step (2; UAV_RL_SUBSTEP_UNROLL
+overrides). All 10 in one fused kernel made XLA's GPU compile of a program with an env step
+~15 s longer; one per iteration launches a few kernels for each. The value changes how the
+substep loop is compiled, not its arithmetic."""
 
 
 class Env:
