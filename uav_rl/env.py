@@ -57,8 +57,8 @@ def _substep_unroll() -> int:
 SUBSTEP_UNROLL = _substep_unroll()
 """Rigid-body substeps per loop iteration of a control step (2; UAV_RL_SUBSTEP_UNROLL
 overrides). All 10 in one fused kernel made XLA's GPU compile of a program with an env step
-~15 s longer; one per iteration launches a few kernels for each. The value changes how the
-substep loop is compiled, not its arithmetic."""
+~15 s longer; one per iteration launches a few kernels for each. Any value runs the same
+operations in the same order (a scan's unroll); only the compiled loop changes."""
 
 
 class Env:
