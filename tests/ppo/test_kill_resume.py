@@ -105,7 +105,7 @@ elif kind == "delete":
     def hook(self, step):
         if not (self._directory / str(n)).is_dir():
             return delete(self, step)
-        shutil.rmtree(self._directory / str(step) / "state")
+        shutil.rmtree(self._directory / str(step) / "packed")  # half deleted
         die()
     deleter.StandardCheckpointDeleter.delete = hook
 elif kind == "eval":

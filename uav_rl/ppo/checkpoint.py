@@ -10,8 +10,15 @@ directories before it lists the steps; `max_to_keep` retention deletes the oldes
 each finalized save. Saves are synchronous (no `wait_until_finished` to forget before exit).
 Each checkpoint's meta holds `fingerprint(config)`, so a resume can tell a checkpoint written
 under another config (`IncompatibleCheckpoint`). Orbax refuses arrays
-of size 0 (the env's empty `act`, the carry rows of truncate_episodes), so the state is saved as
-a flat {path: array} dict without them and rebuilt against an abstract state on restore.
+of size 0 (the env's empty `act`, the carry rows of truncate_episodes), so the state is saved
+without them and rebuilt against an abstract state on restore.
+
+Layout of the state: in a one-process run it is item `packed`, one 1-D array per dtype of every
+leaf raveled in key-path order, with item `layout` ([key path, dtype, shape] per leaf) to read
+it back; orbax writes each array as its own store, ~2-3 ms apiece, so the ~125 leaves of a
+fast-preset state took ~0.3 s a save and the four packed arrays take ~0.05 s (2-core CPU). A
+multi-process run, where no process holds the whole state, saves item `state`, a flat
+{key path: array} dict sharded as the state is; `restore` reads either.
 """
 
 from __future__ import annotations
@@ -31,6 +38,8 @@ from uav_rl.ppo.config import TrainConfig
 from uav_rl.ppo.train import TrainState
 
 TMP_SUFFIX = ".orbax-checkpoint-tmp"
+PACKED, LAYOUT, STATE = "packed", "layout", "state"
+"""Item names of the state: packed (one process) with its layout, or flat (several)."""
 """Orbax's name suffix of a step directory that is still being written."""
 RESUMABLE_LIMITS = ("max_iterations", "max_env_steps")
 """Config fields a resumed run may change (`fingerprint` leaves them out)."""
@@ -128,6 +137,47 @@ def _unflat(flat: dict[str, Any], abstract: Any) -> Any:
     return jax.tree_util.tree_unflatten(treedef, leaves)
 
 
+def _pack(flat: dict[str, Any]) -> tuple[dict[str, np.ndarray], list[list[Any]]]:
+    """({dtype name: 1-D host array}, layout) of `flat`: each dtype's leaves raveled and joined
+    in key order; layout is [key path, dtype name, shape] per leaf, in that order."""
+    host = jax.device_get(flat)
+    groups: dict[str, list[np.ndarray]] = {}
+    layout = []
+    for key, x in host.items():
+        x = np.asarray(x)
+        groups.setdefault(x.dtype.name, []).append(x.ravel())
+        layout.append([key, x.dtype.name, list(x.shape)])
+    return {d: np.concatenate(v) for d, v in groups.items()}, layout
+
+
+def _unpack(packed: dict[str, np.ndarray], layout: list[list[Any]]) -> dict[str, np.ndarray]:
+    """The {key path: array} dict that `_pack` made `packed` and `layout` of."""
+    offsets = dict.fromkeys(packed, 0)
+    out = {}
+    for key, dtype, shape in layout:
+        n, at = int(np.prod(shape, dtype=np.int64)), offsets[dtype]
+        out[key] = packed[dtype][at : at + n].reshape(shape)
+        offsets[dtype] = at + n
+    return out
+
+
+def _check_layout(layout: list[list[Any]], abstract: dict[str, Any], where: str) -> None:
+    """IncompatibleCheckpoint naming the first leaf where a packed checkpoint's `layout` and
+    the run's flat abstract state differ."""
+    saved = {key: (dtype, tuple(shape)) for key, dtype, shape in layout}
+    want = {k: (np.dtype(x.dtype).name, tuple(x.shape)) for k, x in abstract.items()}
+    for key in sorted(set(saved) | set(want)):
+        if saved.get(key) != want.get(key):
+            got, need = saved.get(key, "no such leaf"), want.get(key, "no such leaf")
+            raise IncompatibleCheckpoint(
+                f"{where} does not fit the run's state: {key} is {got} there, {need} here"
+            )
+
+
+def _has_item(m: ocp.CheckpointManager, step: int, item: str) -> bool:
+    return (pathlib.Path(m.directory) / str(step) / item).is_dir()
+
+
 def save(
     mngr: ocp.CheckpointManager,
     step: int,
@@ -139,14 +189,13 @@ def save(
     checkpoint `step`."""
     if config is not None:
         meta = {**meta, "fingerprint": fingerprint(config)}
-    mngr.save(
-        step,
-        args=ocp.args.Composite(
-            state=ocp.args.StandardSave(_flat(state)),
-            params=ocp.args.StandardSave(state.params),
-            meta=ocp.args.JsonSave(meta),
-        ),
-    )
+    items = dict(params=ocp.args.StandardSave(state.params), meta=ocp.args.JsonSave(meta))
+    if jax.process_count() == 1:
+        packed, layout = _pack(_flat(state))
+        items.update(packed=ocp.args.StandardSave(packed), layout=ocp.args.JsonSave(layout))
+    else:
+        items.update(state=ocp.args.StandardSave(_flat(state)))
+    mngr.save(step, args=ocp.args.Composite(**items))
     mngr.wait_until_finished()
 
 
@@ -184,15 +233,36 @@ def restore(
         meta = m.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
         if config is not None:
             check_fingerprint(meta, config, where)
-        try:
-            out = m.restore(
-                step,
-                args=ocp.args.Composite(state=ocp.args.StandardRestore(_flat(abstract_state))),
-            )
-        except (ValueError, KeyError, TypeError) as e:
-            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-            raise IncompatibleCheckpoint(f"{where} does not fit the run's state: {first}") from e
-    return _unflat(out["state"], abstract_state), meta, step
+        abstract = _flat(abstract_state)
+        if _has_item(m, step, PACKED):
+            flat, layout = _restore_packed(m, step)
+            _check_layout(layout, abstract, where)
+        else:
+            try:
+                out = m.restore(
+                    step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract))
+                )
+            except (ValueError, KeyError, TypeError) as e:
+                first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+                raise IncompatibleCheckpoint(
+                    f"{where} does not fit the run's state: {first}"
+                ) from e
+            flat = out[STATE]
+    return _unflat(flat, abstract_state), meta, step
+
+
+def _restore_packed(
+    m: ocp.CheckpointManager, step: int
+) -> tuple[dict[str, np.ndarray], list[list[Any]]]:
+    """({key path: host array}, layout) of a packed checkpoint's state."""
+    with _quiet_missing_item_metadata():
+        out = m.restore(
+            step,
+            args=ocp.args.Composite(
+                packed=ocp.args.StandardRestore(), layout=ocp.args.JsonRestore()
+            ),
+        )
+    return _unpack(out[PACKED], out[LAYOUT]), out[LAYOUT]
 
 
 def _local_target(m: ocp.CheckpointManager, step: int, item: str) -> Any:
@@ -215,9 +285,11 @@ def restore_arrays(directory: str | pathlib.Path, step: int | None = None) -> di
     newest), without an abstract state: for comparing two runs leaf by leaf."""
     with _reader(directory) as m:
         step = _step_or_raise(m, directory, step)
-        target = _local_target(m, step, "state")
+        if _has_item(m, step, PACKED):
+            return _restore_packed(m, step)[0]
+        target = _local_target(m, step, STATE)
         out = m.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target)))
-    return {k: np.asarray(v) for k, v in out["state"].items()}
+    return {k: np.asarray(v) for k, v in out[STATE].items()}
 
 
 class _DropMissingMetadata(logging.Filter):
