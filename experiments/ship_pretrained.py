@@ -60,7 +60,7 @@ def main(argv: list[str] | None = None) -> None:
         shutil.copy2(args.run / f, tmp / f)
     src = args.run / "checkpoints" / str(step)
     for item in src.iterdir():
-        if item.name != "state":
+        if item.name not in (checkpoint.STATE, checkpoint.PACKED, checkpoint.LAYOUT):
             copy = shutil.copytree if item.is_dir() else shutil.copy2
             copy(item, tmp / "checkpoints" / str(step) / item.name)
     held_out = {

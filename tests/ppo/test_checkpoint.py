@@ -36,6 +36,43 @@ def test_resume_is_exact(tmp_path, fake_complete, fake_truncate):
         assert leaves_equal(params, ts.params)
 
 
+def test_one_process_packs_and_the_flat_layout_still_restores(tmp_path, fake_truncate):
+    """A one-process save writes the state as one array per dtype; a checkpoint in the flat
+    layout (several processes, and runs saved before packing) restores to the same state."""
+    import orbax.checkpoint as ocp
+
+    ts, _ = fake_truncate.iteration(fake_truncate.init(jax.random.PRNGKey(3)))
+    abstract = jax.eval_shape(fake_truncate.trainer.init, jax.random.PRNGKey(0))
+    mngr = checkpoint.manager(tmp_path / "packed")
+    checkpoint.save(mngr, 1, ts, {"wall_s": 0.0})
+    mngr.close()
+    items = {p.name for p in (tmp_path / "packed" / "1").iterdir() if p.is_dir()}
+    assert items == {checkpoint.PACKED, checkpoint.LAYOUT, "params", "meta"}
+    with checkpoint._reader(tmp_path / "packed") as m:
+        packed = m.restore(1, args=ocp.args.Composite(packed=ocp.args.StandardRestore()))
+    dtypes = {x.dtype.name for x in checkpoint._flat(ts).values()}
+    assert set(packed[checkpoint.PACKED]) == dtypes  # one array per dtype
+    assert len(checkpoint._flat(ts)) > 2 * len(dtypes)
+
+    mngr = checkpoint.manager(tmp_path / "flat")
+    args = dict(
+        state=ocp.args.StandardSave(checkpoint._flat(ts)),
+        params=ocp.args.StandardSave(ts.params),
+        meta=ocp.args.JsonSave({"wall_s": 0.0}),
+    )
+    mngr.save(1, args=ocp.args.Composite(**args))
+    mngr.wait_until_finished()
+    mngr.close()
+    for layout in ("packed", "flat"):
+        restored, _, _ = checkpoint.restore(tmp_path / layout, abstract)
+        assert leaves_equal(restored, ts), layout
+        assert jax.tree.structure(restored) == jax.tree.structure(ts)
+    a = checkpoint.restore_arrays(tmp_path / "packed")
+    b = checkpoint.restore_arrays(tmp_path / "flat")
+    assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+    assert all(a[k].dtype == b[k].dtype for k in a)
+
+
 def test_keeps_newest(tmp_path, fake_complete):
     ts = fake_complete.init(jax.random.PRNGKey(0))
     mngr = checkpoint.manager(tmp_path, keep=2)
