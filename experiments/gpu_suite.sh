@@ -40,12 +40,14 @@
 #   cold-start-quick the train command cold and warm without the evaluator, then cold with the
 #                    step as one program: the two-against-one comparison in ~150 s
 #   cold-start-unroll1  bench_cold_start.py's cold run with UAV_RL_SUBSTEP_UNROLL=1
+#   checkpoint       bench_checkpoint.py: one save of the fast preset's state, packed against
+#                    flat: ~30 s
 #
 # Results land in $OUT/results/ with the layout of experiments/results/ (copy them over), the
 # logs in $OUT/logs/, and everything once more in $OUT/results.tgz.
 set -u
 OUT=${OUT:?set OUT to a directory}
-PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed kernels substeps cold-start-flags compile compile-parallel compile-halves profile-compile cold-start-one-program env-full cold-start-par16 cold-start-quick cold-start-unroll1}
+PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed kernels substeps cold-start-flags compile compile-parallel compile-halves profile-compile cold-start-one-program env-full cold-start-par16 cold-start-quick cold-start-unroll1 checkpoint}
 R=$OUT/results
 mkdir -p "$R/figures" "$OUT/logs"
 export PYTHONUNBUFFERED=1
@@ -122,4 +124,6 @@ part cold-start-unroll1 100 env UAV_RL_SUBSTEP_UNROLL=1 python experiments/bench
   --episodes 0 --runs 1 --out "$R/bench_cold_start_${slug}_unroll1.json"
 part cold-start-flags 150 python experiments/bench_cold_start.py --episodes 0 \
   --xla-flags=--xla_gpu_enable_triton_gemm=false --out "$R/bench_cold_start_${slug}_cublas.json"
+part checkpoint 60 python experiments/bench_checkpoint.py \
+  --out "$R/bench_checkpoint_fast_$slug.json"
 tar -czf "$OUT/results.tgz" -C "$OUT" results logs
