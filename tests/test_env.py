@@ -153,6 +153,28 @@ def test_auto_reset_draws_fresh_episode(env, rollout):
     assert not np.allclose(term, nxt.obs["distance"][done])
 
 
+def test_rigid_step_writes_only_its_fields(env, rollout):
+    """On the rigid path every `mjx.Data` field but `rigid_body.WRITES` keeps `make_data`'s
+    value through steps, goals, collisions and resets: what lets the env select only those
+    fields on a reset or a non-finite step."""
+    from mujoco import mjx
+
+    from uav_rl import rigid_body
+
+    _, _, nxt = rollout
+    assert (nxt.done > 0).sum() > 64  # many resets in the log
+    fresh = mjx.make_data(env.mjx_model)
+    kept = [f for f in type(fresh).__dataclass_fields__ if f not in rigid_body.WRITES]
+    assert len(kept) > 30
+    for f in kept:
+        for want, got in zip(
+            jax.tree.leaves(getattr(fresh, f)), jax.tree.leaves(getattr(nxt.data, f)), strict=True
+        ):
+            np.testing.assert_array_equal(got, np.broadcast_to(want, got.shape), err_msg=f)
+    for f in rigid_body.WRITES:  # these do change
+        assert np.unique(np.asarray(getattr(nxt.data, f))).size > 1, f
+
+
 def test_episode_return_accumulates(rollout):
     """final_return equals the sum of an episode's rewards, for every episode that ended in the
     log (each env's first one began at the rollout's reset)."""

@@ -177,6 +177,16 @@ class Env:
         }
         return data, info
 
+    def _where_data(self, cond: jax.Array, a: mjx.Data, b: mjx.Data) -> mjx.Data:
+        """`a` where `cond` () else `b`, field by field. On the rigid path only the fields it
+        writes (`rigid_body.WRITES`): the others hold `make_data`'s values in every state, so
+        they are equal in `a` and `b` (~100 selects fewer per step)."""
+        if self._rigid is None:
+            return jax.tree.map(lambda x, y: jp.where(cond, x, y), a, b)
+        return b.replace(
+            **{f: jp.where(cond, getattr(a, f), getattr(b, f)) for f in rigid_body.WRITES}
+        )
+
     def reset(self, key: jax.Array) -> State:
         data, info = self._initial(key)
         zero = jp.zeros((), jp.float32)
@@ -230,7 +240,7 @@ class Env:
             )
         finite = jp.all(jp.isfinite(data.qpos)) & jp.all(jp.isfinite(data.qvel))
         # A non-finite state never reaches an observation: keep the last finite one.
-        data = jax.tree.map(lambda new, old: jp.where(finite, new, old), data, state.data)
+        data = self._where_data(finite, data, state.data)
         pos, _ = self.quad_pose(data)
         prev_pos, _ = self.quad_pose(state.data)
         distance = jp.linalg.norm(state.info["goal"] - pos)
@@ -314,7 +324,7 @@ class AutoReset:
             "final_steps": nxt["steps"],
             "final_path_length": nxt["path_length"],
         }
-        data_next = pick(fresh_data, data)
+        data_next = env._where_data(ended, fresh_data, data)
         if not self.final_obs:
             return State(data_next, env._observe(data_next, info), reward, done, info)
         # the terminal and the next observation as one render batched over both: one sensor

@@ -32,6 +32,10 @@ import numpy as np
 
 from uav_rl.quadrotor import cross, norm
 
+WRITES = ("qpos", "qvel", "ctrl", "time")
+"""The `mjx.Data` fields an env step on this path writes; every other field keeps the value
+`mjx.make_data` gave it, in every state of every episode."""
+
 
 @dataclasses.dataclass(frozen=True)
 class Rigid:
