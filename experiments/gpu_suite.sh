@@ -43,7 +43,7 @@
 #   checkpoint       bench_checkpoint.py: one save of the fast preset's state, packed against
 #                    flat: ~30 s
 #
-# Results land in $OUT/results/ with the layout of experiments/results/ (copy them over), the
+# Parts run in the order PARTS names them. Results land in $OUT/results/ with the layout of experiments/results/ (copy them over), the
 # logs in $OUT/logs/, and everything once more in $OUT/results.tgz.
 set -u
 OUT=${OUT:?set OUT to a directory}
@@ -53,20 +53,27 @@ mkdir -p "$R/figures" "$OUT/logs"
 export PYTHONUNBUFFERED=1
 slug=$(python -c "from uav_rl import provenance; print(provenance.device_slug())" 2>/dev/null | tail -1)
 
-part() {  # part NAME TIMEOUT_S COMMAND...
-  local name=$1 limit=$2
+declare -A LIMIT CMD
+part() {  # part NAME TIMEOUT_S COMMAND...: registers a part; they run in the order of PARTS
+  local name=$1
+  LIMIT[$name]=$2
   shift 2
-  case " $PARTS " in *" $name "*) ;; *) return ;; esac
-  local t0=$SECONDS
-  timeout "$limit" "$@" >"$OUT/logs/$name.log" 2>&1
+  CMD[$name]=$(printf '%q ' "$@")
+}
+
+run_part() {
+  local name=$1 t0=$SECONDS
+  if [ "$name" = reproduce-fast ] && [ -f "experiments/results/paper_$slug.json" ] &&
+    [ ! -f "$R/paper_$slug.json" ]; then
+    cp "experiments/results/paper_$slug.json" "$R/"  # the file --merge adds the fast rows to
+  fi
+  eval "timeout ${LIMIT[$name]} ${CMD[$name]}" >"$OUT/logs/$name.log" 2>&1
   echo "== $name: rc $? in $((SECONDS - t0)) s"
   grep -v "iter .*|\|warp" "$OUT/logs/$name.log" | tail -14
 }
 
 part reproduce-paper 560 python experiments/reproduce_paper.py --presets paper --no-baselines \
   --out-dir "$R"
-[ -f "experiments/results/paper_$slug.json" ] && [ ! -f "$R/paper_$slug.json" ] &&
-  case " $PARTS " in *" reproduce-fast "*) cp "experiments/results/paper_$slug.json" "$R/" ;; esac
 part reproduce-fast 240 python experiments/reproduce_paper.py --presets fast --merge \
   --out-dir "$R"
 part trainers 330 python experiments/compare_trainers.py --trainers ours-fast brax \
@@ -126,4 +133,8 @@ part cold-start-flags 150 python experiments/bench_cold_start.py --episodes 0 \
   --xla-flags=--xla_gpu_enable_triton_gemm=false --out "$R/bench_cold_start_${slug}_cublas.json"
 part checkpoint 60 python experiments/bench_checkpoint.py \
   --out "$R/bench_checkpoint_fast_$slug.json"
+for name in $PARTS; do  # every name checked before the first part runs
+  [ -n "${CMD[$name]+x}" ] || { echo "unknown part '$name'; parts: ${!CMD[*]}" >&2; exit 2; }
+done
+for name in $PARTS; do run_part "$name"; done
 tar -czf "$OUT/results.tgz" -C "$OUT" results logs
