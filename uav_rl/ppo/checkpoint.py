@@ -15,8 +15,9 @@ without them and rebuilt against an abstract state on restore.
 
 Layout of the state: in a one-process run it is item `packed`, one 1-D array per dtype of every
 leaf raveled in key-path order, with item `layout` ([key path, dtype, shape] per leaf) to read
-it back; orbax writes each array as its own store, ~2-3 ms apiece, so the ~125 leaves of a
-fast-preset state took ~0.3 s a save and the four packed arrays take ~0.05 s (2-core CPU). A
+it back. Orbax writes each array as its own store, ~2-3 ms apiece: a save of the fast preset's
+state (125 leaves) took 0.25-0.35 s leaf by leaf and takes 0.09-0.11 s packed in four arrays
+(2-core CPU, `experiments/bench_checkpoint.py`). A
 multi-process run, where no process holds the whole state, saves item `state`, a flat
 {key path: array} dict sharded as the state is; `restore` reads either.
 """
@@ -38,9 +39,9 @@ from uav_rl.ppo.config import TrainConfig
 from uav_rl.ppo.train import TrainState
 
 TMP_SUFFIX = ".orbax-checkpoint-tmp"
+"""Orbax's name suffix of a step directory that is still being written."""
 PACKED, LAYOUT, STATE = "packed", "layout", "state"
 """Item names of the state: packed (one process) with its layout, or flat (several)."""
-"""Orbax's name suffix of a step directory that is still being written."""
 RESUMABLE_LIMITS = ("max_iterations", "max_env_steps")
 """Config fields a resumed run may change (`fingerprint` leaves them out)."""
 
