@@ -11,6 +11,7 @@ the evaluator on its own.
    from process start to exit into start-up (imports, env, init: to the iteration's compile),
    compile, training (to the last iteration's line), evaluation (to the last "eval" line, with
    curves and the SPL planner) and writing (to exit).
+   The checkpoints saved inside the loop show as late iteration lines (`checkpoints_in_loop`).
 2. The evaluator (`runner.evaluate_params`, what training and `python -m uav_rl.evaluate` call)
    on a shipped policy's seeds: argmax then sampled then argmax again over `--episodes` test
    episodes, each seed's wall-clock, and how many rollouts were compiled in all.
@@ -65,6 +66,23 @@ def breakdown(lines: list[tuple[float, str]], total: float) -> dict[str, float]:
     }
 
 
+def checkpoint_cost(lines: list[tuple[float, str]], every: int) -> dict[str, float | list]:
+    """What the checkpoints inside the loop cost, from the time-stamped iteration lines: the
+    loop saves after it logs iteration k (k a multiple of `every`), so line k + 1 comes late.
+    The median time between two lines without a save between them, the times of the lines
+    after a save, and their excess over that median summed."""
+    its = [(t, int(m.group(1))) for t, line in lines if (m := re.match(r"iter\s+(\d+)/\d+", line))]
+    gaps = [(t1 - t0, k1) for (t0, _), (t1, k1) in zip(its, its[1:], strict=False)]
+    after = [g for g, k in gaps if (k - 1) % every == 0]
+    plain = sorted(g for g, k in gaps[2:] if (k - 1) % every)  # the first ones warm up
+    median = plain[len(plain) // 2] if plain else float("nan")
+    return {
+        "iteration_median_s": median,
+        "after_checkpoint_s": after,
+        "checkpoint_excess_s": sum(g - median for g in after),
+    }
+
+
 def bench_command(train_args: list[str], runs: int, root: str) -> list[dict]:
     cache = os.path.join(root, "compile_cache")
     env = {**os.environ, "UAV_RL_COMPILE_CACHE": cache, "PYTHONUNBUFFERED": "1"}
@@ -82,6 +100,9 @@ def bench_command(train_args: list[str], runs: int, root: str) -> list[dict]:
             ev = json.load(f)
         rec["test_goal_rate"] = ev["goal_rate"]
         rec["test_goal_rate_sampled"] = ev.get("sampled", {}).get("goal_rate")
+        with open(os.path.join(run_dir, "config.json")) as f:
+            every = json.load(f)["train"]["checkpoint_every"]
+        rec["checkpoints_in_loop"] = checkpoint_cost(lines, every)
         rec["log"] = [f"{t:.2f} {line}" for t, line in lines]
         out.append(rec)
         print(json.dumps({k: v for k, v in rec.items() if k != "log"}), flush=True)
