@@ -18,23 +18,9 @@ import tempfile
 import time
 
 import jax
-import orbax.checkpoint as ocp
 
 from uav_rl import provenance
 from uav_rl.ppo import checkpoint, config, runner
-
-
-def save_flat(mngr: ocp.CheckpointManager, step: int, ts, meta: dict) -> None:
-    """The multi-process layout: every leaf its own array."""
-    mngr.save(
-        step,
-        args=ocp.args.Composite(
-            state=ocp.args.StandardSave(checkpoint._flat(ts)),
-            params=ocp.args.StandardSave(ts.params),
-            meta=ocp.args.JsonSave(meta),
-        ),
-    )
-    mngr.wait_until_finished()
 
 
 def main() -> None:
@@ -51,7 +37,7 @@ def main() -> None:
     flat = checkpoint._flat(ts)
     layouts = {
         "packed": lambda m, i: checkpoint.save(m, i, ts, {"iteration": i}, config=cfg),
-        "flat": lambda m, i: save_flat(m, i, ts, {"iteration": i}),
+        "flat": lambda m, i: checkpoint.save(m, i, ts, {"iteration": i}, config=cfg, packed=False),
     }
     result = {
         "preset": args.preset,

@@ -24,6 +24,7 @@ import argparse
 import json
 import os
 import re
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -74,8 +75,8 @@ def checkpoint_cost(lines: list[tuple[float, str]], every: int) -> dict[str, flo
     its = [(t, int(m.group(1))) for t, line in lines if (m := re.match(r"iter\s+(\d+)/\d+", line))]
     gaps = [(t1 - t0, k1) for (t0, _), (t1, k1) in zip(its, its[1:], strict=False)]
     after = [g for g, k in gaps if (k - 1) % every == 0]
-    plain = sorted(g for g, k in gaps[2:] if (k - 1) % every)  # the first ones warm up
-    median = plain[len(plain) // 2] if plain else float("nan")
+    plain = [g for g, k in gaps[2:] if (k - 1) % every]  # the first ones warm up
+    median = statistics.median(plain) if plain else float("nan")
     return {
         "iteration_median_s": median,
         "after_checkpoint_s": after,

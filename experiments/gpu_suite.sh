@@ -43,8 +43,9 @@
 #   checkpoint       bench_checkpoint.py: one save of the fast preset's state, packed against
 #                    flat: ~30 s
 #
-# Parts run in the order PARTS names them. Results land in $OUT/results/ with the layout of experiments/results/ (copy them over), the
-# logs in $OUT/logs/, and everything once more in $OUT/results.tgz.
+# Parts run in the order PARTS names them. Results land in $OUT/results/ with the layout of
+# experiments/results/ (copy them over), the logs in $OUT/logs/, and everything once more in
+# $OUT/results.tgz.
 set -u
 OUT=${OUT:?set OUT to a directory}
 PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed kernels substeps cold-start-flags compile compile-parallel compile-halves profile-compile cold-start-one-program env-full cold-start-par16 cold-start-quick cold-start-unroll1 checkpoint}

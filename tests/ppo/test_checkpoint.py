@@ -55,13 +55,7 @@ def test_one_process_packs_and_the_flat_layout_still_restores(tmp_path, fake_tru
     assert len(checkpoint._flat(ts)) > 2 * len(dtypes)
 
     mngr = checkpoint.manager(tmp_path / "flat")
-    args = dict(
-        state=ocp.args.StandardSave(checkpoint._flat(ts)),
-        params=ocp.args.StandardSave(ts.params),
-        meta=ocp.args.JsonSave({"wall_s": 0.0}),
-    )
-    mngr.save(1, args=ocp.args.Composite(**args))
-    mngr.wait_until_finished()
+    checkpoint.save(mngr, 1, ts, {"wall_s": 0.0}, packed=False)
     mngr.close()
     for layout in ("packed", "flat"):
         restored, _, _ = checkpoint.restore(tmp_path / layout, abstract)

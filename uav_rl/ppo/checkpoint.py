@@ -185,15 +185,18 @@ def save(
     state: TrainState,
     meta: dict[str, Any],
     config: TrainConfig | None = None,
+    packed: bool | None = None,
 ) -> None:
     """Saves `state`, its params alone, and `meta` (JSON-able; with `config`'s fingerprint) as
-    checkpoint `step`."""
+    checkpoint `step`; the state `packed` (default: in a one-process run) or leaf by leaf."""
     if config is not None:
         meta = {**meta, "fingerprint": fingerprint(config)}
     items = dict(params=ocp.args.StandardSave(state.params), meta=ocp.args.JsonSave(meta))
-    if jax.process_count() == 1:
-        packed, layout = _pack(_flat(state))
-        items.update(packed=ocp.args.StandardSave(packed), layout=ocp.args.JsonSave(layout))
+    if packed is None:
+        packed = jax.process_count() == 1
+    if packed:
+        arrays, layout = _pack(_flat(state))
+        items.update(packed=ocp.args.StandardSave(arrays), layout=ocp.args.JsonSave(layout))
     else:
         items.update(state=ocp.args.StandardSave(_flat(state)))
     mngr.save(step, args=ocp.args.Composite(**items))
