@@ -40,8 +40,9 @@
 #   cold-start-quick the train command cold and warm without the evaluator, then cold with the
 #                    step as one program: the two-against-one comparison in ~150 s
 #   cold-start-unroll1  bench_cold_start.py's cold run with UAV_RL_SUBSTEP_UNROLL=1
-#   cold-start-llvm-par  bench_cold_start.py's cold run with XLA's LLVM module split and
-#                    compiled in parallel (off by default in XLA), on its pool / on 16 threads
+#   cold-start-llvm-par  bench_cold_start.py's cold run with XLA's serial LLVM compile
+#                    (UAV_RL_PARALLEL_COMPILE=0: XLA's default), then with the CLI's parallel
+#                    one forced onto 16 threads
 #   checkpoint       bench_checkpoint.py: one save of the fast preset's state, packed against
 #                    flat: ~30 s
 #
@@ -134,11 +135,11 @@ part cold-start-unroll1 100 env UAV_RL_SUBSTEP_UNROLL=1 python experiments/bench
   --episodes 0 --runs 1 --out "$R/bench_cold_start_${slug}_unroll1.json"
 part cold-start-flags 150 python experiments/bench_cold_start.py --episodes 0 \
   --xla-flags=--xla_gpu_enable_triton_gemm=false --out "$R/bench_cold_start_${slug}_cublas.json"
-part cold-start-llvm-par 200 bash -c "python experiments/bench_cold_start.py --episodes 0 \
-  --runs 1 --xla-flags=--xla_gpu_enable_llvm_module_compilation_parallelism=true \
-  --out $R/bench_cold_start_${slug}_llvm_par.json && python experiments/bench_cold_start.py \
-  --episodes 0 --runs 1 --xla-flags='--xla_gpu_enable_llvm_module_compilation_parallelism=true \
-  --xla_gpu_force_compilation_parallelism=16' --out $R/bench_cold_start_${slug}_llvm_par16.json"
+part cold-start-llvm-par 200 bash -c "UAV_RL_PARALLEL_COMPILE=0 python \
+  experiments/bench_cold_start.py --episodes 0 --runs 1 \
+  --out $R/bench_cold_start_${slug}_serial_compile.json && python experiments/bench_cold_start.py \
+  --episodes 0 --runs 1 --xla-flags=--xla_gpu_force_compilation_parallelism=16 \
+  --out $R/bench_cold_start_${slug}_llvm_par16.json"
 part checkpoint 60 python experiments/bench_checkpoint.py \
   --out "$R/bench_checkpoint_fast_$slug.json"
 for name in $PARTS; do  # every name checked before the first part runs
