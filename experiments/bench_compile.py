@@ -25,12 +25,9 @@ VARIANTS = {
     "default": "",
     "cublas": "--xla_gpu_enable_triton_gemm=false",  # MLP GEMMs to cuBLAS: no Triton autotuning
     "autotune0": "--xla_gpu_autotune_level=0",
-    # 16 codegen threads: without the next flag XLA still compiles one LLVM module on one thread
+    # LLVM and PTX codegen of the module split over 16 threads (jaxlib 0.11 has no
+    # --xla_gpu_enable_llvm_module_compilation_parallelism: it exits on that flag)
     "par16": "--xla_gpu_force_compilation_parallelism=16",
-    # the LLVM module split and compiled in parallel (off by default in XLA), on XLA's thread pool
-    "llvm_par": "--xla_gpu_enable_llvm_module_compilation_parallelism=true",
-    "llvm_par16": "--xla_gpu_enable_llvm_module_compilation_parallelism=true "
-    "--xla_gpu_force_compilation_parallelism=16",
     "cublas_par16": "--xla_gpu_enable_triton_gemm=false --xla_gpu_force_compilation_parallelism=16",
     "ptxas_O0": "--xla_gpu_disable_gpuasm_optimizations=true",  # ptxas -O0 instead of -O3
     "llvm_O1": "--xla_backend_optimization_level=1",  # LLVM's passes at O1

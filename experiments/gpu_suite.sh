@@ -41,9 +41,6 @@
 #                    step as one program: the two-against-one comparison in ~150 s
 #   cold-start-unroll1  bench_cold_start.py's cold run with UAV_RL_SUBSTEP_UNROLL=1
 #   cold-start-pair  the train command cold and warm without the evaluator: ~100 s
-#   cold-start-serial  its cold run with XLA's serial LLVM compile (UAV_RL_PARALLEL_COMPILE=0,
-#                    XLA's default; the CLI compiles kernels on XLA's threads)
-#   cold-start-llvm-par16  its cold run with the parallel compile forced onto 16 threads
 #   checkpoint       bench_checkpoint.py: one save of the fast preset's state, packed against
 #                    flat: ~30 s
 #
@@ -52,7 +49,7 @@
 # $OUT/results.tgz.
 set -u
 OUT=${OUT:?set OUT to a directory}
-PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed kernels substeps cold-start-flags compile compile-parallel compile-halves profile-compile cold-start-one-program env-full cold-start-par16 cold-start-quick cold-start-unroll1 cold-start-pair cold-start-serial cold-start-llvm-par16 checkpoint}
+PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed kernels substeps cold-start-flags compile compile-parallel compile-halves profile-compile cold-start-one-program env-full cold-start-par16 cold-start-quick cold-start-unroll1 cold-start-pair checkpoint}
 R=$OUT/results
 mkdir -p "$R/figures" "$OUT/logs"
 export PYTHONUNBUFFERED=1
@@ -138,11 +135,6 @@ part cold-start-flags 150 python experiments/bench_cold_start.py --episodes 0 \
   --xla-flags=--xla_gpu_enable_triton_gemm=false --out "$R/bench_cold_start_${slug}_cublas.json"
 part cold-start-pair 130 python experiments/bench_cold_start.py --episodes 0 --runs 2 \
   --out "$R/bench_cold_start_${slug}_quick.json"
-part cold-start-serial 90 env UAV_RL_PARALLEL_COMPILE=0 python experiments/bench_cold_start.py \
-  --episodes 0 --runs 1 --out "$R/bench_cold_start_${slug}_serial_compile.json"
-part cold-start-llvm-par16 90 python experiments/bench_cold_start.py --episodes 0 --runs 1 \
-  --xla-flags=--xla_gpu_force_compilation_parallelism=16 \
-  --out "$R/bench_cold_start_${slug}_llvm_par16.json"
 part checkpoint 60 python experiments/bench_checkpoint.py \
   --out "$R/bench_checkpoint_fast_$slug.json"
 for name in $PARTS; do  # every name checked before the first part runs

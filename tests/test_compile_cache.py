@@ -54,35 +54,3 @@ def test_a_directory_given_and_jax_own_setting_win(tmp_path):
         }
     )
     assert r == {"path": str(jaxs), "jax_dir": str(jaxs)}
-
-
-PARALLEL = """
-import json, os, jax, jax.numpy as jp
-from uav_rl import compile_cache
-on = compile_cache.parallel_compile()
-jax.jit(lambda x: jp.sin(x) * 3)(jp.ones(7)).block_until_ready()  # XLA accepts the flags
-print(json.dumps({"on": on, "flags": os.environ.get("XLA_FLAGS")}))
-"""
-
-
-def test_parallel_compile_is_added_once_and_yields_to_the_user():
-    flag = "--xla_gpu_enable_llvm_module_compilation_parallelism"
-    cases = [
-        ({}, True, f"{flag}=true"),
-        ({"XLA_FLAGS": "--xla_dump_hlo_as_text"}, True, f"--xla_dump_hlo_as_text {flag}=true"),
-        ({"UAV_RL_PARALLEL_COMPILE": "0"}, False, None),
-        ({"XLA_FLAGS": f"{flag}=false"}, False, f"{flag}=false"),
-        ({"XLA_FLAGS": f"{flag}=false {flag}=1", "UAV_RL_PARALLEL_COMPILE": "0"}, True, None),
-    ]
-    for env, on, flags in cases:
-        base = {k: v for k, v in os.environ.items() if not k.startswith(("XLA_", "UAV_RL_"))}
-        out = subprocess.run(
-            [sys.executable, "-c", PARALLEL],
-            env={**base, "JAX_PLATFORMS": "cpu", **env},
-            capture_output=True,
-            text=True,
-        )
-        assert out.returncode == 0, (env, out.stderr)
-        r = json.loads(out.stdout.strip().splitlines()[-1])
-        assert r["on"] is on, env
-        assert r["flags"] == (flags if flags is not None else env.get("XLA_FLAGS")), env

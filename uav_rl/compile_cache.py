@@ -1,5 +1,4 @@
-"""How the command-line tools compile: a persistent XLA compilation cache, and the GPU
-backend's kernels compiled on many threads, both on by default.
+"""A persistent XLA compilation cache for the command-line tools, on by default.
 
 The second `python -m uav_rl.train` (or `evaluate`) of the same configuration loads its
 compiled programs from disk instead of compiling them again. The cache lives in
@@ -10,16 +9,7 @@ program, the JAX/XLA version and the device, so a stale entry is never used for 
     UAV_RL_COMPILE_CACHE=DIR      use DIR instead
     JAX_COMPILATION_CACHE_DIR=DIR JAX's own setting wins when given
 
-XLA's GPU backend emits a program's kernels into one LLVM module and compiles it to PTX on one
-thread unless `--xla_gpu_enable_llvm_module_compilation_parallelism` is set (off by default in
-XLA); the CLIs set it, which splits the module over XLA's compile threads. It changes how the
-kernels are compiled, not what they compute. The CPU backend ignores it.
-
-    UAV_RL_PARALLEL_COMPILE=0     leave XLA's default (one thread)
-    XLA_FLAGS=...                 a value of that flag given there wins
-
-Importing `uav_rl` as a library changes nothing: only the CLIs call `enable()` and
-`parallel_compile()`.
+Importing `uav_rl` as a library changes nothing: only the CLIs call `enable()`.
 """
 
 from __future__ import annotations
@@ -31,8 +21,6 @@ import sys
 import jax
 
 ENV = "UAV_RL_COMPILE_CACHE"
-PARALLEL_ENV = "UAV_RL_PARALLEL_COMPILE"
-PARALLEL_FLAG = "xla_gpu_enable_llvm_module_compilation_parallelism"
 OFF = ("0", "off", "false", "no")
 MIN_COMPILE_S = 1.0
 """Programs that compile faster than this are not worth a disk entry."""
@@ -60,19 +48,3 @@ def enable(on: bool = True) -> pathlib.Path | None:
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_S)
     return path
-
-
-def parallel_compile() -> bool:
-    """Adds `--xla_gpu_enable_llvm_module_compilation_parallelism=true` to XLA_FLAGS (unless
-    UAV_RL_PARALLEL_COMPILE is 0 or XLA_FLAGS names the flag already) and returns whether
-    XLA_FLAGS now turns it on. XLA reads XLA_FLAGS once, at the process's first compile: call
-    this before anything is compiled."""
-    flags = os.environ.get("XLA_FLAGS", "")
-    given = [f for f in flags.split() if f.split("=")[0] == f"--{PARALLEL_FLAG}"]
-    if given:  # the user's own value wins (the last one, as XLA reads them)
-        name, _, value = given[-1].partition("=")
-        return value.lower() in ("", "true", "1")
-    if os.environ.get(PARALLEL_ENV, "").strip().lower() in OFF:
-        return False
-    os.environ["XLA_FLAGS"] = f"{flags} --{PARALLEL_FLAG}=true".strip()
-    return True

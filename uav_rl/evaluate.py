@@ -99,7 +99,6 @@ def parse(argv: list[str]) -> Args:
 
 def main(argv: list[str] | None = None) -> None:
     args = parse(sys.argv[1:] if argv is None else list(argv))
-    compile_cache.parallel_compile()
     compile_cache.enable()
     runner.evaluate_run(
         args.run_dir,

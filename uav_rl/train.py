@@ -247,7 +247,6 @@ def _fresh_out(args: Args) -> pathlib.Path:
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parse(argv)
-    compile_cache.parallel_compile()
     compile_cache.enable(args.compile_cache)
     env_config = _defaults(argv)[2]
     if args.resume is not None:
