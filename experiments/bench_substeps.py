@@ -1,5 +1,5 @@
-"""Compile time against run time for `env.SUBSTEP_UNROLL`, the rigid-body substeps fused per loop
-iteration of a control step.
+"""Compile time against run time for `TrainConfig.substep_unroll`, the rigid-body substeps fused
+per loop iteration of a control step.
 
     python experiments/bench_substeps.py --unroll 1 2 5 10
 
@@ -17,14 +17,16 @@ import os
 import time
 
 
-def measure(preset_name: str, num_seeds: int, iterations: int) -> dict:
+def measure(preset_name: str, num_seeds: int, iterations: int, unroll: int) -> dict:
     import jax
 
     import uav_rl
     from uav_rl.ppo import runner
     from uav_rl.ppo.config import preset
 
-    config = preset(preset_name).replace(num_seeds=num_seeds, stop_patience=0)
+    config = preset(preset_name).replace(
+        num_seeds=num_seeds, stop_patience=0, substep_unroll=unroll
+    )
     trainer = runner.make_trainer(config, uav_rl.make_env())
     init, step = runner._seed_fns(trainer, num_seeds)
     keys = runner._seed_keys(config)
@@ -47,7 +49,8 @@ def measure(preset_name: str, num_seeds: int, iterations: int) -> dict:
 
 
 def main():
-    from uav_rl import env, provenance
+    from uav_rl import provenance
+    from uav_rl.ppo.config import preset
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--unroll", type=int, nargs="+", default=[1, 2, 5, 10])
@@ -57,11 +60,11 @@ def main():
     out = args.out or os.path.join(
         os.path.dirname(__file__), "results", f"bench_substeps_{provenance.device_slug()}.json"
     )
-    result = {**provenance.provenance(), "default": env.SUBSTEP_UNROLL, "runs": []}
+    defaults = {name: preset(name).substep_unroll for name in ("fast", "paper")}
+    result = {**provenance.provenance(), "presets_substep_unroll": defaults, "runs": []}
     for u in args.unroll:
-        env.SUBSTEP_UNROLL = u  # read when the env step is traced
         for preset_name, seeds in (("fast", 1), ("paper", 5)):
-            rec = {"substep_unroll": u, **measure(preset_name, seeds, args.iterations)}
+            rec = {"substep_unroll": u, **measure(preset_name, seeds, args.iterations, u)}
             result["runs"].append(rec)
             print(json.dumps(rec), flush=True)
             provenance.write_result(out, result)

@@ -26,7 +26,7 @@
 #                    SGD loop variants
 #   kernels          count_kernels.py: kernels per loop body of the CLI's step, paper (5 seeds)
 #                    and fast (1 seed): ~60 s
-#   substeps         bench_substeps.py: compile and run time for SUBSTEP_UNROLL 1, 2, 5
+#   substeps         bench_substeps.py: compile and run time for substep_unroll 1, 2, 5
 #   cold-start-flags bench_cold_start.py without the evaluator, Triton GEMMs off (cuBLAS)
 #   compile          bench_compile.py: the fast step's compile as one program, default flags /
 #                    16 codegen threads / cuBLAS / ptxas -O0 (~35 s each)
@@ -39,7 +39,8 @@
 #   cold-start-par16 bench_cold_start.py without the evaluator, 16 codegen threads
 #   cold-start-quick the train command cold and warm without the evaluator, then cold with the
 #                    step as one program: the two-against-one comparison in ~150 s
-#   cold-start-unroll1  bench_cold_start.py's cold run with UAV_RL_SUBSTEP_UNROLL=1
+#   cold-start-unroll2  bench_cold_start.py's cold run with the fast preset's substep loop
+#                    unrolled twice (--substep-unroll 2, the paper preset's) instead of once
 #   cold-start-pair  the train command cold and warm without the evaluator: ~100 s
 #   checkpoint       bench_checkpoint.py: one save of the fast preset's state, packed against
 #                    flat: ~30 s
@@ -49,7 +50,7 @@
 # $OUT/results.tgz.
 set -u
 OUT=${OUT:?set OUT to a directory}
-PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed kernels substeps cold-start-flags compile compile-parallel compile-halves profile-compile cold-start-one-program env-full cold-start-par16 cold-start-quick cold-start-unroll1 cold-start-pair checkpoint}
+PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed kernels substeps cold-start-flags compile compile-parallel compile-halves profile-compile cold-start-one-program env-full cold-start-par16 cold-start-quick cold-start-unroll2 cold-start-pair checkpoint}
 R=$OUT/results
 mkdir -p "$R/figures" "$OUT/logs"
 export PYTHONUNBUFFERED=1
@@ -129,8 +130,8 @@ part cold-start-quick 200 bash -c "python experiments/bench_cold_start.py --epis
   --out $R/bench_cold_start_${slug}_quick.json && UAV_RL_STEP_PROGRAMS=1 \
   python experiments/bench_cold_start.py --episodes 0 --runs 1 \
   --out $R/bench_cold_start_${slug}_quick_one_program.json"
-part cold-start-unroll1 100 env UAV_RL_SUBSTEP_UNROLL=1 python experiments/bench_cold_start.py \
-  --episodes 0 --runs 1 --out "$R/bench_cold_start_${slug}_unroll1.json"
+part cold-start-unroll2 100 python experiments/bench_cold_start.py --episodes 0 --runs 1 \
+  --out "$R/bench_cold_start_${slug}_unroll2.json" --train-args --preset fast --substep-unroll 2
 part cold-start-flags 150 python experiments/bench_cold_start.py --episodes 0 \
   --xla-flags=--xla_gpu_enable_triton_gemm=false --out "$R/bench_cold_start_${slug}_cublas.json"
 part cold-start-pair 130 python experiments/bench_cold_start.py --episodes 0 --runs 2 \

@@ -431,13 +431,28 @@ def test_auto_reset_without_final_obs_is_the_same_process(env, batch_fns):
     assert ended > 0
 
 
-def test_substep_unroll_setting_is_checked(monkeypatch):
-    from uav_rl import env as env_module
+def test_substep_unroll_is_the_same_step(env, jit_reset, jit_step):
+    """An env whose substep loop is unrolled once per iteration (the fast preset's) steps the
+    same episodes as the default (2): the same function, compiled differently."""
+    once = env.with_substep_unroll(1)
+    assert once != env and once.substep_unroll == 1 and env.substep_unroll == 2
+    assert once.mjx_model is env.mjx_model  # nothing rebuilt
+    step_once = jax.jit(once.step)
+    a = b = jit_reset(jax.random.PRNGKey(3))
+    for t in range(12):
+        act = jp.int32((7 * t + 2) % env.num_actions)
+        a, b = jit_step(a, act), step_once(b, act)
+        np.testing.assert_allclose(a.data.qpos, b.data.qpos, atol=1e-5)
+        np.testing.assert_allclose(a.data.qvel, b.data.qvel, atol=1e-4)
+        np.testing.assert_allclose(a.obs["depth"], b.obs["depth"], atol=1e-5)
+        assert float(a.reward) == pytest.approx(float(b.reward), abs=1e-3)
+        assert float(a.done) == float(b.done)
 
-    for value, want in (("1", 1), ("2", 2), (" 5 ", 5)):
-        monkeypatch.setenv("UAV_RL_SUBSTEP_UNROLL", value)
-        assert env_module._substep_unroll() == want
-    for bad in ("0", "two", "-1", ""):
-        monkeypatch.setenv("UAV_RL_SUBSTEP_UNROLL", bad)
-        with pytest.raises(ValueError, match="UAV_RL_SUBSTEP_UNROLL must be a whole number"):
-            env_module._substep_unroll()
+
+def test_substep_unroll_is_checked(env):
+    assert env.with_substep_unroll(2) is env
+    assert env.with_substep_unroll(3) == env.with_substep_unroll(3)
+    assert hash(env.with_substep_unroll(3)) == hash(env.with_substep_unroll(3))
+    for bad in (0, -1, 1.0, True, "2"):
+        with pytest.raises(ValueError, match="substep_unroll must be an int >= 1"):
+            env.with_substep_unroll(bad)

@@ -9,7 +9,7 @@ ends the episode).
 
 from __future__ import annotations
 
-import os
+import copy
 from typing import Any
 
 import jax
@@ -47,18 +47,12 @@ class State:
     # before the first); return (), path_length () of the episode so far; rng (2,) uint32.
 
 
-def _substep_unroll() -> int:
-    value = os.environ.get("UAV_RL_SUBSTEP_UNROLL", "2").strip()
-    if not value.isdigit() or int(value) < 1:
-        raise ValueError(f"UAV_RL_SUBSTEP_UNROLL must be a whole number >= 1; got {value!r}")
-    return int(value)
-
-
-SUBSTEP_UNROLL = _substep_unroll()
-"""Rigid-body substeps per loop iteration of a control step (2; UAV_RL_SUBSTEP_UNROLL
-overrides). All 10 in one fused kernel made XLA's GPU compile of a program with an env step
-~15 s longer; one per iteration launches a few kernels for each. Any value runs the same
-operations in the same order (a scan's unroll); only the compiled loop changes."""
+SUBSTEP_UNROLL = 2
+"""Rigid-body substeps per loop iteration of a control step, unless an env is made with another
+(`Env.with_substep_unroll`; the trainers take `TrainConfig.substep_unroll`). All 10 in one fused
+kernel made XLA's GPU compile of a program with an env step ~15 s longer; one per iteration
+launches a few kernels for each. Any value runs the same operations in the same order (a scan's
+unroll); only the compiled loop changes."""
 
 
 class Env:
@@ -66,7 +60,8 @@ class Env:
 
     def __init__(self, config: EnvConfig | None = None):
         self.config = cfg = config if config is not None else EnvConfig()
-        self._key = (type(self), cfg, jax.local_devices()[0])
+        self.substep_unroll = SUBSTEP_UNROLL
+        self._key = (type(self), cfg, jax.local_devices()[0], self.substep_unroll)
         self.mj_model = scene.build_model(cfg)
         # this process's own first device: in a multi-host job, jax.devices()[0] (MJX's default)
         # belongs to process 0 and other processes cannot reach it
@@ -87,8 +82,20 @@ class Env:
         # the quad's own step, or None for the generic mjx.step (cfg.physics == "mjx")
         self._rigid = rigid_body.Rigid.from_model(self.mj_model) if cfg.physics == "rigid" else None
 
-    # An env is a pure function of its config: two of the same config are equal, so that
-    # jitted functions taking an env as a static argument compile once for both.
+    def with_substep_unroll(self, n: int) -> Env:
+        """This env (the same model and arrays, nothing rebuilt) with its step's substep loop
+        unrolled `n` times (`SUBSTEP_UNROLL`): the same function, compiled differently."""
+        if not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
+            raise ValueError(f"substep_unroll must be an int >= 1; got {n!r}")
+        if n == self.substep_unroll:
+            return self
+        env = copy.copy(self)
+        env.substep_unroll = n
+        env._key = (*self._key[:-1], n)
+        return env
+
+    # An env is a pure function of its config: two of the same config (and substep unroll) are
+    # equal, so that jitted functions taking an env as a static argument compile once for both.
     def __eq__(self, other) -> bool:
         return isinstance(other, Env) and self._key == other._key
 
@@ -211,7 +218,7 @@ class Env:
             (data, hit), _ = jax.lax.scan(substep, (state.data, no_hit), None, length=cfg.substeps)
         else:
             # On the state's components, elementwise (`rotor_thrusts_parts`, `Rigid.step_parts`):
-            # XLA fuses each loop iteration's SUBSTEP_UNROLL substeps into a kernel or two. The
+            # XLA fuses each loop iteration's `substep_unroll` substeps into a kernel or two. The
             # hull is checked at every substep's position, all at once after them.
             d = state.data
 
@@ -226,7 +233,7 @@ class Env:
             ctrl0 = tuple(d.ctrl[i] for i in range(self.mj_model.nu))
             parts = (*rigid_body.split_state(d.qpos, d.qvel), ctrl0)
             parts, visited = jax.lax.scan(
-                rigid_substep, parts, None, length=cfg.substeps, unroll=SUBSTEP_UNROLL
+                rigid_substep, parts, None, length=cfg.substeps, unroll=self.substep_unroll
             )
             pos, quat, vel, omega, ctrl = parts
             collides = lambda c: collision.collides(geom, c, cfg.quad_radius_m)

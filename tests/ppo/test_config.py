@@ -1,5 +1,7 @@
 """PPOConfig / TrainConfig validation names the field and what it allows; presets."""
 
+import dataclasses
+
 import pytest
 
 from uav_rl.ppo import config as C
@@ -78,6 +80,25 @@ def test_fast_preset_and_lookup():
     assert cfg.ppo.entropy_coeff > 0 and cfg.ppo.lr > C.paper().ppo.lr
     with pytest.raises(C.ConfigError, match="one of"):
         C.preset("slow")
+
+
+def test_substep_unroll_reaches_the_trainers_env(env):
+    """The fast preset compiles its env step's substep loop once per substep (`substep_unroll`
+    1), the paper preset two at a time; the trainer's env and the evaluation's carry it."""
+    from uav_rl.ppo import runner
+    from uav_rl.ppo.train import make_trainer
+
+    assert (C.fast().substep_unroll, C.worlds().substep_unroll, C.paper().substep_unroll) == (
+        1,
+        1,
+        2,
+    )
+    ppo = dataclasses.replace(C.fast().ppo, minibatch_size=64)
+    trainer = make_trainer(C.fast().replace(num_envs=8, train_batch_size=64, ppo=ppo), env)
+    assert trainer.env.substep_unroll == 1 and env.substep_unroll == 2
+    assert runner._eval_env(trainer, "test").substep_unroll == 1
+    with pytest.raises(C.ConfigError, match=r"TrainConfig\.substep_unroll must be an int > 0"):
+        C.TrainConfig(substep_unroll=0)
 
 
 def test_dict_round_trip():

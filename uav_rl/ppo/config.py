@@ -116,6 +116,11 @@ class TrainConfig:
     """Minibatch updates per iteration of the SGD loop: more cuts an accelerator's per-loop
     overhead (many small minibatches, the paper preset) and costs compile time; the updates,
     their order and results are the same for any value."""
+    substep_unroll: int = 2
+    """Rigid-body substeps per iteration of the env step's substep loop (`env.SUBSTEP_UNROLL`):
+    more cuts kernel launches (small env counts, the paper preset), fewer compile faster (the
+    fast preset: its run is seconds long, its compile more); the same operations in the same
+    order for any value."""
     bootstrap_truncated: bool = False
     """At a time-limit truncation, bootstrap the target with the value of the final observation
     (True) or treat it as terminal, as RLlib 1.x did (False)."""
@@ -159,7 +164,14 @@ class TrainConfig:
             raise ConfigError(owner, "ppo", "a PPOConfig", self.ppo)
         if not _is_int(self.seed) or self.seed < 0:
             raise ConfigError(owner, "seed", "an int >= 0", self.seed)
-        for name in ("num_seeds", "num_envs", "train_batch_size", "chunk_steps", "sgd_unroll"):
+        for name in (
+            "num_seeds",
+            "num_envs",
+            "train_batch_size",
+            "chunk_steps",
+            "sgd_unroll",
+            "substep_unroll",
+        ):
             v = getattr(self, name)
             if not (_is_int(v) and v > 0):
                 raise ConfigError(owner, name, "an int > 0", v)
@@ -290,6 +302,9 @@ def fast() -> TrainConfig:
         bootstrap_truncated=True,
         max_iterations=150,
         stop_goal_rate=0.9,
+        # compiles in 10.5-12.3 s instead of 13.6-15.4 s from a cold cache, same training time
+        # (one H200, experiments/results/bench_cold_start_h200_28a9be2*.json)
+        substep_unroll=1,
     )
 
 

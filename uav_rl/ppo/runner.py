@@ -612,7 +612,7 @@ def _warm_evaluation(trainer: Trainer, params: Any, total: int) -> threading.Thr
 
     def work():
         try:
-            env = make_env(trainer.env.config, split="test")
+            env = _eval_env(trainer, "test")
             act = act_fn(trainer.networks, trainer.config.ppo)
             eps = evaluation.warm_up(
                 env, act, jax.random.key(EVAL_KEY), total, policy_params=act_params(one, True)
@@ -624,6 +624,12 @@ def _warm_evaluation(trainer: Trainer, params: Any, total: int) -> threading.Thr
     thread = threading.Thread(target=work, name="uav_rl-warm-evaluation", daemon=True)
     thread.start()
     return thread
+
+
+def _eval_env(trainer: Trainer, split: str) -> Env:
+    """The trainer's env on `split`, compiled as the trainer's (its substep unroll)."""
+    env = make_env(trainer.env.config, split=split)
+    return env.with_substep_unroll(trainer.env.substep_unroll)
 
 
 _SHORTEST: dict[tuple[Env, int, int], np.ndarray] = {}
@@ -646,7 +652,7 @@ def evaluate_params(
     leading seed axis [S]) on `split` of the trainer's env (or on `env`, e.g. another world
     family). Returns summaries: the whole, and the first `num_episodes` ("first") and the rest
     ("extra") apart; over seeds, rates are averaged. One compiled rollout serves every seed."""
-    env = env if env is not None else make_env(trainer.env.config, split=split)
+    env = env if env is not None else _eval_env(trainer, split)
     split = env.config.split
     total = num_episodes + extra_episodes
     num_seeds = jax.tree.leaves(params)[0].shape[0]

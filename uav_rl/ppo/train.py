@@ -188,6 +188,8 @@ def make_trainer(config: TrainConfig, env: Env | None = None, mesh: Mesh | None 
     base = env if env is not None else make_env()
     if isinstance(base, AutoReset):
         base = base.env
+    if isinstance(base, Env):
+        base = base.with_substep_unroll(config.substep_unroll)
     # The terminal observation is rendered only when a truncation bootstraps from it. Anything
     # but an `Env` is taken to auto-reset already, with AutoReset's info keys (a test's fake).
     env = AutoReset(base, final_obs=config.bootstrap_truncated) if isinstance(base, Env) else base
