@@ -456,3 +456,22 @@ def test_substep_unroll_is_checked(env):
     for bad in (0, -1, 1.0, True, "2"):
         with pytest.raises(ValueError, match="substep_unroll must be an int >= 1"):
             env.with_substep_unroll(bad)
+
+
+def test_splits_share_one_scene(env, test_env):
+    """The scene does not depend on the split, so every split's env of a config shares one
+    MuJoCo model and one device copy of it (`env._models`)."""
+    import mujoco
+
+    from uav_rl import scene
+
+    def saved(m):
+        buf = np.zeros(mujoco.mj_sizeModel(m), np.uint8)
+        mujoco.mj_saveModel(m, None, buf)
+        return buf
+
+    built = [scene.build_model(e.config) for e in (env, test_env)]
+    assert np.array_equal(saved(built[0]), saved(built[1]))
+    assert test_env.mj_model is env.mj_model and test_env.mjx_model is env.mjx_model
+    other = uav_rl.make_env(quad_radius_m=0.25)
+    assert other.mjx_model is not env.mjx_model

@@ -10,10 +10,12 @@ ends the episode).
 from __future__ import annotations
 
 import copy
+import threading
 from typing import Any
 
 import jax
 import jax.numpy as jp
+import mujoco
 import numpy as np
 from flax import struct
 from mujoco import mjx
@@ -55,6 +57,26 @@ launches a few kernels for each. Any value runs the same operations in the same 
 unroll); only the compiled loop changes."""
 
 
+_MODELS: dict[tuple[EnvConfig, Any], tuple[mujoco.MjModel, mjx.Model]] = {}
+_MODELS_LOCK = threading.Lock()
+
+
+def _models(cfg: EnvConfig) -> tuple[mujoco.MjModel, mjx.Model]:
+    """`cfg`'s scene as a MuJoCo model and as an MJX model on this process's first device, built
+    once per process for all splits: the scene does not depend on the split (tested), and
+    `mjx.put_model`'s ~150 transfers take ~0.5 s on a GPU (the test env of every evaluation
+    would pay them again). Neither model is ever written to."""
+    # this process's own first device: in a multi-host job, jax.devices()[0] (MJX's default)
+    # belongs to process 0 and other processes cannot reach it
+    device = jax.local_devices()[0]
+    key = (cfg.replace(split="train"), device)
+    with _MODELS_LOCK:
+        if key not in _MODELS:
+            mj_model = scene.build_model(cfg)
+            _MODELS[key] = (mj_model, mjx.put_model(mj_model, device=device))
+        return _MODELS[key]
+
+
 class Env:
     """The paper's task. `make_env()` builds one with the defaults."""
 
@@ -62,11 +84,7 @@ class Env:
         self.config = cfg = config if config is not None else EnvConfig()
         self.substep_unroll = SUBSTEP_UNROLL
         self._key = (type(self), cfg, jax.local_devices()[0], self.substep_unroll)
-        self.mj_model = scene.build_model(cfg)
-        # this process's own first device: in a multi-host job, jax.devices()[0] (MJX's default)
-        # belongs to process 0 and other processes cannot reach it
-        device = jax.local_devices()[0]
-        self.mjx_model = mjx.put_model(self.mj_model, device=device)
+        self.mj_model, self.mjx_model = _models(cfg)
         self.worlds = worlds.Worlds(cfg, self.mj_model)
         self.camera = sensor.camera_from_model(
             self.mj_model, scene.DEPTH_CAMERA, cfg.image_rows, cfg.image_cols, cfg.max_range_m
