@@ -56,6 +56,15 @@ def breakdown(lines: list[tuple[float, str]], total: float) -> dict[str, float]:
     evals = [t for t, line in lines if line.startswith("eval seed")]
     end_train = iters[-1] if iters else compiled[0]
     end_eval = evals[-1] if evals else end_train
+    extra = {}
+    if m := re.search(r"traced in ([\d.]+) s", compiled[1]):
+        extra["trace_s"] = float(m.group(1))  # of compile_s: tracing and lowering
+    warm = next((line for _, line in lines if "compiled the test evaluation in" in line), "")
+    if m := re.search(r"in ([\d.]+) s and planned .* in ([\d.]+) s .*waited ([\d.]+) s", warm):
+        # the test evaluation's compile and SPL planning in a thread, and the wait for them
+        extra["eval_warm_up"] = dict(
+            zip(("compile_s", "plan_s", "waited_s"), map(float, m.groups()), strict=True)
+        )
     return {
         "startup_s": compiled[0] - compile_s,
         "compile_s": compile_s,
@@ -64,6 +73,7 @@ def breakdown(lines: list[tuple[float, str]], total: float) -> dict[str, float]:
         "write_s": total - end_eval,
         "total_s": total,
         "iterations": len(iters),
+        **extra,
     }
 
 

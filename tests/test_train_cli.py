@@ -4,6 +4,7 @@ loading each seed's policy; a one-seed run on random worlds. Bad flags exit 2 wi
 process here; tests/test_bad_input.py has the full table and a real process)."""
 
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -74,7 +75,9 @@ def run_dir(tmp_path_factory, cache_env, worlds_run):
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("iter ")]
     assert len(lines) == 2 and "steps/s" in lines[0] and "goal" in lines[0]
     assert all(f"seeds {SEEDS}/{SEEDS}" in ln for ln in lines)
-    assert "(two programs at once)" in proc.stdout  # the CLI's step: rollout and learner apart
+    assert "(two programs at once; traced in" in proc.stdout  # the CLI's step: two programs
+    # the test evaluation compiled and planned in a thread while training ran
+    assert re.search(r"compiled the test evaluation in [\d.]+ s and planned", proc.stdout)
     return out
 
 

@@ -327,6 +327,7 @@ def train_run(
     # the test evaluation in another, while the state is built and training runs. Both start
     # once the iteration is traced: tracing holds the GIL, XLA's compile does not.
     lowered = threading.Event()
+    t_lower = time.perf_counter()
     if STEP_PROGRAMS == 2:
         halves = _seed_halves(trainer, abstract)
         compiling = concurrent.futures.ThreadPoolExecutor(1).submit(
@@ -337,12 +338,13 @@ def train_run(
             _compile, step, abstract, lowered
         )
     lowered.wait()
+    lower_s = time.perf_counter() - t_lower
     # matplotlib's import (~0.4 s) while XLA compiles, off the path to the first iteration
     threading.Thread(target=_import_curves, name="uav_rl-import-curves", daemon=True).start()
-    warm = None
+    warm, warm_s = None, {}
     if config.eval_episodes + config.extra_eval_episodes > 0:
         warm = _warm_evaluation(
-            trainer, abstract.params, config.eval_episodes + config.extra_eval_episodes
+            trainer, abstract.params, config.eval_episodes + config.extra_eval_episodes, warm_s
         )
     if resume and checkpoint.latest_step(ckpt_dir) is not None:
         ts, meta, ckpt_step = checkpoint.restore(ckpt_dir, abstract, config=config)
@@ -372,7 +374,7 @@ def train_run(
 
     compiled, compile_s = compiling.result()
     programs = "two programs at once" if STEP_PROGRAMS == 2 else "one program"
-    log(f"compiled the iteration in {compile_s:.1f} s ({programs})")
+    log(f"compiled the iteration in {compile_s:.1f} s ({programs}; traced in {lower_s:.1f} s)")
     mngr = checkpoint.manager(ckpt_dir, config.keep_checkpoints)
     t_start = t_last = time.perf_counter()
     done_here = 0  # iterations of this process: the mean iteration time for the estimate
@@ -430,7 +432,14 @@ def train_run(
         if main:
             write_eval(out, result)
         return result
+    t_wait = time.perf_counter()
     warm.join()
+    if "compile_s" in warm_s:
+        log(
+            f"compiled the test evaluation in {warm_s['compile_s']:.1f} s and planned its "
+            f"SPL references in {warm_s.get('plan_s', 0.0):.1f} s beside training (waited "
+            f"{time.perf_counter() - t_wait:.1f} s for them)"
+        )
     # On the host: every process evaluates on its own device (in step, so none waits long).
     params = jax.device_get(ts.params)
     result = evaluate_params(trainer, params, **episodes, log=log)
@@ -601,23 +610,30 @@ def _compile_halves(
     return (lambda ts: learn_c(ts, roll_c(ts))), time.perf_counter() - t0
 
 
-def _warm_evaluation(trainer: Trainer, params: Any, total: int) -> threading.Thread:
+def _warm_evaluation(
+    trainer: Trainer, params: Any, total: int, seconds: dict[str, float] | None = None
+) -> threading.Thread:
     """A started thread that compiles `evaluate_params`' rollout for `total` test episodes
     (params [S, ...] of the trained structure, concrete or abstract) and plans their SPL
     references, while training runs: on an accelerator that takes the evaluation's compile off
     the critical path. Best effort: if it fails, the evaluation compiles and plans as it would
-    have."""
+    have. `seconds` receives the compile's (with the test env's build) and the planning's
+    ("compile_s", "plan_s") as they finish."""
+    seconds = {} if seconds is None else seconds
     # host arrays of one seed's shapes, as evaluated (the values do not matter)
     one = jax.tree.map(lambda x: np.zeros(x.shape[1:], x.dtype), params)
 
     def work():
         try:
+            t0 = time.perf_counter()
             env = _eval_env(trainer, "test")
             act = act_fn(trainer.networks, trainer.config.ppo)
             eps = evaluation.warm_up(
                 env, act, jax.random.key(EVAL_KEY), total, policy_params=act_params(one, True)
             )
+            seconds["compile_s"] = (t1 := time.perf_counter()) - t0
             _SHORTEST.setdefault((env, EVAL_KEY, total), evaluation.shortest_paths(env, eps))
+            seconds["plan_s"] = time.perf_counter() - t1
         except Exception:  # noqa: BLE001 - the evaluation itself will raise what matters
             pass
 
