@@ -1,7 +1,10 @@
 """Checkpoints hold everything a run needs: resuming from one reproduces the run exactly."""
 
+import json
+
 import jax
 import numpy as np
+import pytest
 
 from uav_rl.ppo import checkpoint
 
@@ -128,3 +131,32 @@ def test_params_restore_is_quiet_but_other_warnings_pass(caplog):
         assert not [r for r in caplog.records if "Metadata file" in r.getMessage()]
         absl.warning("Metadata file does not exist: elsewhere")  # outside a restore: kept
     assert [r for r in caplog.records if "elsewhere" in r.getMessage()]
+
+
+def test_compile_only_fields_do_not_block_a_resume():
+    """A checkpoint written before `substep_unroll` / `sgd_unroll` / `checkpoint_min_interval_s`
+    existed, or with other values of them, fits the config (they change how the step compiles
+    or when it saves, not what it computes); any other field still has to match."""
+    from uav_rl.ppo import config as C
+
+    config = C.fast()
+    new = ("substep_unroll", "sgd_unroll", "checkpoint_min_interval_s")
+    old = {k: v for k, v in config.to_dict().items() if k not in new}
+    old = {k: v for k, v in old.items() if k not in checkpoint.RESUMABLE_LIMITS}
+    old = json.loads(json.dumps(old))  # as a checkpoint's meta holds it
+    checkpoint.check_fingerprint({"fingerprint": old}, config, "checkpoint 10")
+    checkpoint.check_fingerprint(
+        json.loads(
+            json.dumps(
+                {
+                    "fingerprint": checkpoint.fingerprint(
+                        config.replace(substep_unroll=5, checkpoint_min_interval_s=0.0)
+                    )
+                }
+            )
+        ),
+        config,
+        "checkpoint 10",
+    )
+    with pytest.raises(checkpoint.IncompatibleCheckpoint, match="num_envs=2048"):
+        checkpoint.check_fingerprint({"fingerprint": old}, config.replace(num_envs=1024), "ck")

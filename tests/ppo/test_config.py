@@ -25,6 +25,9 @@ BAD_PPO = [
 
 BAD_TRAIN = [
     ({"num_envs": 0}, "num_envs", "int > 0"),
+    ({"checkpoint_min_interval_s": -1.0}, "checkpoint_min_interval_s", ">= 0"),
+    ({"checkpoint_min_interval_s": float("inf")}, "checkpoint_min_interval_s", ">= 0"),
+    ({"substep_unroll": 0}, "substep_unroll", "int > 0"),
     ({"num_envs": -3}, "num_envs", "int > 0"),
     ({"num_seeds": 0}, "num_seeds", "int > 0"),
     ({"seed": -1}, "seed", ">= 0"),

@@ -267,3 +267,26 @@ def test_curves_against_iterations_and_env_steps(runs):
         assert (run / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ValueError, match="x must be one of"):
         curves.plot(records, x="wall_s")
+
+
+def test_checkpoints_wait_for_their_minimum_interval(tmp_path, fake_env_cls):
+    """checkpoint_min_interval_s skips the checkpoints due every `checkpoint_every` iterations
+    while the newest is younger than it (the fast preset's 30 s); the last iteration's is always
+    saved. With 0, every due iteration saves."""
+    real = runner.make_trainer
+    saved = {}
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(runner, "make_trainer", lambda c, env=None, *a, **k: real(c, fake_env_cls()))
+        for interval in (0.0, 3600.0):
+            config = fake_config().replace(
+                max_iterations=4,
+                checkpoint_every=1,
+                keep_checkpoints=10,
+                checkpoint_min_interval_s=interval,
+                eval_episodes=0,
+                extra_eval_episodes=0,
+            )
+            run = tmp_path / f"every_{interval:.0f}"
+            runner.train_run(config, run, log=lambda _: None)
+            saved[interval] = sorted(int(p.name) for p in (run / "checkpoints").iterdir())
+    assert saved == {0.0: [1, 2, 3, 4], 3600.0: [4]}

@@ -44,6 +44,10 @@ PACKED, LAYOUT, STATE = "packed", "layout", "state"
 """Item names of the state: packed (one process) with its layout, or flat (several)."""
 RESUMABLE_LIMITS = ("max_iterations", "max_env_steps")
 """Config fields a resumed run may change (`fingerprint` leaves them out)."""
+RESULT_NEUTRAL = ("sgd_unroll", "substep_unroll", "checkpoint_min_interval_s")
+"""Config fields that change how a run is compiled or saved, not what it computes: `fingerprint`
+leaves them out too, so a checkpoint written before one of them existed (or with another value)
+resumes."""
 
 
 class IncompatibleCheckpoint(ValueError):
@@ -52,8 +56,9 @@ class IncompatibleCheckpoint(ValueError):
 
 def fingerprint(config: TrainConfig) -> dict[str, Any]:
     """What a checkpoint must have been written with to resume `config`: its JSON form without
-    `RESUMABLE_LIMITS`."""
-    return {k: v for k, v in config.to_dict().items() if k not in RESUMABLE_LIMITS}
+    `RESUMABLE_LIMITS` and `RESULT_NEUTRAL`."""
+    free = (*RESUMABLE_LIMITS, *RESULT_NEUTRAL)
+    return {k: v for k, v in config.to_dict().items() if k not in free}
 
 
 def check_fingerprint(meta: dict[str, Any], config: TrainConfig, where: str) -> None:

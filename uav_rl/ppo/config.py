@@ -136,6 +136,11 @@ class TrainConfig:
     nor break the streak); 0 switches the rule off."""
     checkpoint_every: int = 10
     """Save a checkpoint every this many iterations (and always after the last)."""
+    checkpoint_min_interval_s: float = 0.0
+    """... unless the newest checkpoint (or the loop's start) is younger than this many seconds
+    of wall-clock: a run whose iterations take milliseconds then does not spend its time saving
+    (the fast and worlds presets: 30 s; a save costs ~0.2 s on a GPU host). The last
+    iteration's checkpoint is always saved. 0: every `checkpoint_every` iterations."""
     keep_checkpoints: int = 3
     """How many checkpoints to keep."""
     eval_episodes: int = 100
@@ -195,6 +200,9 @@ class TrainConfig:
             _is_int(self.max_env_steps) and self.max_env_steps > 0
         ):
             raise ConfigError(owner, "max_env_steps", "None or an int > 0", self.max_env_steps)
+        v = self.checkpoint_min_interval_s
+        if not (is_real(v) and v >= 0):
+            raise ConfigError(owner, "checkpoint_min_interval_s", "a number >= 0 (seconds)", v)
         if not (is_real(self.stop_goal_rate) and 0 <= self.stop_goal_rate <= 1):
             raise ConfigError(owner, "stop_goal_rate", "a number in [0, 1]", self.stop_goal_rate)
         for name in ("bootstrap_truncated", "eval_sampled"):
@@ -305,6 +313,9 @@ def fast() -> TrainConfig:
         # compiles in 10.5-12.3 s instead of 13.6-15.4 s from a cold cache, same training time
         # (one H200, experiments/results/bench_cold_start_h200_28a9be2*.json)
         substep_unroll=1,
+        # a GPU runs the whole preset in seconds: the five saves every 10 iterations cost
+        # 0.8-1.0 s of its ~3.5 s of training (the same files, `checkpoints_in_loop`)
+        checkpoint_min_interval_s=30.0,
     )
 
 

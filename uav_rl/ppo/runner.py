@@ -376,7 +376,7 @@ def train_run(
     programs = "two programs at once" if STEP_PROGRAMS == 2 else "one program"
     log(f"compiled the iteration in {compile_s:.1f} s ({programs}; traced in {lower_s:.1f} s)")
     mngr = checkpoint.manager(ckpt_dir, config.keep_checkpoints)
-    t_start = t_last = time.perf_counter()
+    t_start = t_last = t_saved = time.perf_counter()
     done_here = 0  # iterations of this process: the mean iteration time for the estimate
     # Each iteration is dispatched as soon as the one before has finished, before that one's
     # records, files and checkpoint are written: the host work runs while the device trains.
@@ -411,9 +411,11 @@ def train_run(
         log(_line(records, config, elapsed_s=wall, iteration_s=(now - t_start) / done_here))
         check_finite(m, finite, config.seed)  # before its checkpoint: the last stays good
         iteration = int(np.max(np.asarray(m["iteration"])))
-        if iteration % config.checkpoint_every == 0 or stopped.all():
+        due = iteration % config.checkpoint_every == 0
+        if stopped.all() or (due and now - t_saved >= config.checkpoint_min_interval_s):
             meta = {"wall_s": wall, "iteration": iteration}
             checkpoint.save(mngr, iteration, ts, meta, config=config)
+            t_saved = time.perf_counter()
     mngr.close()
     if writer is not None:
         writer.close()
