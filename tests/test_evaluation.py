@@ -97,7 +97,8 @@ def test_freezes_after_done(greedy_runs):
 
 def test_one_compile_serves_every_policy_mode_and_env_instance(test_env):
     """Two networks' params, both modes and a second env of the same config share one compiled
-    rollout; each mode's episodes equal those of a rollout compiled for that mode alone."""
+    rollout, which `warm_up` compiles without flying; each mode's episodes equal those of a
+    rollout compiled for that mode alone."""
     from uav_rl import env as env_lib
     from uav_rl import policy
     from uav_rl.ppo import networks as nets
@@ -111,6 +112,20 @@ def test_one_compile_serves_every_policy_mode_and_env_instance(test_env):
     same_config = env_lib.Env(test_env.config)
     assert same_config == test_env and hash(same_config) == hash(test_env)
     before = evaluation._rollout._cache_size()
+    # the warm-up compiles what the runs below run (they compile nothing more), and hands over
+    # their episodes before its compile
+    seen = []
+    warm = evaluation.warm_up(
+        test_env,
+        act,
+        key,
+        3,
+        policy_params=policy.act_params(params[0], True),
+        batch_size=BATCH,
+        on_episodes=lambda eps: seen.append((evaluation._rollout._cache_size(), eps)),
+    )
+    assert len(seen) == 1 and seen[0][0] == before and seen[0][1] is warm
+    assert evaluation._rollout._cache_size() == before + 1
     runs = {
         (i, det): evaluation.run_episodes(
             e, act, key, 3, policy_params=policy.act_params(p, det), batch_size=BATCH
@@ -130,5 +145,7 @@ def test_one_compile_serves_every_policy_mode_and_env_instance(test_env):
         )
         for k, v in alone.items():
             np.testing.assert_array_equal(runs[1, det][k], v, err_msg=k)
+    for k in ("start", "goal", "world_id"):
+        np.testing.assert_array_equal(warm[k], runs[0, True][k], err_msg=k)
     # the two policies fly differently: the shared program did take each one's params
     assert not np.array_equal(runs[0, True]["return"], runs[1, True]["return"])

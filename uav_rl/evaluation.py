@@ -173,12 +173,14 @@ def warm_up(
     *,
     policy_params: Any,
     batch_size: int = 2048,
+    on_episodes: Callable[[dict[str, np.ndarray]], Any] | None = None,
 ) -> dict[str, np.ndarray]:
     """Compiles what `run_episodes(env, act_fn, key, num_episodes, policy_params=...)` runs
     (its resets and its rollout, for any params of the same structure) without flying: the
     rollout starts from states marked done, so its scan skips every step. Returns the episodes'
-    `start`, `goal` (N, 3) and `world_id` (N,), all that `shortest_paths` reads. Run it in a
-    thread while something else keeps the device busy (training), and the evaluation after
+    `start`, `goal` (N, 3) and `world_id` (N,), all that `shortest_paths` reads, and passes them
+    to `on_episodes` first, before the rollout compiles (e.g. to start planning them). Run it in
+    a thread while something else keeps the device busy (training), and the evaluation after
     finds everything compiled."""
     out = []
     for first, _, state, keys in _batches(env, key, num_episodes, batch_size):
@@ -186,9 +188,12 @@ def warm_up(
         out.append({"start": info["start"], "goal": info["goal"], "world_id": info["world"].id})
         out[-1] = {k: v[: num_episodes - first] for k, v in out[-1].items()}
         last = state.replace(done=jp.ones_like(state.done)), keys  # any batch compiles it
+    episodes = {k: np.concatenate([c[k] for c in out]) for k in out[0]}
+    if on_episodes is not None:
+        on_episodes(episodes)
     final, _ = _rollout(env, act_fn, False, *last, None, policy_params)
     jax.block_until_ready(final.done)
-    return {k: np.concatenate([c[k] for c in out]) for k in out[0]}
+    return episodes
 
 
 def shortest_paths(env: Env, episodes: dict[str, Any], workers: int | None = None) -> np.ndarray:

@@ -439,7 +439,8 @@ def train_run(
     if "compile_s" in warm_s:
         log(
             f"compiled the test evaluation in {warm_s['compile_s']:.1f} s and planned its "
-            f"SPL references in {warm_s.get('plan_s', 0.0):.1f} s beside training (waited "
+            f"SPL references in {warm_s.get('plan_s', 0.0):.1f} s beside training and each "
+            f"other (waited "
             f"{time.perf_counter() - t_wait:.1f} s for them)"
         )
     # On the host: every process evaluates on its own device (in step, so none waits long).
@@ -619,27 +620,49 @@ def _warm_evaluation(
     (params [S, ...] of the trained structure, concrete or abstract) and plans their SPL
     references, while training runs: on an accelerator that takes the evaluation's compile off
     the critical path. Best effort: if it fails, the evaluation compiles and plans as it would
-    have. `seconds` receives the compile's (with the test env's build) and the planning's
+    have. The planning starts as soon as the episodes are drawn and runs beside the compile.
+    `seconds` receives the compile's (with the test env's build) and the planning's
     ("compile_s", "plan_s") as they finish."""
     seconds = {} if seconds is None else seconds
     # host arrays of one seed's shapes, as evaluated (the values do not matter)
     one = jax.tree.map(lambda x: np.zeros(x.shape[1:], x.dtype), params)
 
     def work():
+        planning = []
+
+        def plan(env, eps):  # on the host, while XLA compiles the rollout
+            try:
+                t0 = time.perf_counter()
+                _SHORTEST.setdefault((env, EVAL_KEY, total), evaluation.shortest_paths(env, eps))
+                seconds["plan_s"] = time.perf_counter() - t0
+            except Exception:  # noqa: BLE001 - the evaluation plans again and raises
+                pass
+
         try:
             t0 = time.perf_counter()
             env = _eval_env(trainer, "test")
             act = act_fn(trainer.networks, trainer.config.ppo)
-            eps = evaluation.warm_up(
-                env, act, jax.random.key(EVAL_KEY), total, policy_params=act_params(one, True)
+            start = lambda eps: planning.append(_started(plan, env, eps))
+            evaluation.warm_up(
+                env,
+                act,
+                jax.random.key(EVAL_KEY),
+                total,
+                policy_params=act_params(one, True),
+                on_episodes=start,
             )
-            seconds["compile_s"] = (t1 := time.perf_counter()) - t0
-            _SHORTEST.setdefault((env, EVAL_KEY, total), evaluation.shortest_paths(env, eps))
-            seconds["plan_s"] = time.perf_counter() - t1
+            seconds["compile_s"] = time.perf_counter() - t0
         except Exception:  # noqa: BLE001 - the evaluation itself will raise what matters
             pass
+        for thread in planning:
+            thread.join()
 
-    thread = threading.Thread(target=work, name="uav_rl-warm-evaluation", daemon=True)
+    return _started(work, name="uav_rl-warm-evaluation")
+
+
+def _started(target: Callable[..., Any], *args: Any, name: str | None = None) -> threading.Thread:
+    """A started daemon thread running `target(*args)`."""
+    thread = threading.Thread(target=target, args=args, name=name, daemon=True)
     thread.start()
     return thread
 
