@@ -61,14 +61,11 @@ _MODELS: dict[tuple[EnvConfig, Any], tuple[mujoco.MjModel, mjx.Model]] = {}
 _MODELS_LOCK = threading.Lock()
 
 
-def _models(cfg: EnvConfig) -> tuple[mujoco.MjModel, mjx.Model]:
-    """`cfg`'s scene as a MuJoCo model and as an MJX model on this process's first device, built
-    once per process for all splits: the scene does not depend on the split (tested), and
-    `mjx.put_model`'s ~150 transfers take ~0.5 s on a GPU (the test env of every evaluation
-    would pay them again). Neither model is ever written to."""
-    # this process's own first device: in a multi-host job, jax.devices()[0] (MJX's default)
-    # belongs to process 0 and other processes cannot reach it
-    device = jax.local_devices()[0]
+def _models(cfg: EnvConfig, device: Any) -> tuple[mujoco.MjModel, mjx.Model]:
+    """`cfg`'s scene as a MuJoCo model and as an MJX model on `device`, built once per process
+    for all splits: the scene does not depend on the split (tested), and `mjx.put_model`'s ~150
+    transfers take ~0.5 s on a GPU (the test env of every evaluation would pay them again).
+    Neither model is ever written to."""
     key = (cfg.replace(split="train"), device)
     with _MODELS_LOCK:
         if key not in _MODELS:
@@ -83,8 +80,10 @@ class Env:
     def __init__(self, config: EnvConfig | None = None):
         self.config = cfg = config if config is not None else EnvConfig()
         self.substep_unroll = SUBSTEP_UNROLL
-        self._key = (type(self), cfg, jax.local_devices()[0], self.substep_unroll)
-        self.mj_model, self.mjx_model = _models(cfg)
+        # this process's own first device: in a multi-host job, jax.devices()[0] (MJX's default)
+        # belongs to process 0 and other processes cannot reach it
+        self._device = jax.local_devices()[0]
+        self.mj_model, self.mjx_model = _models(cfg, self._device)
         self.worlds = worlds.Worlds(cfg, self.mj_model)
         self.camera = sensor.camera_from_model(
             self.mj_model, scene.DEPTH_CAMERA, cfg.image_rows, cfg.image_cols, cfg.max_range_m
@@ -109,11 +108,14 @@ class Env:
             return self
         env = copy.copy(self)
         env.substep_unroll = n
-        env._key = (*self._key[:-1], n)
         return env
 
     # An env is a pure function of its config: two of the same config (and substep unroll) are
     # equal, so that jitted functions taking an env as a static argument compile once for both.
+    @property
+    def _key(self) -> tuple:
+        return (type(self), self.config, self._device, self.substep_unroll)
+
     def __eq__(self, other) -> bool:
         return isinstance(other, Env) and self._key == other._key
 

@@ -440,8 +440,7 @@ def train_run(
         log(
             f"compiled the test evaluation in {warm_s['compile_s']:.1f} s and planned its "
             f"SPL references in {warm_s.get('plan_s', 0.0):.1f} s beside training and each "
-            f"other (waited "
-            f"{time.perf_counter() - t_wait:.1f} s for them)"
+            f"other (waited {time.perf_counter() - t_wait:.1f} s for them)"
         )
     # On the host: every process evaluates on its own device (in step, so none waits long).
     params = jax.device_get(ts.params)
@@ -614,7 +613,7 @@ def _compile_halves(
 
 
 def _warm_evaluation(
-    trainer: Trainer, params: Any, total: int, seconds: dict[str, float] | None = None
+    trainer: Trainer, params: Any, total: int, seconds: dict[str, float]
 ) -> threading.Thread:
     """A started thread that compiles `evaluate_params`' rollout for `total` test episodes
     (params [S, ...] of the trained structure, concrete or abstract) and plans their SPL
@@ -623,7 +622,6 @@ def _warm_evaluation(
     have. The planning starts as soon as the episodes are drawn and runs beside the compile.
     `seconds` receives the compile's (with the test env's build) and the planning's
     ("compile_s", "plan_s") as they finish."""
-    seconds = {} if seconds is None else seconds
     # host arrays of one seed's shapes, as evaluated (the values do not matter)
     one = jax.tree.map(lambda x: np.zeros(x.shape[1:], x.dtype), params)
 
