@@ -42,6 +42,8 @@
 #   cold-start-unroll2  bench_cold_start.py's cold run with the fast preset's substep loop
 #                    unrolled twice (--substep-unroll 2, the paper preset's) instead of once
 #   cold-start-pair  the train command cold and warm without the evaluator: ~100 s
+#   startup          profile_startup.py: the train command's start-up phases timed, one
+#                    iteration without the evaluator: ~40 s
 #   checkpoint       bench_checkpoint.py: one save of the fast preset's state, packed against
 #                    flat: ~30 s
 #
@@ -50,7 +52,7 @@
 # $OUT/results.tgz.
 set -u
 OUT=${OUT:?set OUT to a directory}
-PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed kernels substeps cold-start-flags compile compile-parallel compile-halves profile-compile cold-start-one-program env-full cold-start-par16 cold-start-quick cold-start-unroll2 cold-start-pair checkpoint}
+PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed kernels substeps cold-start-flags compile compile-parallel compile-halves profile-compile cold-start-one-program env-full cold-start-par16 cold-start-quick cold-start-unroll2 cold-start-pair startup checkpoint}
 R=$OUT/results
 mkdir -p "$R/figures" "$OUT/logs"
 export PYTHONUNBUFFERED=1
@@ -136,6 +138,7 @@ part cold-start-flags 150 python experiments/bench_cold_start.py --episodes 0 \
   --xla-flags=--xla_gpu_enable_triton_gemm=false --out "$R/bench_cold_start_${slug}_cublas.json"
 part cold-start-pair 130 python experiments/bench_cold_start.py --episodes 0 --runs 2 \
   --out "$R/bench_cold_start_${slug}_quick.json"
+part startup 90 python experiments/profile_startup.py --out "$R/profile_startup_$slug.json"
 part checkpoint 60 python experiments/bench_checkpoint.py \
   --out "$R/bench_checkpoint_fast_$slug.json"
 for name in $PARTS; do  # every name checked before the first part runs

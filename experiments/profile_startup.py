@@ -1,0 +1,150 @@
+"""Where the train command's start-up goes: `python -m uav_rl.train` run in this process with
+the phases before (and around) the iteration's compile timed, from this process's start.
+
+    python experiments/profile_startup.py                    # --preset fast, 1 iteration
+    python experiments/profile_startup.py -- --preset paper --max-iterations 1
+
+Everything after `--` goes to the train command (default: the fast preset, one iteration, no
+test evaluation, the compilation cache off, a temporary run directory). The imports are timed
+one package at a time in the order the command imports them (each later one excludes the
+earlier ones it shares); then every call of the runner's set-up functions, the first
+initialisation of the JAX backend, `mjx.put_model` and the call that builds the initial
+state (its compile and dispatch), each as (start, seconds) from process
+start. Writes experiments/results/profile_startup_<device>.json (or --out).
+"""
+
+from __future__ import annotations
+
+import time
+
+T0 = time.perf_counter()
+
+import argparse  # noqa: E402
+import functools  # noqa: E402
+import importlib  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+
+IMPORTS = ("numpy", "jax", "mujoco", "mujoco.mjx", "flax", "optax", "orbax.checkpoint", "tyro")
+IMPORTS += ("uav_rl.train",)
+# (module attribute path, function name) timed at every call
+CALLS = (
+    ("uav_rl.ppo.runner.distributed", "setup"),
+    ("uav_rl.ppo.runner", "make_env"),
+    ("uav_rl.env", "_models"),
+    ("uav_rl.ppo.runner", "make_trainer"),
+    ("uav_rl.ppo.runner", "_seed_fns"),
+    ("uav_rl.ppo.runner", "_seed_keys"),
+    ("uav_rl.ppo.runner", "_seed_halves"),
+    ("uav_rl.ppo.runner", "_compile_halves"),
+    ("uav_rl.ppo.runner", "_compile"),
+    ("uav_rl.ppo.runner", "_warm_evaluation"),
+    ("uav_rl.ppo.runner.checkpoint", "manager"),
+    ("uav_rl.ppo.runner.checkpoint", "save"),
+    ("mujoco.mjx", "put_model"),
+)
+
+
+def _now() -> float:
+    return time.perf_counter() - T0
+
+
+def main() -> None:
+    argv = sys.argv[1:]
+    train_args = argv[argv.index("--") + 1 :] if "--" in argv else None
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args(argv[: argv.index("--")] if "--" in argv else argv)
+
+    imports = []
+    for name in IMPORTS:
+        t = _now()
+        importlib.import_module(name)
+        imports.append({"module": name, "start_s": t, "s": _now() - t})
+
+    from jax._src import xla_bridge
+
+    from uav_rl import provenance, train
+
+    events = []
+
+    def timed(owner, name):
+        f = getattr(owner, name)
+
+        @functools.wraps(f)
+        def wrapper(*a, **k):
+            t = _now()
+            try:
+                return f(*a, **k)
+            finally:
+                events.append({"call": name, "start_s": t, "s": _now() - t})
+
+        setattr(owner, name, wrapper)
+
+    for path, name in CALLS:
+        timed(_resolve(path), name)
+    from uav_rl.ppo import runner
+
+    seed_fns = runner._seed_fns
+
+    def seed_fns_timed(*a, **k):  # the initial state's program: compiled and dispatched
+        init, step = seed_fns(*a, **k)
+        holder = type("init", (), {"init": staticmethod(init)})
+        timed(holder, "init")
+        return holder.init, step
+
+    runner._seed_fns = seed_fns_timed
+    backends = xla_bridge.backends
+
+    @functools.wraps(backends)
+    def first_backends(*a, **k):  # the first call initialises the platform
+        if xla_bridge.backends_are_initialized():
+            return backends(*a, **k)
+        t = _now()
+        try:
+            return backends(*a, **k)
+        finally:
+            events.append({"call": "jax backend init", "start_s": t, "s": _now() - t})
+
+    xla_bridge.backends = first_backends
+
+    with tempfile.TemporaryDirectory() as d:
+        if train_args is None:
+            train_args = ["--preset", "fast", "--max-iterations", "1", "--eval-episodes", "0"]
+            train_args += ["--extra-eval-episodes", "0", "--no-compile-cache"]
+        if "--out" not in train_args:
+            train_args = [*train_args, "--out", f"{d}/run"]
+        t = _now()
+        train.main(train_args)
+        main_s = _now() - t
+    result = {
+        "train_args": train_args,
+        "imports": imports,
+        "main_start_s": t,
+        "main_s": main_s,
+        "events": sorted(events, key=lambda e: e["start_s"]),
+    }
+    for e in [*imports, *result["events"]]:
+        what = e.get("module") or e["call"]
+        print(f"{e['start_s']:7.2f} s  {e['s']:6.2f} s  {what}", flush=True)
+    print(f"{t:7.2f} s  {main_s:6.2f} s  train.main", flush=True)
+    out = args.out or f"experiments/results/profile_startup_{provenance.device_slug()}.json"
+    provenance.write_result(out, {**provenance.provenance(), **result})
+
+
+def _resolve(path: str):
+    """The object at dotted `path`: a module, or an attribute of one (`runner.checkpoint`)."""
+    parts = path.split(".")
+    for i in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+        except ImportError:
+            continue
+        for p in parts[i:]:
+            obj = getattr(obj, p)
+        return obj
+    raise ImportError(path)
+
+
+if __name__ == "__main__":
+    main()
