@@ -8,8 +8,8 @@ Everything after `--` goes to the train command (default: the fast preset, one i
 test evaluation, the compilation cache off, a temporary run directory). The imports are timed
 one package at a time in the order the command imports them (each later one excludes the
 earlier ones it shares); then every call of the runner's set-up functions, the first
-initialisation of the JAX backend, `mjx.put_model` and the call that builds the initial
-state (its compile and dispatch), each as (start, seconds) from process
+initialisation of the JAX backend, `mjx.put_model` and every XLA compile (by the jitted
+function's name; a hit in a compilation cache counts too), each as (start, seconds) from process
 start. Writes experiments/results/profile_startup_<device>.json (or --out).
 """
 
@@ -83,17 +83,19 @@ def main() -> None:
 
     for path, name in CALLS:
         timed(_resolve(path), name)
-    from uav_rl.ppo import runner
+    from jax._src.interpreters import pxla
 
-    seed_fns = runner._seed_fns
+    compile_ = pxla.MeshComputation.compile
 
-    def seed_fns_timed(*a, **k):  # the initial state's program: compiled and dispatched
-        init, step = seed_fns(*a, **k)
-        holder = type("init", (), {"init": staticmethod(init)})
-        timed(holder, "init")
-        return holder.init, step
+    @functools.wraps(compile_)
+    def compile_timed(self, *a, **k):  # every XLA compile, jitted call or ahead of time
+        t = _now()
+        try:
+            return compile_(self, *a, **k)
+        finally:
+            events.append({"call": f"compile {self._name}", "start_s": t, "s": _now() - t})
 
-    runner._seed_fns = seed_fns_timed
+    pxla.MeshComputation.compile = compile_timed
     backends = xla_bridge.backends
 
     @functools.wraps(backends)

@@ -339,6 +339,10 @@ def train_run(
         )
     lowered.wait()
     lower_s = time.perf_counter() - t_lower
+    fresh = not (resume and checkpoint.latest_step(ckpt_dir) is not None)
+    if fresh:  # the initial state's program: traced before the evaluation's thread traces
+        # (both hold the GIL), then compiled beside the iteration
+        init_compiling = concurrent.futures.ThreadPoolExecutor(1).submit(init.lower(keys).compile)
     # matplotlib's import (~0.4 s) while XLA compiles, off the path to the first iteration
     threading.Thread(target=_import_curves, name="uav_rl-import-curves", daemon=True).start()
     warm, warm_s = None, {}
@@ -346,7 +350,7 @@ def train_run(
         warm = _warm_evaluation(
             trainer, abstract.params, config.eval_episodes + config.extra_eval_episodes, warm_s
         )
-    if resume and checkpoint.latest_step(ckpt_dir) is not None:
+    if not fresh:
         ts, meta, ckpt_step = checkpoint.restore(ckpt_dir, abstract, config=config)
         wall0 = float(meta["wall_s"])
         if main:
@@ -368,7 +372,7 @@ def train_run(
             metrics_path.unlink(missing_ok=True)
             progress_path.unlink(missing_ok=True)
             write_config(out, config, preset_name, env)
-        ts = init(keys)
+        ts = init_compiling.result()(keys)
     writer = summary_writer(str(out / "tensorboard")) if summary_writer is not None else None
     history = []  # this process's records (process 0 reads metrics.jsonl instead)
 
