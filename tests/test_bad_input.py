@@ -284,3 +284,18 @@ def test_every_cli_exits_2_with_one_line(prog, argv, fragments, files, capsys, m
 
 def _let_through(*args, **kwargs):
     raise AssertionError("the bad input was let through")
+
+
+def test_robustness_doc_lists_the_config_keys_the_cli_allows():
+    """docs/robustness.md quotes the "unknown key" lines; their allowed keys are the config
+    dataclasses' fields, in order (a new field shows up in the doc or fails here)."""
+    import dataclasses
+    import pathlib
+    import re
+
+    doc = (pathlib.Path(__file__).parents[1] / "docs" / "robustness.md").read_text()
+    quoted = re.findall(r"unknown key (train|ppo)\.\w+; allowed: ([\w, ]+?) \|", doc)
+    assert {kind for kind, _ in quoted} == {"train", "ppo"}, quoted
+    for kind, allowed in quoted:
+        cls = TrainConfig if kind == "train" else PPOConfig
+        assert allowed.split(", ") == [f.name for f in dataclasses.fields(cls)], kind
