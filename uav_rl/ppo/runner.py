@@ -251,19 +251,22 @@ def _seed_halves(trainer: Trainer, abstract: Any):
         roll = jax.vmap(sample)
         learn = jax.vmap(guarded)
 
+    def rollout_step(ts):  # named: the program's name in profiles and XLA dumps
+        return roll(ts)
+
     def learn_step(ts, ro):
         ts, metrics = learn(ts, ro)
         return ts, metrics, finite_per_seed(ts.params)
 
     if trainer.mesh is None:
-        return jax.jit(roll), jax.jit(learn_step)
+        return jax.jit(rollout_step), jax.jit(learn_step)
     # the rollout's shapes: one trace, which the sharded jit below lowers without tracing again
-    shapes = jax.eval_shape(jax.jit(roll), abstract)
+    shapes = jax.eval_shape(jax.jit(rollout_step), abstract)
     shard = state_sharding(abstract, trainer.mesh, lead=1)
     ro_shard = rollout_sharding(shapes, trainer.mesh, lead=1)
     rep = distributed.replicated(trainer.mesh)
     return (
-        jax.jit(roll, in_shardings=(shard,), out_shardings=ro_shard),
+        jax.jit(rollout_step, in_shardings=(shard,), out_shardings=ro_shard),
         jax.jit(learn_step, in_shardings=(shard, ro_shard), out_shardings=(shard, rep, rep)),
     )
 
