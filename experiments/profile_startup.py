@@ -63,13 +63,14 @@ def main() -> None:
         imports.append({"module": name, "start_s": t, "s": _now() - t})
 
     from jax._src import xla_bridge
+    from jax._src.interpreters import pxla
 
     from uav_rl import provenance, train
 
     events = []
 
-    def timed(owner, name):
-        f = getattr(owner, name)
+    def timing(f, label):
+        """`f`, recording each call as an event named `label` (or `label(*args)`)."""
 
         @functools.wraps(f)
         def wrapper(*a, **k):
@@ -77,38 +78,22 @@ def main() -> None:
             try:
                 return f(*a, **k)
             finally:
+                name = label(*a) if callable(label) else label
                 events.append({"call": name, "start_s": t, "s": _now() - t})
 
-        setattr(owner, name, wrapper)
+        return wrapper
 
     for path, name in CALLS:
-        timed(_resolve(path), name)
-    from jax._src.interpreters import pxla
-
-    compile_ = pxla.MeshComputation.compile
-
-    @functools.wraps(compile_)
-    def compile_timed(self, *a, **k):  # every XLA compile, jitted call or ahead of time
-        t = _now()
-        try:
-            return compile_(self, *a, **k)
-        finally:
-            events.append({"call": f"compile {self._name}", "start_s": t, "s": _now() - t})
-
-    pxla.MeshComputation.compile = compile_timed
-    backends = xla_bridge.backends
-
-    @functools.wraps(backends)
-    def first_backends(*a, **k):  # the first call initialises the platform
-        if xla_bridge.backends_are_initialized():
-            return backends(*a, **k)
-        t = _now()
-        try:
-            return backends(*a, **k)
-        finally:
-            events.append({"call": "jax backend init", "start_s": t, "s": _now() - t})
-
-    xla_bridge.backends = first_backends
+        owner = _resolve(path)
+        setattr(owner, name, timing(getattr(owner, name), name))
+    # every XLA compile, jitted call or ahead of time, by the jitted function's name
+    pxla.MeshComputation.compile = timing(
+        pxla.MeshComputation.compile, lambda self, *_: f"compile {self._name}"
+    )
+    backends, init_backends = xla_bridge.backends, timing(xla_bridge.backends, "jax backend init")
+    xla_bridge.backends = lambda *a, **k: (  # the first call initialises the platform
+        backends if xla_bridge.backends_are_initialized() else init_backends
+    )(*a, **k)
 
     with tempfile.TemporaryDirectory() as d:
         if train_args is None:
