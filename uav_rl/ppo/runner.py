@@ -326,6 +326,11 @@ def train_run(
     progress_path = out / "progress.csv"
     wall0 = 0.0
     abstract = jax.eval_shape(init, keys)
+    fresh = not (resume and checkpoint.latest_step(ckpt_dir) is not None)
+    if fresh:  # the initial state's program, traced first and compiled in a thread: on a GPU
+        # its compile took as long as the iteration's (13.3 s against 12.3 s, H200) and, started
+        # after the iteration's trace, ended last (profile_startup.py)
+        init_compiling = concurrent.futures.ThreadPoolExecutor(1).submit(init.lower(keys).compile)
     # the iteration compiles from the state's shapes in a thread, while the state is built, and
     # the test evaluation in another, while the state is built and training runs. Both start
     # once the iteration is traced: tracing holds the GIL, XLA's compile does not.
@@ -342,10 +347,6 @@ def train_run(
         )
     lowered.wait()
     lower_s = time.perf_counter() - t_lower
-    fresh = not (resume and checkpoint.latest_step(ckpt_dir) is not None)
-    if fresh:  # the initial state's program: traced before the evaluation's thread traces
-        # (both hold the GIL), then compiled beside the iteration
-        init_compiling = concurrent.futures.ThreadPoolExecutor(1).submit(init.lower(keys).compile)
     # matplotlib's import (~0.4 s) while XLA compiles, off the path to the first iteration
     threading.Thread(target=_import_curves, name="uav_rl-import-curves", daemon=True).start()
     warm, warm_s = None, {}
