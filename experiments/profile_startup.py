@@ -8,9 +8,10 @@ Everything after `--` goes to the train command (default: the fast preset, one i
 test evaluation, the compilation cache off, a temporary run directory). The imports are timed
 one package at a time in the order the command imports them (each later one excludes the
 earlier ones it shares); then every call of the runner's set-up functions, the first
-initialisation of the JAX backend, `mjx.put_model` and every XLA compile (by the jitted
-function's name; a hit in a compilation cache counts too), each as (start, seconds) from process
-start. Writes experiments/results/profile_startup_<device>.json (or --out).
+initialisation of the JAX backend, `mjx.put_model` (its casts and every `jax.device_put`) and
+every XLA compile (by the jitted function's name; a hit in a compilation cache counts too), each
+as (start, seconds) from process start; the table printed last sums runs of one call. Writes
+experiments/results/profile_startup_<device>.json (or --out).
 """
 
 from __future__ import annotations
@@ -42,6 +43,10 @@ CALLS = (
     ("uav_rl.ppo.runner.checkpoint", "manager"),
     ("uav_rl.ppo.runner.checkpoint", "save"),
     ("mujoco.mjx", "put_model"),
+    # put_model's two parts: its dtype casts (eager ops: the process's first lowering and
+    # compile) and its transfers (the first allocation on the device)
+    ("mujoco.mjx._src.io", "_strip_weak_type"),
+    ("jax", "device_put"),
 )
 
 
@@ -111,9 +116,14 @@ def main() -> None:
         "main_s": main_s,
         "events": sorted(events, key=lambda e: e["start_s"]),
     }
-    for e in [*imports, *result["events"]]:
-        what = e.get("module") or e["call"]
-        print(f"{e['start_s']:7.2f} s  {e['s']:6.2f} s  {what}", flush=True)
+    rows = [(e["module"], e["start_s"], e["s"], 1) for e in imports]
+    for e in result["events"]:  # a run of one call (device_put) as one row
+        if rows[-1][0] == e["call"]:
+            rows[-1] = (e["call"], rows[-1][1], rows[-1][2] + e["s"], rows[-1][3] + 1)
+        else:
+            rows.append((e["call"], e["start_s"], e["s"], 1))
+    for what, start, s, n in rows:
+        print(f"{start:7.2f} s  {s:6.2f} s  {what}{f' x {n}' if n > 1 else ''}", flush=True)
     print(f"{t:7.2f} s  {main_s:6.2f} s  train.main", flush=True)
     out = args.out or f"experiments/results/profile_startup_{provenance.device_slug()}.json"
     provenance.write_result(out, {**provenance.provenance(), **result})
