@@ -1,15 +1,17 @@
 """Where the CLI step's compile goes: the whole iteration against its two halves (the rollout, and
 GAE + SGD + metrics: `Trainer.rollout`, `Trainer.learn`), each alone and both in two threads at
-once, for XLA flag variants; every (variant, mode) in a fresh process without a compilation
-cache, so that no measurement gets XLA's in-process autotuning results of another.
+once, and the initial state's program, for XLA flag variants; every (variant, mode) in a fresh
+process without a compilation cache, so that no measurement gets XLA's in-process autotuning
+results of another.
 
     python experiments/bench_compile.py                     # the fast preset, default flags
     python experiments/bench_compile.py --variants default par16 --modes rollout learn parallel
+    python experiments/bench_compile.py --modes init rollout learn   # each program alone
 
 Per (variant, mode): seconds of tracing and lowering (`lower_s`) and of XLA's compile
-(`compile_s`) of the program (whole, rollout, learn), the wall-clock of all (`total_s`), and,
-for `whole` and `parallel`, the seconds per iteration (median of `--iterations` after one). Writes
-experiments/results/bench_compile_<preset>_<device>.json (or --out) with provenance inside.
+(`compile_s`) of the program (whole, rollout, learn, init), the wall-clock of all (`total_s`),
+and, for `whole` and `parallel`, the seconds per iteration (median of `--iterations` after one).
+Writes experiments/results/bench_compile_<preset>_<device>.json (or --out) with provenance inside.
 """
 
 from __future__ import annotations
@@ -32,10 +34,12 @@ VARIANTS = {
     "ptxas_O0": "--xla_gpu_disable_gpuasm_optimizations=true",  # ptxas -O0 instead of -O3
     "llvm_O1": "--xla_backend_optimization_level=1",  # LLVM's passes at O1
 }
-MODES = ("whole", "rollout", "learn", "parallel")
+MODES = ("whole", "rollout", "learn", "init", "parallel")
 """whole: the step as one program (`runner._seed_fns`); rollout / learn: one of its halves
-(`runner._seed_halves`) alone; parallel: both halves traced, then compiled in two threads at
-once (`runner._compile_halves`, what the CLI does) and run for the seconds per iteration."""
+(`runner._seed_halves`) alone; init: the initial state's program (`runner._seed_fns`) alone,
+which the CLI compiles beside the halves; parallel: both halves traced, then compiled in two
+threads at once (`runner._compile_halves`, what the CLI does) and run for the seconds per
+iteration."""
 
 
 def measure(preset_name: str, num_seeds: int, iterations: int, mode: str) -> dict:
@@ -65,9 +69,11 @@ def measure(preset_name: str, num_seeds: int, iterations: int, mode: str) -> dic
     if mode == "whole":
         compiled, rec["lower_s"], rec["compile_s"] = timed(step, abstract)
         run = lambda ts: compiled(ts)[:2]
-    elif mode in ("rollout", "learn"):
+    elif mode in ("rollout", "learn", "init"):
         if mode == "rollout":
             _, rec["lower_s"], rec["compile_s"] = timed(roll, abstract)
+        elif mode == "init":
+            _, rec["lower_s"], rec["compile_s"] = timed(init, keys)
         else:
             rolled = jax.eval_shape(roll, abstract)
             _, rec["lower_s"], rec["compile_s"] = timed(learn, abstract, rolled)

@@ -32,6 +32,8 @@
 #                    16 codegen threads / cuBLAS / ptxas -O0 (~35 s each)
 #   compile-parallel bench_compile.py: its two halves compiled in parallel (what the CLI does)
 #   compile-halves   bench_compile.py: each half's compile alone
+#   compile-init     bench_compile.py: the initial state's program, the rollout and the learner,
+#                    each compiled alone in a fresh process: ~60 s
 #   cold-start-one-program  bench_cold_start.py's cold run with the step as one program
 #   env-full         bench_env.py's full step at 65,536 envs: ~60 s
 #   profile-compile  profile_compile.py: the host trace of the step's compile, summed by XLA
@@ -52,7 +54,7 @@
 # $OUT/results.tgz.
 set -u
 OUT=${OUT:?set OUT to a directory}
-PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed kernels substeps cold-start-flags compile compile-parallel compile-halves profile-compile cold-start-one-program env-full cold-start-par16 cold-start-quick cold-start-unroll2 cold-start-pair startup checkpoint}
+PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed kernels substeps cold-start-flags compile compile-parallel compile-halves compile-init profile-compile cold-start-one-program env-full cold-start-par16 cold-start-quick cold-start-unroll2 cold-start-pair startup checkpoint}
 R=$OUT/results
 mkdir -p "$R/figures" "$OUT/logs"
 export PYTHONUNBUFFERED=1
@@ -117,6 +119,8 @@ part compile-parallel 120 python experiments/bench_compile.py --variants default
   --modes parallel --out "$R/bench_compile_fast_parallel_$slug.json"
 part compile-halves 120 python experiments/bench_compile.py --variants default \
   --modes rollout learn --out "$R/bench_compile_fast_halves_$slug.json"
+part compile-init 120 python experiments/bench_compile.py --variants default \
+  --modes init rollout learn --out "$R/bench_compile_fast_programs_$slug.json"
 part profile-compile 150 bash -c "python experiments/profile_compile.py \
   --out $R/profile_compile_fast_$slug.json && \
   XLA_FLAGS=--xla_gpu_force_compilation_parallelism=16 python experiments/profile_compile.py \
