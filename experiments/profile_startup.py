@@ -43,8 +43,8 @@ CALLS = (
     ("uav_rl.ppo.runner.checkpoint", "manager"),
     ("uav_rl.ppo.runner.checkpoint", "save"),
     ("mujoco.mjx", "put_model"),
-    # put_model's two parts: its dtype casts (eager ops: the process's first lowering and
-    # compile) and its transfers (the first allocation on the device)
+    # put_model's two parts, to tell which holds its time: its dtype casts (eager ops, the
+    # process's first lowering and compile) and its transfers (every device_put is timed)
     ("mujoco.mjx._src.io", "_strip_weak_type"),
     ("jax", "device_put"),
 )
