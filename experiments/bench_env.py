@@ -283,6 +283,8 @@ def main():
     result = {
         **prov,
         "substeps": env.config.substeps,
+        "substep_unroll": env.substep_unroll,
+        "final_render": uav_rl.env.FINAL_RENDER,  # AutoReset's, for the terminal observation
         "steps_per_scan": args.steps,
         "num_obstacles": env.config.layout.num_obstacles,
         "primitives": env.geometry.num_primitives,

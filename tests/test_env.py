@@ -431,6 +431,31 @@ def test_auto_reset_without_final_obs_is_the_same_process(env, batch_fns):
     assert ended > 0
 
 
+def test_final_renders_give_the_same_observations(env, batch_fns):
+    """AutoReset's three ways of rendering a step's terminal and next observation (two sensor
+    calls, one in a loop of two, one batched over both) render the same pair."""
+    reset, step = batch_fns
+    states = reset(jax.random.split(jax.random.PRNGKey(3), 16))
+    moved = step(states, jp.arange(16) % 15)
+    seen = lambda i: {k: i[k] for k in ("goal", "world", "prev_action") if k in i}
+    args = (states.data.qpos, seen(states.info), moved.data.qpos, seen(moved.info))
+    pairs = {
+        how: jax.jit(jax.vmap(uav_rl.AutoReset(env, final_render=how).render_pair))(*args)
+        for how in uav_rl.env.FINAL_RENDERS
+    }
+    want = jax.vmap(env._observe_qpos)(args[0], args[1]), jax.vmap(env._observe_qpos)(*args[2:])
+    assert not np.allclose(want[0]["depth"], want[1]["depth"])  # two different observations
+    for how, got in pairs.items():
+        jax.tree.map(
+            lambda u, v: np.testing.assert_allclose(u, v, atol=1e-6, err_msg=how), got, want
+        )
+
+
+def test_final_render_names_the_allowed_values(env):
+    with pytest.raises(ValueError, match="final_render must be one of .*separate.*got 'twice'"):
+        uav_rl.AutoReset(env, final_render="twice")
+
+
 def test_substep_unroll_is_the_same_step(env, jit_reset, jit_step):
     """An env whose substep loop is unrolled once per iteration (the fast preset's) steps the
     same episodes as the default (2): the same function, compiled differently."""

@@ -10,6 +10,7 @@ ends the episode).
 from __future__ import annotations
 
 import copy
+import os
 import threading
 from typing import Any
 
@@ -298,6 +299,22 @@ class Env:
 
 
 _EPISODE_KEYS = ("goal", "start", "world", "steps", "prev_action", "return", "path_length")
+FINAL_RENDERS = ("separate", "loop", "stacked")
+"""How `AutoReset(final_obs=True)` renders the terminal and the next observation of a step:
+"separate", two sensor calls in the program; "loop", one sensor call in a loop of two;
+"stacked", one sensor call batched over both. The same observations either way
+(tests/test_env.py)."""
+
+
+def _final_render() -> str:
+    value = os.environ.get("UAV_RL_FINAL_RENDER", "separate").strip()
+    if value not in FINAL_RENDERS:
+        raise ValueError(f"UAV_RL_FINAL_RENDER must be one of {FINAL_RENDERS}; got {value!r}")
+    return value
+
+
+FINAL_RENDER = _final_render()
+"""`AutoReset`'s default `final_render`; UAV_RL_FINAL_RENDER overrides it for a process."""
 
 
 class AutoReset:
@@ -313,9 +330,13 @@ class AutoReset:
     render per step, and no `final_obs` key.
     """
 
-    def __init__(self, env: Env, final_obs: bool = True):
+    def __init__(self, env: Env, final_obs: bool = True, final_render: str | None = None):
+        final_render = FINAL_RENDER if final_render is None else final_render
+        if final_render not in FINAL_RENDERS:
+            raise ValueError(f"final_render must be one of {FINAL_RENDERS}; got {final_render!r}")
         self.env = env
         self.final_obs = final_obs
+        self.final_render = final_render
 
     def __getattr__(self, name):
         return getattr(self.env, name)
@@ -354,13 +375,22 @@ class AutoReset:
         data_next = env._where_data(ended, fresh_data, data)
         if not self.final_obs:
             return State(data_next, env._observe(data_next, info), reward, done, info)
-        # the terminal and the next observation as one render batched over both: one sensor
-        # in the program instead of two
         seen = lambda i: {k: i[k] for k in _OBSERVED if k in i}
-        both = jax.tree.map(lambda a, b: jp.stack([a, b]), seen(nxt), seen(info))
-        obs = jax.vmap(env._observe_qpos)(jp.stack([data.qpos, data_next.qpos]), both)
-        info["final_obs"] = jax.tree.map(lambda x: x[0], obs)
-        return State(data_next, jax.tree.map(lambda x: x[1], obs), reward, done, info)
+        info["final_obs"], obs = self.render_pair(data.qpos, seen(nxt), data_next.qpos, seen(info))
+        return State(data_next, obs, reward, done, info)
+
+    def render_pair(self, qpos_a, info_a, qpos_b, info_b):
+        """(`_observe_qpos(qpos_a, info_a)`, `_observe_qpos(qpos_b, info_b)`), rendered as
+        `final_render` says."""
+        observe = self.env._observe_qpos
+        if self.final_render == "separate":
+            return observe(qpos_a, info_a), observe(qpos_b, info_b)
+        both = jax.tree.map(lambda a, b: jp.stack([a, b]), (qpos_a, info_a), (qpos_b, info_b))
+        if self.final_render == "loop":
+            obs = jax.lax.map(lambda qi: observe(*qi), both)
+        else:
+            obs = jax.vmap(observe)(*both)
+        return jax.tree.map(lambda x: x[0], obs), jax.tree.map(lambda x: x[1], obs)
 
 
 def make_config(
