@@ -447,7 +447,9 @@ def test_final_renders_give_the_same_observations(env, batch_fns):
     assert not np.allclose(want[0]["depth"], want[1]["depth"])  # two different observations
     for how, got in pairs.items():
         jax.tree.map(
-            lambda u, v: np.testing.assert_allclose(u, v, atol=1e-6, err_msg=how), got, want
+            lambda u, v, how=how: np.testing.assert_allclose(u, v, atol=1e-6, err_msg=how),
+            got,
+            want,
         )
 
 
