@@ -327,7 +327,10 @@ class AutoReset:
     With `final_obs=True` (default) the terminal observation is kept in `info["final_obs"]`,
     which costs a second depth render per step under vmap (both branches of a select run). A
     trainer that never bootstraps from the terminal observation passes `final_obs=False`: one
-    render per step, and no `final_obs` key.
+    render per step, and no `final_obs` key. `final_render` (one of `FINAL_RENDERS`; default
+    `FINAL_RENDER`) says how the two renders are laid out in the program: "separate" stepped
+    16.2 M env steps/s at 65,536 envs on one H100, "stacked" 5.5 M
+    (experiments/results/bench_env_full_h100_b6bf026_*.json).
     """
 
     def __init__(self, env: Env, final_obs: bool = True, final_render: str | None = None):
@@ -380,8 +383,8 @@ class AutoReset:
         return State(data_next, obs, reward, done, info)
 
     def render_pair(self, qpos_a, info_a, qpos_b, info_b):
-        """(`_observe_qpos(qpos_a, info_a)`, `_observe_qpos(qpos_b, info_b)`), rendered as
-        `final_render` says."""
+        """(`_observe_qpos(qpos_a, info_a)`, `_observe_qpos(qpos_b, info_b)`) for qpos (nq,) and
+        infos of the observed keys (goal, world, prev_action), rendered as `final_render` says."""
         observe = self.env._observe_qpos
         if self.final_render == "separate":
             return observe(qpos_a, info_a), observe(qpos_b, info_b)
