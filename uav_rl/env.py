@@ -306,14 +306,15 @@ FINAL_RENDERS = ("separate", "loop", "stacked")
 (tests/test_env.py)."""
 
 
-def _final_render() -> str:
-    value = os.environ.get("UAV_RL_FINAL_RENDER", "separate").strip()
+def _check_final_render(value: str, name: str) -> str:
     if value not in FINAL_RENDERS:
-        raise ValueError(f"UAV_RL_FINAL_RENDER must be one of {FINAL_RENDERS}; got {value!r}")
+        raise ValueError(f"{name} must be one of {FINAL_RENDERS}; got {value!r}")
     return value
 
 
-FINAL_RENDER = _final_render()
+FINAL_RENDER = _check_final_render(
+    os.environ.get("UAV_RL_FINAL_RENDER", "separate").strip(), "UAV_RL_FINAL_RENDER"
+)
 """`AutoReset`'s default `final_render`; UAV_RL_FINAL_RENDER overrides it for a process."""
 
 
@@ -334,12 +335,13 @@ class AutoReset:
     """
 
     def __init__(self, env: Env, final_obs: bool = True, final_render: str | None = None):
-        final_render = FINAL_RENDER if final_render is None else final_render
-        if final_render not in FINAL_RENDERS:
-            raise ValueError(f"final_render must be one of {FINAL_RENDERS}; got {final_render!r}")
         self.env = env
         self.final_obs = final_obs
-        self.final_render = final_render
+        self.final_render = (
+            FINAL_RENDER
+            if final_render is None
+            else _check_final_render(final_render, "final_render")
+        )
 
     def __getattr__(self, name):
         return getattr(self.env, name)
