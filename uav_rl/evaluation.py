@@ -20,6 +20,10 @@ import numpy as np
 from uav_rl import planner, worlds
 from uav_rl.env import Env, State
 
+EVAL_KEY = 0
+"""Evaluation episode i is drawn from fold_in(jax.random.key(EVAL_KEY), i): the same test
+starts, goals and worlds for every run, every command's default `--eval-key` and the baselines."""
+
 ActFn = Callable[..., jax.Array]
 """`act_fn(state, key) -> action` () int32 for one env, or `act_fn(state, key, params)` when
 `run_episodes` gets per-episode `act_params`."""

@@ -10,6 +10,16 @@ import jax.numpy as jp
 if TYPE_CHECKING:
     from uav_rl.config import EnvConfig
 
+OUTCOMES = {
+    "goal": "goal_reached",
+    "collision": "collision",
+    "timeout": "truncated",
+    "nonfinite": "nonfinite",
+}
+"""How an episode ends, defined once: report name (the trainer's `<name>_rate` metrics and
+`Transition` fields, evaluation's episode arrays and summaries, the adapters) -> the env's
+`info` flag (float32 0/1 on the step that ends the episode). Exactly one holds at an end."""
+
 
 def sample_start_goal(key: jax.Array, rects: jax.Array, altitude_m: float):
     """Start (3,) and goal (3,) drawn uniformly from two different rectangles of `rects` (K, 4),

@@ -21,10 +21,7 @@ from uav_rl import worlds
 
 T = TypeVar("T")
 
-EVAL_KEY = 0
-"""Evaluation episode i is drawn from fold_in(jax.random.key(EVAL_KEY), i): the same test
-starts and goals for every run and for `experiments/eval_baselines.py` (and the default of
-every CLI's `--eval-key`)."""
+from uav_rl.evaluation import EVAL_KEY  # noqa: E402  renovation: remove once callers move
 
 
 def fail(prog: str, message: str) -> NoReturn:
