@@ -46,8 +46,10 @@ def test_old_run_directory_evaluates_and_resumes(tmp_path):
     evaluate.main([str(run), "--episodes", "4", "--out", str(out)])
     result = json.loads(out.read_text())
     assert result["num_episodes"] == 4 and result["world"] == "random"
+    before = behaviour.record(run)["metrics"]
     train_cli.main(["--resume", str(run), "--max-iterations", "3", "--no-compile-cache"])
     rows = behaviour.record(run)["metrics"]
     assert [r["iteration"] for r in rows] == [1, 2, 3]
-    if SAME_MACHINE:
-        assert rows == GOLDEN["old_run_resumed"]
+    assert rows[:2] == before  # the old rows are kept as they were
+    if SAME_MACHINE:  # the third is the uninterrupted 3-iteration run's
+        assert rows[2] == GOLDEN["old_run_resumed"][2]
