@@ -12,7 +12,7 @@ import uav_rl
 from tests.test_sensor import _mj_depth
 from uav_rl import task
 from uav_rl.config import SPLITS
-from uav_rl.env import OUTCOMES
+from uav_rl.env import OUTCOME_FLAGS
 
 HOVER, FORWARD_2 = 2, 12  # (0 m/s, 0 rad/s) and (2 m/s, 0 rad/s)
 
@@ -71,7 +71,7 @@ def test_reset_step_shapes(env, jit_reset, jit_step):
     assert s.info["goal"].shape == (3,)
     s2 = jit_step(s, jp.int32(FORWARD_2))
     assert s2.reward.shape == s2.done.shape == ()
-    assert set(OUTCOMES) <= set(s2.info)
+    assert set(OUTCOME_FLAGS) <= set(s2.info)
     # the depth observation is what mj_ray sees from the state's own pose (within 1e-3 m)
     for state in (s, s2):
         ref = _mj_obs_depth(env, state.data.qpos)
@@ -118,7 +118,7 @@ def test_rollout_has_goals_and_collisions(rollout):
     assert nxt.info["goal_reached"].sum() >= 3
     assert nxt.info["collision"].sum() >= 3
     # outcome flags are exclusive and each ends the episode
-    flags = np.stack([nxt.info[k] for k in OUTCOMES])
+    flags = np.stack([nxt.info[k] for k in OUTCOME_FLAGS])
     assert np.all(flags.sum(0) <= 1)
     np.testing.assert_array_equal(flags.sum(0), nxt.done)
 
@@ -431,39 +431,37 @@ def test_auto_reset_without_final_obs_is_the_same_process(env, batch_fns):
     assert ended > 0
 
 
-def test_final_renders_give_the_same_observations(env, batch_fns):
-    """AutoReset's three ways of rendering a step's terminal and next observation (two sensor
-    calls, one in a loop of two, one batched over both) render the same pair."""
+def test_final_obs_is_the_ending_steps_observation(env, jit_step, batch_fns):
+    """AutoReset's terminal observation is what the plain step observes from the same state,
+    on the steps that end an episode and on the others; the next observation is the fresh
+    episode's where one ended."""
     reset, step = batch_fns
-    states = reset(jax.random.split(jax.random.PRNGKey(3), 16))
-    moved = step(states, jp.arange(16) % 15)
-    seen = lambda i: {k: i[k] for k in ("goal", "world", "prev_action") if k in i}
-    args = (states.data.qpos, seen(states.info), moved.data.qpos, seen(moved.info))
-    pairs = {
-        how: jax.jit(jax.vmap(uav_rl.AutoReset(env, final_render=how).render_pair))(*args)
-        for how in uav_rl.env.FINAL_RENDERS
-    }
-    want = jax.vmap(env._observe_qpos)(args[0], args[1]), jax.vmap(env._observe_qpos)(*args[2:])
-    assert not np.allclose(want[0]["depth"], want[1]["depth"])  # two different observations
-    for how, got in pairs.items():
-        jax.tree.map(
-            lambda u, v, how=how: np.testing.assert_allclose(u, v, atol=1e-6, err_msg=how),
-            got,
-            want,
-        )
-
-
-def test_final_render_names_the_allowed_values(env):
-    with pytest.raises(ValueError, match="final_render must be one of .*separate.*got 'twice'"):
-        uav_rl.AutoReset(env, final_render="twice")
+    states = reset(jax.random.split(jax.random.PRNGKey(3), 64))
+    acts = jp.full((64,), FORWARD_2, jp.int32)
+    for _ in range(60):  # until a step ends an episode (flying straight: into an obstacle)
+        moved = step(states, acts)
+        ended = np.flatnonzero(np.asarray(moved.done) > 0)
+        if len(ended):
+            break
+        states = moved
+    assert len(ended) > 0
+    for i in (*ended[:2], int(np.argmin(np.asarray(moved.done)))):
+        one = jax.tree.map(lambda x, i=i: x[i], states)
+        one = one.replace(info={k: v for k, v in one.info.items() if not k.startswith("final_")})
+        single = jit_step(one, acts[i])
+        final = jax.tree.map(lambda x, i=i: x[i], moved.info["final_obs"])
+        jax.tree.map(lambda u, v: np.testing.assert_allclose(u, v, atol=1e-5), final, single.obs)
+        if moved.done[i] > 0:
+            assert moved.info["steps"][i] == 0
+            assert not np.allclose(moved.obs["distance"][i], single.obs["distance"])
 
 
 def test_substep_unroll_is_the_same_step(env, jit_reset, jit_step):
     """An env whose substep loop is unrolled once per iteration (the fast preset's) steps the
     same episodes as the default (2): the same function, compiled differently."""
-    once = env.with_substep_unroll(1)
-    assert once != env and once.substep_unroll == 1 and env.substep_unroll == 2
-    assert once.mjx_model is env.mjx_model  # nothing rebuilt
+    once = uav_rl.make_env(substep_unroll=1)
+    assert once != env and once.config.substep_unroll == 1 and env.config.substep_unroll == 2
+    assert once.mjx_model is env.mjx_model  # the scene is not rebuilt
     step_once = jax.jit(once.step)
     a = b = jit_reset(jax.random.PRNGKey(3))
     for t in range(12):
@@ -476,13 +474,15 @@ def test_substep_unroll_is_the_same_step(env, jit_reset, jit_step):
         assert float(a.done) == float(b.done)
 
 
-def test_substep_unroll_is_checked(env):
-    assert env.with_substep_unroll(2) is env
-    assert env.with_substep_unroll(3) == env.with_substep_unroll(3)
-    assert hash(env.with_substep_unroll(3)) == hash(env.with_substep_unroll(3))
+def test_substep_unroll_is_a_config_field(env):
+    three = uav_rl.make_env(substep_unroll=3)
+    assert three == uav_rl.make_env(substep_unroll=3) and three != env
+    assert hash(three) == hash(uav_rl.make_env(substep_unroll=3))
+    # the learner's way until it sets the field itself
+    assert env.with_substep_unroll(2) is env and env.with_substep_unroll(3) == three
     for bad in (0, -1, 1.0, True, "2"):
-        with pytest.raises(ValueError, match="substep_unroll must be an int >= 1"):
-            env.with_substep_unroll(bad)
+        with pytest.raises(ValueError, match=r"EnvConfig\.substep_unroll must be an int >= 1"):
+            uav_rl.EnvConfig(substep_unroll=bad)
 
 
 def test_splits_share_one_scene(env, test_env):

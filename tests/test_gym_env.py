@@ -19,7 +19,7 @@ from gymnasium.vector import AutoresetMode  # noqa: E402
 
 import uav_rl  # noqa: E402  (importing it registers the env id)
 from tests.test_env import _facing  # noqa: E402
-from uav_rl.env import OUTCOMES  # noqa: E402
+from uav_rl.env import OUTCOME_FLAGS  # noqa: E402
 from uav_rl.gym_env import ENV_ID, OpenSpaceEnv, register  # noqa: E402
 
 STEPS = 3  # the time limit of every env here: a truncation after three steps
@@ -222,7 +222,7 @@ def _check_step(got, ours):
     assert reward == float(ours.reward)
     assert truncated == bool(ours.info["truncated"])
     assert terminated == (bool(ours.done) and not truncated)
-    assert {k: info[k] for k in OUTCOMES} == {k: bool(ours.info[k]) for k in OUTCOMES}
+    assert {k: info[k] for k in OUTCOME_FLAGS} == {k: bool(ours.info[k]) for k in OUTCOME_FLAGS}
     assert info["steps"] == int(ours.info["steps"])
     assert info["return"] == float(ours.info["return"])
 

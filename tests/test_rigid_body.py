@@ -134,5 +134,9 @@ def test_env_paths_agree(env, jit_step):
 
 
 def test_config_names_the_choices():
+    from uav_rl import config, physics
+
+    assert tuple(physics.BY_NAME) == config.PHYSICS
+    assert isinstance(uav_rl.make_env().physics, physics.RigidPhysics)
     with pytest.raises(ValueError, match=r"physics.*\('rigid', 'mjx'\)"):
         EnvConfig(physics="brax")

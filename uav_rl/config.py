@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from uav_rl.layout import DEFAULT_LAYOUT, Box, Layout, Pillar, Rect
-from uav_rl.validation import ConfigError, is_real
+from uav_rl.validation import ConfigError, is_int, is_real
 from uav_rl.worlds import WorldConfig
 
 SPLITS = ("train", "test")
@@ -32,6 +32,12 @@ class EnvConfig:
     """How a physics substep is computed: "rigid" (default), the quad's free-body step reduced
     from MuJoCo's Euler step (`uav_rl/rigid_body.py`, tested against `mjx.step` and `mj_step`),
     or "mjx", the generic `mjx.step` (the reference path)."""
+    substep_unroll: int = 2
+    """A compile option, not a change of results: rigid-body substeps per iteration of the
+    control step's substep loop (a scan's unroll: the same operations in the same order for any
+    value). More cut kernel launches where a step is short (few envs); fewer compile faster.
+    The "mjx" physics runs its loop unrolled once. Run configs written before this field take
+    the default (their `train.substep_unroll` is the trainer's, applied to its env)."""
     physics_dt_s: float = 0.01
     """MuJoCo timestep (s)."""
     control_dt_s: float = 0.1
@@ -82,6 +88,12 @@ class EnvConfig:
     def __post_init__(self):
         _check(self.split in SPLITS, "split", f"one of {SPLITS}", self.split)
         _check(self.physics in PHYSICS, "physics", f"one of {PHYSICS}", self.physics)
+        _check(
+            is_int(self.substep_unroll) and self.substep_unroll >= 1,
+            "substep_unroll",
+            "an int >= 1",
+            self.substep_unroll,
+        )
         for name in (
             "physics_dt_s",
             "control_dt_s",

@@ -1,16 +1,20 @@
 """The navigation environment: pure `reset` / `step` functions of one env, batched with vmap.
 
-One control step (0.1 s by default) is `substeps` physics steps (the quad's rigid-body step,
-`rigid_body.py`, or `mjx.step` with `EnvConfig(physics="mjx")`); before each, the cascaded
+One control step (0.1 s by default) is `substeps` physics steps (`physics.py`: the quad's
+rigid-body step, or `mjx.step` with `EnvConfig(physics="mjx")`); before each, the cascaded
 controller turns the discrete action into rotor thrusts. After each, the hull sphere is checked
 against the static scene analytically (the physics model simulates no contacts: the first one
 ends the episode).
+
+`reset` and `step` are built from three public phases, which wrappers (`AutoReset`, the
+adapters) compose in other ways: `initial(key)`, a fresh episode's physics state and info;
+`advance(state, action)`, physics, collisions, reward and termination of one control step;
+`observe(qpos, info)`, the observation of a quad at `qpos` in the episode of `info`. Neither
+`initial` nor `advance` renders: a wrapper renders what it needs, once.
 """
 
 from __future__ import annotations
 
-import copy
-import os
 import threading
 from typing import Any
 
@@ -21,21 +25,14 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
-from uav_rl import collision, rigid_body, scene, sensor, task, worlds
+from uav_rl import physics, scene, sensor, task, worlds
 from uav_rl.config import EnvConfig
-from uav_rl.quadrotor import (
-    GRAVITY_M_S2,
-    MASS_KG,
-    quat_to_mat,
-    rotor_thrusts,
-    rotor_thrusts_parts,
-    yaw_of,
-)
+from uav_rl.quadrotor import GRAVITY_M_S2, MASS_KG, quat_to_mat, yaw_of
 
-# Info flags of the step that ended an episode (float32 0/1).
-OUTCOMES = ("goal_reached", "collision", "truncated", "nonfinite")
-_OBSERVED = ("goal", "world", "prev_action")
-"""The info keys an observation reads (`Env._observe_qpos`), besides the quad's qpos."""
+OUTCOME_FLAGS = tuple(task.OUTCOMES.values())
+"""The info flags of the step that ends an episode (float32 0/1), `task.OUTCOMES`' values."""
+OBSERVED_KEYS = ("goal", "world", "prev_action")
+"""The info keys an observation reads (`Env.observe`), besides the quad's qpos."""
 
 
 @struct.dataclass
@@ -50,24 +47,16 @@ class State:
     # before the first); return (), path_length () of the episode so far; rng (2,) uint32.
 
 
-SUBSTEP_UNROLL = 2
-"""Rigid-body substeps per loop iteration of a control step, unless an env is made with another
-(`Env.with_substep_unroll`; the trainers take `TrainConfig.substep_unroll`). All 10 in one fused
-kernel made XLA's GPU compile of a program with an env step ~15 s longer; one per iteration
-launches a few kernels for each. Any value runs the same operations in the same order (a scan's
-unroll); only the compiled loop changes."""
-
-
 _MODELS: dict[tuple[EnvConfig, Any], tuple[mujoco.MjModel, mjx.Model]] = {}
 _MODELS_LOCK = threading.Lock()
 
 
 def _models(cfg: EnvConfig, device: Any) -> tuple[mujoco.MjModel, mjx.Model]:
     """`cfg`'s scene as a MuJoCo model and as an MJX model on `device`, built once per process
-    for all splits: the scene does not depend on the split (tested), and `mjx.put_model`'s ~150
-    transfers take ~0.5 s on a GPU (the test env of every evaluation would pay them again).
-    Neither model is ever written to."""
-    key = (cfg.replace(split="train"), device)
+    for all splits and compile options: the scene depends on neither (tested), and
+    `mjx.put_model`'s ~150 transfers take ~0.5 s on a GPU (the test env of every evaluation
+    would pay them again). Neither model is ever written to."""
+    key = (cfg.replace(split="train", substep_unroll=1), device)
     with _MODELS_LOCK:
         if key not in _MODELS:
             mj_model = scene.build_model(cfg)
@@ -80,7 +69,6 @@ class Env:
 
     def __init__(self, config: EnvConfig | None = None):
         self.config = cfg = config if config is not None else EnvConfig()
-        self.substep_unroll = SUBSTEP_UNROLL
         # this process's own first device: in a multi-host job, jax.devices()[0] (MJX's default)
         # belongs to process 0 and other processes cannot reach it
         self._device = jax.local_devices()[0]
@@ -97,25 +85,23 @@ class Env:
         self._action_table = jax.device_put(
             np.stack([fwd.ravel(), yaw.ravel()], -1, dtype=np.float32)
         )
-        # the quad's own step, or None for the generic mjx.step (cfg.physics == "mjx")
-        self._rigid = rigid_body.Rigid.from_model(self.mj_model) if cfg.physics == "rigid" else None
+        self.physics = physics.make(cfg, self.mj_model, self.mjx_model)
 
-    def with_substep_unroll(self, n: int) -> Env:
-        """This env (the same model and arrays, nothing rebuilt) with its step's substep loop
-        unrolled `n` times (`SUBSTEP_UNROLL`): the same function, compiled differently."""
-        if not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
-            raise ValueError(f"substep_unroll must be an int >= 1; got {n!r}")
-        if n == self.substep_unroll:
-            return self
-        env = copy.copy(self)
-        env.substep_unroll = n
-        return env
+    @property
+    def substep_unroll(self) -> int:  # renovation: remove once callers move
+        """`EnvConfig.substep_unroll` of this env."""
+        return self.config.substep_unroll
 
-    # An env is a pure function of its config: two of the same config (and substep unroll) are
-    # equal, so that jitted functions taking an env as a static argument compile once for both.
+    def with_substep_unroll(self, n: int) -> Env:  # renovation: remove once callers move
+        """This env with `EnvConfig.substep_unroll` = `n` (the same scene models, shared)."""
+        cfg = self.config.replace(substep_unroll=n)
+        return self if cfg == self.config else Env(cfg)
+
+    # An env is a pure function of its config: two of the same config are equal, so that
+    # jitted functions taking an env as a static argument compile once for both.
     @property
     def _key(self) -> tuple:
-        return (type(self), self.config, self._device, self.substep_unroll)
+        return (type(self), self.config, self._device)
 
     def __eq__(self, other) -> bool:
         return isinstance(other, Env) and self._key == other._key
@@ -158,12 +144,10 @@ class Env:
         geom = self.worlds.geometry(world)
         return sensor.depth_image(geom, self.camera, *self.quad_pose(data))
 
-    def _observe(self, data: mjx.Data, info: dict[str, Any]) -> dict[str, jax.Array]:
-        return self._observe_qpos(data.qpos, {k: info[k] for k in _OBSERVED if k in info})
-
-    def _observe_qpos(self, qpos: jax.Array, info: dict[str, Any]) -> dict[str, jax.Array]:
-        """The observation of a quad at `qpos` (nq,) in the episode of `info` (its `_OBSERVED`
-        keys): what `_observe` reads of the state, so that several can be batched."""
+    def observe(self, qpos: jax.Array, info: dict[str, Any]) -> dict[str, jax.Array]:
+        """The observation of a quad at `qpos` (nq,) in the episode of `info`, of which it reads
+        the `OBSERVED_KEYS`: depth (H, W) in [0, 1], heading () rad, distance () m, and
+        prev_action (A,) one-hot where the config observes it."""
         pos, quat = self._pose(qpos)
         goal = info["goal"]
         geom = self.worlds.geometry(info["world"])
@@ -176,8 +160,9 @@ class Env:
             obs["prev_action"] = jax.nn.one_hot(info["prev_action"], self.num_actions)
         return obs
 
-    def _initial(self, key: jax.Array) -> tuple[mjx.Data, dict[str, Any]]:
-        """A fresh episode's physics state and info (everything of `reset` but the render)."""
+    def initial(self, key: jax.Array) -> tuple[mjx.Data, dict[str, Any]]:
+        """A fresh episode's physics state and info drawn from `key` (`reset` without its
+        observation)."""
         cfg = self.config
         k_task, k_yaw, k_next = jax.random.split(key, 3)
         world = self.worlds.sample(k_task)
@@ -196,7 +181,7 @@ class Env:
             "goal": goal,
             "start": start,
             "world": world,
-            **{k: zero for k in OUTCOMES},
+            **{k: zero for k in OUTCOME_FLAGS},
             "steps": jp.zeros((), jp.int32),
             "prev_action": jp.full((), -1, jp.int32),
             "return": zero,
@@ -205,70 +190,26 @@ class Env:
         }
         return data, info
 
-    def _where_data(self, cond: jax.Array, a: mjx.Data, b: mjx.Data) -> mjx.Data:
-        """`a` where `cond` () else `b`, field by field. On the rigid path only the fields it
-        writes (`rigid_body.WRITES`): the others hold `make_data`'s values in every state, so
-        they are equal in `a` and `b` (~100 selects fewer per step)."""
-        if self._rigid is None:
-            return jax.tree.map(lambda x, y: jp.where(cond, x, y), a, b)
-        return b.replace(
-            **{f: jp.where(cond, getattr(a, f), getattr(b, f)) for f in rigid_body.WRITES}
-        )
+    def where_data(self, cond: jax.Array, a: mjx.Data, b: mjx.Data) -> mjx.Data:
+        """Physics state `a` where `cond` () else `b` (`physics`' select)."""
+        return self.physics.where(cond, a, b)
 
     def reset(self, key: jax.Array) -> State:
-        data, info = self._initial(key)
+        data, info = self.initial(key)
         zero = jp.zeros((), jp.float32)
-        return State(data, self._observe(data, info), zero, zero, info)
+        return State(data, self.observe(data.qpos, info), zero, zero, info)
 
-    def _advance(self, state: State, action: jax.Array):
-        """Physics, collisions, reward and termination of one control step; no render.
-        Returns (data, reward (), done (), info)."""
+    def advance(
+        self, state: State, action: jax.Array
+    ) -> tuple[mjx.Data, jax.Array, jax.Array, dict[str, Any]]:
+        """Physics, collisions, reward and termination of one control step from `state` under
+        `action` () int32; no render. Returns (data, reward (), done (), info)."""
         cfg, geom = self.config, self.worlds.geometry(state.info["world"])
         forward, yaw_rate = self.decode_action(action)
-
-        def substep(carry, _):
-            data, hit = carry
-            ctrl = rotor_thrusts(data.qpos, data.qvel, forward, yaw_rate, cfg.flight_altitude_m)
-            data = mjx.step(self.mjx_model, data.replace(ctrl=ctrl))
-            pos = data.qpos[self._qadr : self._qadr + 3]
-            hit = hit | collision.collides(geom, pos, cfg.quad_radius_m)
-            return (data, hit), None
-
-        no_hit = jp.zeros((), bool)
-        if self._rigid is None:
-            (data, hit), _ = jax.lax.scan(substep, (state.data, no_hit), None, length=cfg.substeps)
-        else:
-            # On the state's components, elementwise (`rotor_thrusts_parts`, `Rigid.step_parts`):
-            # XLA fuses each loop iteration's `substep_unroll` substeps into a kernel or two. The
-            # hull is checked at every substep's position, all at once after them.
-            d = state.data
-
-            def rigid_substep(parts, _):
-                pos, quat, vel, omega, _ = parts
-                ctrl = rotor_thrusts_parts(
-                    pos, quat, vel, omega, forward, yaw_rate, cfg.flight_altitude_m
-                )
-                pos, quat, vel, omega = self._rigid.step_parts(pos, quat, vel, omega, ctrl)
-                return (pos, quat, vel, omega, ctrl), jp.stack(pos)
-
-            ctrl0 = tuple(d.ctrl[i] for i in range(self.mj_model.nu))
-            parts = (*rigid_body.split_state(d.qpos, d.qvel), ctrl0)
-            parts, visited = jax.lax.scan(
-                rigid_substep, parts, None, length=cfg.substeps, unroll=self.substep_unroll
-            )
-            pos, quat, vel, omega, ctrl = parts
-            collides = lambda c: collision.collides(geom, c, cfg.quad_radius_m)
-            hit = jp.any(jax.vmap(collides)(visited))  # (substeps, 3) -> ()
-            time = d.time + cfg.substeps * self.mj_model.opt.timestep
-            data = d.replace(
-                qpos=jp.stack([*pos, *quat]),
-                qvel=jp.stack([*vel, *omega]),
-                ctrl=jp.stack(ctrl),
-                time=time,
-            )
+        data, hit = self.physics.substeps(state.data, forward, yaw_rate, geom)
         finite = jp.all(jp.isfinite(data.qpos)) & jp.all(jp.isfinite(data.qvel))
         # A non-finite state never reaches an observation: keep the last finite one.
-        data = self._where_data(finite, data, state.data)
+        data = self.where_data(finite, data, state.data)
         pos, _ = self.quad_pose(data)
         prev_pos, _ = self.quad_pose(state.data)
         distance = jp.linalg.norm(state.info["goal"] - pos)
@@ -294,54 +235,31 @@ class Env:
         return data, reward, f32(failed | goal_reached | truncated), info
 
     def step(self, state: State, action: jax.Array) -> State:
-        data, reward, done, info = self._advance(state, action)
-        return State(data, self._observe(data, info), reward, done, info)
+        data, reward, done, info = self.advance(state, action)
+        return State(data, self.observe(data.qpos, info), reward, done, info)
 
 
 _EPISODE_KEYS = ("goal", "start", "world", "steps", "prev_action", "return", "path_length")
-FINAL_RENDERS = ("separate", "loop", "stacked")
-"""How `AutoReset(final_obs=True)` renders the terminal and the next observation of a step:
-"separate", two sensor calls in the program; "loop", one sensor call in a loop of two;
-"stacked", one sensor call batched over both. The same observations either way
-(tests/test_env.py)."""
-
-
-def _check_final_render(value: str, name: str) -> str:
-    if value not in FINAL_RENDERS:
-        raise ValueError(f"{name} must be one of {FINAL_RENDERS}; got {value!r}")
-    return value
-
-
-FINAL_RENDER = _check_final_render(
-    os.environ.get("UAV_RL_FINAL_RENDER", "separate").strip(), "UAV_RL_FINAL_RENDER"
-)
-"""`AutoReset`'s default `final_render`; UAV_RL_FINAL_RENDER overrides it for a process."""
+FINAL_RENDER = "separate"  # renovation: remove once callers move
+"""How `AutoReset` renders the terminal and the next observation: two `observe` calls."""
 
 
 class AutoReset:
     """Auto-reset for batched training: on the step that ends an episode the returned state is a
-    fresh episode (new start, goal and world drawn from the state's own RNG, not a cached reset),
-    while
-    `reward`, `done` and the outcome flags are those of the ending step. The finished episode's
-    totals are in `info["final_return"]`, `info["final_steps"]`, `info["final_path_length"]`.
+    fresh episode (new start, goal and world drawn from the state's own RNG, not a cached
+    reset), while `reward`, `done` and the outcome flags are those of the ending step. The
+    finished episode's totals are in `info["final_return"]`, `info["final_steps"]`,
+    `info["final_path_length"]`.
 
-    With `final_obs=True` (default) the terminal observation is kept in `info["final_obs"]`,
-    which costs a second depth render per step under vmap (both branches of a select run). A
-    trainer that never bootstraps from the terminal observation passes `final_obs=False`: one
-    render per step, and no `final_obs` key. `final_render` (one of `FINAL_RENDERS`; default
-    `FINAL_RENDER`) says how the two renders are laid out in the program: "separate" stepped
-    16.2 M env steps/s at 65,536 envs on one H100, "stacked" 5.5 M
-    (experiments/results/bench_env_full_h100_b6bf026_*.json).
+    With `final_obs=True` (default) the terminal observation is kept in `info["final_obs"]`:
+    a second `observe` per step, beside the next episode's first one (under vmap both branches
+    of a select run, so it is rendered on every step). A trainer that never bootstraps from the
+    terminal observation passes `final_obs=False`: one render per step, and no `final_obs` key.
     """
 
-    def __init__(self, env: Env, final_obs: bool = True, final_render: str | None = None):
+    def __init__(self, env: Env, final_obs: bool = True):
         self.env = env
         self.final_obs = final_obs
-        self.final_render = (
-            FINAL_RENDER
-            if final_render is None
-            else _check_final_render(final_render, "final_render")
-        )
 
     def __getattr__(self, name):
         return getattr(self.env, name)
@@ -363,39 +281,27 @@ class AutoReset:
         env = self.env
         key_next, key_reset = jax.random.split(state.info["rng"])
         inner = {k: v for k, v in state.info.items() if not k.startswith("final_")}
-        data, reward, done, nxt = env._advance(
+        data, reward, done, nxt = env.advance(
             state.replace(info={**inner, "rng": key_next}), action
         )
-        fresh_data, fresh = env._initial(key_reset)
+        fresh_data, fresh = env.initial(key_reset)
         ended = done > 0
         pick = lambda a, b: jax.tree.map(lambda x, y: jp.where(ended, x, y), a, b)
         info = {
             **pick({k: fresh[k] for k in _EPISODE_KEYS}, {k: nxt[k] for k in _EPISODE_KEYS}),
-            **{k: nxt[k] for k in OUTCOMES},
+            **{k: nxt[k] for k in OUTCOME_FLAGS},
             "rng": nxt["rng"],
             "final_return": nxt["return"],
             "final_steps": nxt["steps"],
             "final_path_length": nxt["path_length"],
         }
-        data_next = env._where_data(ended, fresh_data, data)
+        data_next = env.where_data(ended, fresh_data, data)
         if not self.final_obs:
-            return State(data_next, env._observe(data_next, info), reward, done, info)
-        seen = lambda i: {k: i[k] for k in _OBSERVED if k in i}
-        info["final_obs"], obs = self.render_pair(data.qpos, seen(nxt), data_next.qpos, seen(info))
+            return State(data_next, env.observe(data_next.qpos, info), reward, done, info)
+        final_obs = env.observe(data.qpos, nxt)
+        obs = env.observe(data_next.qpos, info)
+        info["final_obs"] = final_obs
         return State(data_next, obs, reward, done, info)
-
-    def render_pair(self, qpos_a, info_a, qpos_b, info_b):
-        """(`_observe_qpos(qpos_a, info_a)`, `_observe_qpos(qpos_b, info_b)`) for qpos (nq,) and
-        infos of the observed keys (goal, world, prev_action), rendered as `final_render` says."""
-        observe = self.env._observe_qpos
-        if self.final_render == "separate":
-            return observe(qpos_a, info_a), observe(qpos_b, info_b)
-        both = jax.tree.map(lambda a, b: jp.stack([a, b]), (qpos_a, info_a), (qpos_b, info_b))
-        if self.final_render == "loop":
-            obs = jax.lax.map(lambda qi: observe(*qi), both)
-        else:
-            obs = jax.vmap(observe)(*both)
-        return jax.tree.map(lambda x: x[0], obs), jax.tree.map(lambda x: x[1], obs)
 
 
 def make_config(

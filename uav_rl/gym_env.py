@@ -27,7 +27,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from uav_rl.config import EnvConfig
-from uav_rl.env import OUTCOMES, AutoReset, Env, State, make_config
+from uav_rl.env import OUTCOME_FLAGS, AutoReset, Env, State, make_config
 
 ENV_ID = "uav_rl/OpenSpace-v0"
 
@@ -195,7 +195,7 @@ class OpenSpaceEnv(gymnasium.Env):
 
 
 def _info(info: dict[str, Any]) -> dict[str, Any]:
-    out = {k: bool(info[k]) for k in OUTCOMES}
+    out = {k: bool(info[k]) for k in OUTCOME_FLAGS}
     out["steps"] = int(info["steps"])
     out["return"] = float(info["return"])
     out["path_length"] = float(info["path_length"])
@@ -297,7 +297,7 @@ class OpenSpaceVectorEnv(gymnasium.vector.VectorEnv):
         truncated = info["truncated"] > 0
         ended = done > 0
         terminated = ended & ~truncated
-        flags = {k: info[k] > 0 for k in OUTCOMES}
+        flags = {k: info[k] > 0 for k in OUTCOME_FLAGS}
         infos = _masked({**flags, "steps": info["steps"].astype(np.int64)}, n)
         if ended.any():
             final = _to_numpy(info["final_obs"])
