@@ -42,6 +42,13 @@ def test_spl_on_toy_numbers():
     assert evaluation.spl(np.zeros(3), np.ones(3), np.ones(3)) == 0.0
 
 
+def test_outcomes_come_from_the_task():
+    from uav_rl import task
+
+    assert list(evaluation.OUTCOME_KEYS.values()) == list(task.OUTCOMES.values())
+    assert list(evaluation.OUTCOME_KEYS) == ["goal_reached", "collision", "timeout", "nonfinite"]
+
+
 def test_summarize_rates_and_intervals():
     n = 10
     eps = {
@@ -76,7 +83,7 @@ def test_counts_episodes_exactly_across_batches(greedy_runs):
 
 def test_each_episode_has_one_outcome(greedy_runs):
     six, _ = greedy_runs
-    outcomes = np.stack([six[k] for k in ("goal_reached", "collision", "timeout", "nonfinite")])
+    outcomes = np.stack([six[k] for k in evaluation.OUTCOME_KEYS])
     np.testing.assert_array_equal(outcomes.sum(0), 1)
     assert np.all((six["length"] >= 1) & (six["length"] <= 400))
 

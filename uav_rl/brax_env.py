@@ -49,14 +49,16 @@ from brax.envs.base import State as BraxState
 from brax.envs.base import Wrapper
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from uav_rl import task
 from uav_rl.config import EnvConfig
 from uav_rl.env import AutoReset, Env, make_env
 from uav_rl.env import State as UavState
 from uav_rl.ppo import networks
 
-# Per-step metrics (float32 0/1 flags of the ending step); brax sums them over an episode, so
-# `episode/goal_reached` is the success rate of the episodes that ended.
-METRICS = ("goal_reached", "collision", "nonfinite")
+METRICS = tuple(flag for name, flag in task.OUTCOMES.items() if name != "timeout")
+"""Per-step metrics, the outcome flags of `task.OUTCOMES` (float32 0/1 of the ending step) but
+the env's time limit, which is not brax's (the trainer's `episode_length` is); brax sums them
+over an episode, so `episode/goal_reached` is the success rate of the episodes that ended."""
 
 
 class ActionMode(enum.StrEnum):

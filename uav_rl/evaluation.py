@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jp
 import numpy as np
 
-from uav_rl import planner, worlds
+from uav_rl import planner, task, worlds
 from uav_rl.env import Env, State
 
 EVAL_KEY = 0
@@ -28,13 +28,12 @@ ActFn = Callable[..., jax.Array]
 """`act_fn(state, key) -> action` () int32 for one env, or `act_fn(state, key, params)` when
 `run_episodes` gets per-episode `act_params`."""
 
-OUTCOME_KEYS = {
-    "goal_reached": "goal_reached",
-    "collision": "collision",
-    "timeout": "truncated",
-    "nonfinite": "nonfinite",
-}
-"""Outcome name in the episode arrays -> the env's info flag."""
+EPISODE_NAMES = {name: "goal_reached" if name == "goal" else name for name in task.OUTCOMES}
+"""Outcome (`task.OUTCOMES`' report name) -> its key in `run_episodes`' arrays: the report name,
+but for the goal, which every reader of the episode arrays knows as "goal_reached"."""
+
+OUTCOME_KEYS = {EPISODE_NAMES[name]: flag for name, flag in task.OUTCOMES.items()}
+"""Outcome key in the episode arrays -> the env's info flag."""
 
 
 def _select(done: jax.Array, old, new):
@@ -249,19 +248,19 @@ def spl(success: np.ndarray, shortest: np.ndarray, flown: np.ndarray) -> float:
 def summarize(
     episodes: dict[str, np.ndarray], shortest_path: np.ndarray | None = None
 ) -> dict[str, Any]:
-    """Rates of each outcome with 95 % Wilson intervals (`<outcome>_rate`, `<outcome>_rate_ci95`
-    as [lo, hi]), `mean_episode_length` (control steps), `mean_path_length` (m), `mean_return`,
-    `num_episodes`, and `spl` when the shortest path lengths (N,) m are given."""
-    n = len(episodes["goal_reached"])
+    """Rates of each outcome of `task.OUTCOMES` with 95 % Wilson intervals (`<outcome>_rate`,
+    `<outcome>_rate_ci95` as [lo, hi]), `mean_episode_length` (control steps),
+    `mean_path_length` (m), `mean_return`, `num_episodes`, and `spl` when the shortest path
+    lengths (N,) m are given."""
+    n = len(episodes[EPISODE_NAMES["goal"]])
     out: dict[str, Any] = {"num_episodes": n}
-    for name in ("goal", "collision", "timeout", "nonfinite"):
-        flags = episodes["goal_reached" if name == "goal" else name]
-        k = int(np.sum(flags))
+    for name, key in EPISODE_NAMES.items():
+        k = int(np.sum(episodes[key]))
         out[f"{name}_rate"] = k / n
         out[f"{name}_rate_ci95"] = list(wilson_interval(k, n))
     out["mean_episode_length"] = float(np.mean(episodes["length"]))
     out["mean_path_length"] = float(np.mean(episodes["path_length"]))
     out["mean_return"] = float(np.mean(episodes["return"]))
     if shortest_path is not None:
-        out["spl"] = spl(episodes["goal_reached"], shortest_path, episodes["path_length"])
+        out["spl"] = spl(episodes[EPISODE_NAMES["goal"]], shortest_path, episodes["path_length"])
     return out
