@@ -61,5 +61,5 @@ def test_oracle_reaches_test_goals_without_touching(test_env):
         test_env, act, jax.random.key(5), 4, True, act_params=plan, batch_size=BATCH
     )
     assert eps["goal_reached"].all(), eps
-    clearance = test_env.config.layout.clearance(eps["xy"])
+    clearance = test_env.config.world.layout.clearance(eps["xy"])
     assert clearance[eps["valid"]].min() > test_env.config.quad_radius_m

@@ -13,7 +13,7 @@ def test_matches_mujoco_contacts(env):
     d = mujoco.MjData(m)
     hull = m.geom(scene.HULL_GEOM).id
     rng = np.random.default_rng(0)
-    lay = env.config.layout
+    lay = env.config.world.layout
     # points near obstacle surfaces and the floor, where the answer is in doubt
     pts = []
     for b in lay.boxes:

@@ -227,7 +227,7 @@ def _rect_of(p, rects):
 
 
 def _split_rects(env, split):
-    return np.stack([r.as_array() for r in env.config.layout.rects(split)])
+    return np.stack([r.as_array() for r in env.config.world.layout.rects(split)])
 
 
 SAMPLE_KEYS = jax.random.split(jax.random.PRNGKey(7), 4000)
@@ -252,7 +252,7 @@ def test_start_goal_in_split_rectangles(split, env, sampled):
     """Start and goal each lie in exactly one of the split's rectangles and in none of the
     other split's, in two different rectangles, every ordered pair about equally often, spread
     over the whole rectangle, clear of obstacles, at the flight altitude."""
-    cfg, lay = env.config, env.config.layout
+    cfg, lay = env.config, env.config.world.layout
     rects = _split_rects(env, split)
     other = _split_rects(env, SPLITS[1 - SPLITS.index(split)])
     start, goal = sampled[split]
@@ -316,7 +316,7 @@ def _facing(s, target_xy, dist, direction):
 
 @pytest.mark.parametrize("kind", ["box", "pillar", "floor"])
 def test_collision_detected(kind, env, jit_reset, jit_step):
-    lay = env.config.layout
+    lay = env.config.world.layout
     s = jit_reset(jax.random.PRNGKey(0))
     if kind == "box":
         b = lay.boxes[4]

@@ -55,7 +55,7 @@ def test_any_actions_keep_obs_in_range(env, run_actions, seed, actions):
 def check_start_goal(env, split, start, goal):
     """start, goal (..., 3): each in exactly one rectangle of `split` and none of the other
     split's, the two in different ones, at the flight altitude, clear of every obstacle."""
-    cfg, lay = env.config, env.config.layout
+    cfg, lay = env.config, env.config.world.layout
     other = {"train": "test", "test": "train"}[split]
 
     def inside(p, rects):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import uav_rl
+from uav_rl import worlds
 from uav_rl.layout import DEFAULT_LAYOUT
 from uav_rl.quadrotor import quat_to_mat, yaw_of
 
@@ -16,7 +17,7 @@ from uav_rl.quadrotor import quat_to_mat, yaw_of
 def open_env():
     """No obstacles, so 3 s at 2 m/s from the arena's centre never collides."""
     empty = dataclasses.replace(DEFAULT_LAYOUT, boxes=(), pillars=())
-    return uav_rl.make_env(layout=empty)
+    return uav_rl.make_env(world=worlds.of_layout(empty))
 
 
 @pytest.fixture(scope="module")

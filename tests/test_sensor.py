@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import uav_rl
-from uav_rl import scene, sensor
+from uav_rl import scene, sensor, worlds
 from uav_rl.config import EnvConfig
 from uav_rl.layout import Box, Layout, Pillar, Rect
 
@@ -50,7 +50,7 @@ def _mj_depth(m, d, cam, max_range, seen=None):
 def _poses(rng, n, env):
     """Random poses clear of obstacles, with roll and pitch, at all heights of the arena."""
     out = []
-    lay = env.config.layout
+    lay = env.config.world.layout
     while len(out) < n:
         xy = rng.uniform(-lay.half_extent_m + 0.5, lay.half_extent_m - 0.5, 2)
         if lay.clearance(xy[None])[0] < 0.4:
@@ -101,7 +101,7 @@ def test_depth_matches_mj_ray_random_poses(env, depth_fn):
 def test_depth_matches_mj_ray_close_and_grazing(env, depth_fn):
     """Cameras 0.35-0.6 m from box faces and pillar surfaces, looking at them at shallow angles."""
     rng = np.random.default_rng(1)
-    lay = env.config.layout
+    lay = env.config.world.layout
     poses = []
     for b in lay.boxes[:6]:
         for side in (-1, 1):
@@ -144,7 +144,7 @@ def test_image_orientation(env, depth_fn):
     out = np.asarray(depth_fn(jp.asarray([[-12.0, 0.0, 1.5]]), jp.asarray([[1.0, 0, 0, 0]])))[0]
     assert np.all(out[-1] < env.config.max_range_m)  # floor below
     assert np.all(out[0] == env.config.max_range_m) or out[0].min() > out[-1].max()
-    lay = env.config.layout
+    lay = env.config.world.layout
     p = lay.pillars[0]
     yaw = np.arctan2(p.y_m - 0.0, p.x_m - (-5.0)) - np.pi / 6  # pillar 30 deg to the left
     quat = np.array([np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
@@ -267,7 +267,7 @@ _TILTED = (
 
 def _primitive_model(world, cfg):
     """The scene of `cfg` (its camera) over `_LAYOUT`, with `_TILTED` added for "tilted"."""
-    spec = scene.build_spec(cfg.replace(layout=_LAYOUT))
+    spec = scene.build_spec(cfg.replace(world=worlds.of_layout(_LAYOUT)))
     for kind, pos, size, euler in _TILTED if world == "tilted" else ():
         quat = np.zeros(4)
         mujoco.mju_euler2Quat(quat, np.array(euler), "zyx")

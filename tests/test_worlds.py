@@ -41,7 +41,7 @@ def test_sampled_worlds_keep_their_promises(many_worlds, name):
         clear = lay.clearance(np.stack([w.start[i], w.goal[i]]))
         assert clear.min() >= c.clearance_m - 1e-4, (name, i, clear)
         # and the layout is a valid fixed world of the same obstacles
-        EnvConfig(layout=lay)
+        EnvConfig(world=worlds.of_layout(lay))
 
 
 def test_city_streets_keep_their_width(many_worlds):
@@ -80,11 +80,11 @@ def _poses(rng, n, lay):
 
 @pytest.mark.parametrize("name", SAMPLED)
 def test_depth_matches_mj_ray_on_to_layout(many_worlds, name):
-    """The env's per-world depth image equals mj_ray on the model of make_env(layout=
-    to_layout(world)) within 1e-3 m on every pixel: 12 worlds x 4 poses per family."""
+    """The env's per-world depth image equals mj_ray on the model of the fixed world of
+    to_layout(world) within 1e-3 m on every pixel: 12 worlds x 4 poses per family."""
     cfg = EnvConfig(world=worlds.FAMILIES[name])
     model = scene.build_model(cfg)
-    room = worlds.Worlds(cfg, model)
+    room = worlds.make_worlds(cfg.world, cfg.split, cfg.flight_altitude_m, model)
     cam = sensor.camera_from_model(
         model, scene.DEPTH_CAMERA, cfg.image_rows, cfg.image_cols, cfg.max_range_m
     )
@@ -100,7 +100,7 @@ def test_depth_matches_mj_ray_on_to_layout(many_worlds, name):
         pos = jp.asarray(np.stack([p for p, _ in poses]), jp.float32)
         quat = jp.asarray(np.stack([q for _, q in poses]), jp.float32)
         ours = np.asarray(depth(w, pos, quat))
-        m = scene.build_model(EnvConfig(layout=lay))
+        m = scene.build_model(EnvConfig(world=worlds.of_layout(lay)))
         d = mujoco.MjData(m)
         for k, (p, q) in enumerate(poses):
             d.qpos[:3], d.qpos[3:7] = p, q
@@ -115,7 +115,7 @@ def test_depth_matches_mj_ray_on_to_layout(many_worlds, name):
 @pytest.mark.parametrize("name", SAMPLED)
 def test_collisions_match_mj_collision_on_to_layout(many_worlds, name):
     cfg = EnvConfig(world=worlds.FAMILIES[name])
-    room = worlds.Worlds(cfg, scene.build_model(cfg))
+    room = worlds.make_worlds(cfg.world, cfg.split, 1.5, scene.build_model(cfg))
     clear = jax.jit(
         jax.vmap(
             lambda w, c: collision.clearance(room.geometry(w), c, cfg.quad_radius_m), (None, 0)
@@ -133,7 +133,7 @@ def test_collisions_match_mj_collision_on_to_layout(many_worlds, name):
         pts.append(np.c_[rng.uniform(-14, 14, (30, 2)), rng.uniform(0.0, 0.6, 30)])
         pts = np.concatenate(pts)
         ours = np.asarray(clear(w, jp.asarray(pts, jp.float32)))
-        m = scene.build_model(EnvConfig(layout=lay), contacts=True)
+        m = scene.build_model(EnvConfig(world=worlds.of_layout(lay)), contacts=True)
         d = mujoco.MjData(m)
         hull = m.geom(scene.HULL_GEOM).id
         for p, c in zip(pts, ours, strict=True):
@@ -154,7 +154,7 @@ def test_invalid_obstacles_are_invisible():
     w = worlds.world_from_id(7, "random")
     cfg = EnvConfig(world=worlds.FAMILIES["random"])
     model = scene.build_model(cfg)
-    room = worlds.Worlds(cfg, model)
+    room = worlds.make_worlds(cfg.world, cfg.split, cfg.flight_altitude_m, model)
     cam = sensor.camera_from_model(model, scene.DEPTH_CAMERA, 9, 12, 10.0)
     pos, quat = jp.array([0.0, 0.0, 1.5]), jp.array([1.0, 0.0, 0.0, 0.0])
     # a box right in front of the camera and one pillar around the quad: seen and hit ...
@@ -168,7 +168,9 @@ def test_invalid_obstacles_are_invisible():
     assert bool(collision.collides(room.geometry(w), pos, 0.3))
     # ... and with every mask cleared, only the floor is left
     none = w.replace(box_valid=w.box_valid & False, pillar_valid=w.pillar_valid & False)
-    floor_only = EnvConfig(layout=dataclasses.replace(cfg.layout, boxes=(), pillars=()))
+    floor_only = EnvConfig(
+        world=worlds.of_layout(dataclasses.replace(cfg.world.layout, boxes=(), pillars=()))
+    )
     ref = sensor.depth_image(
         sensor.geometry_from_model(scene.build_model(floor_only)), cam, pos, quat
     )
@@ -210,12 +212,12 @@ def test_paper_family_draws_as_before(env):
     key = jax.random.PRNGKey(3)
     state = env.reset(key)
     k_task = jax.random.split(key, 3)[0]
-    rects = jp.asarray(np.stack([r.as_array() for r in env.config.layout.train_rects]))
+    rects = jp.asarray(np.stack([r.as_array() for r in env.config.world.layout.train_rects]))
     start, goal = task.sample_start_goal(k_task, rects, env.config.flight_altitude_m)
     np.testing.assert_array_equal(state.info["start"], start)
     np.testing.assert_array_equal(state.info["goal"], goal)
     assert int(state.info["world"].id) == -1
-    assert state.info["world"].box_xy.shape == (len(env.config.layout.boxes), 2)
+    assert state.info["world"].box_xy.shape == (len(env.config.world.layout.boxes), 2)
 
 
 @pytest.fixture(scope="module")
@@ -293,6 +295,52 @@ def test_env_config_from_dict_names_unknown_keys():
         EnvConfig.from_dict({"world": {"family": "forest", "num_trees": 3}})
     with pytest.raises(ConfigError, match="EnvConfig.world.num_pillars must be"):
         EnvConfig.from_dict({"world": {"family": "forest", "num_pillars": [9, 2]}})
+
+
+@pytest.fixture(scope="module", params=["paper", "random"])
+def family_worlds(request):
+    """The `Worlds` of a fixed and of a sampled family (test split), with 6 episodes' worlds
+    drawn by it (host arrays)."""
+    cfg = EnvConfig(world=worlds.FAMILIES[request.param], split="test")
+    room = worlds.make_worlds(cfg.world, cfg.split, cfg.flight_altitude_m, scene.build_model(cfg))
+    drawn = jax.device_get(jax.vmap(room.sample)(jax.random.split(jax.random.PRNGKey(4), 6)))
+    return cfg, room, drawn
+
+
+def test_worlds_interface(family_worlds):
+    """Both kinds of `Worlds` answer the same questions: a world's geometry is what the sensor
+    sees of its host layout, and `plan` finds each episode's shortest path in its own world
+    (the fixed family's on the one layout's graph; a sampled family's from the worlds or from
+    their ids alike)."""
+    from uav_rl import planner
+
+    cfg, room, drawn = family_worlds
+    assert room.fixed == (cfg.world.family == "paper")
+    for i in range(6):
+        w = worlds.index(drawn, i)
+        lay = room.layout(w)
+        assert lay.num_obstacles == int(w.num_obstacles)
+        clear = lay.clearance(np.stack([w.start, w.goal]))
+        assert clear.min() >= cfg.start_clearance_m - 1e-4
+        model_geom = sensor.geometry_from_model(
+            scene.build_model(EnvConfig(world=worlds.of_layout(lay)))
+        )
+        assert room.geometry(w).num_primitives >= model_geom.num_primitives
+    paths = room.plan(drawn.start, drawn.goal, drawn, cfg.quad_radius_m)
+    assert len(paths) == 6 and all(p is not None for p in paths)
+    lengths = np.array([planner.path_length(p) for p in paths])
+    if room.fixed:
+        want = planner.shortest_path_length(cfg.world.layout, drawn.start, drawn.goal, 0.3)
+        np.testing.assert_array_equal(lengths, want)
+        with pytest.raises(ValueError, match="geometry per world"):
+            worlds.make_worlds(
+                worlds.FAMILIES["random"], "test", 1.5, scene.build_model(EnvConfig())
+            ).geometry(None)
+    else:
+        by_id = room.plan(drawn.start, drawn.goal, drawn.id, cfg.quad_radius_m)
+        for a, b in zip(paths, by_id, strict=True):
+            np.testing.assert_array_equal(a, b)
+    assert np.all(lengths >= np.linalg.norm(drawn.goal - drawn.start, axis=-1) - 1e-4)
 
 
 def test_plan_each_in_worker_processes_matches_serial(many_worlds):

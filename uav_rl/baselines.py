@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jp
 import numpy as np
 
-from uav_rl import planner, task, worlds
+from uav_rl import planner, task
 from uav_rl.env import Env, State
 from uav_rl.quadrotor import quat_to_mat, yaw_of
 
@@ -90,28 +90,22 @@ def oracle_policy(
 
     - `plan_fn(start (B, 3), goal (B, 3), world=None) -> {"waypoints": (B, num_waypoints, 2)}`
       plans on the host the shortest path with obstacles inflated by quad radius + `margin_m`
-      (m) and the arena's edge kept `margin_m` away: on the env's fixed layout, or, for a
-      sampled family, on each episode's own world (`world`, a batch of `worlds.World`; where
-      a world leaves no such path, the straight line, which then fails honestly);
+      (m) and the arena's edge kept `margin_m` away, in each episode's own world (`world`, a
+      batch of `worlds.World`; may be left out for the fixed layout) by `Worlds.plan`; where a
+      sampled world leaves no such path, the straight line, which then fails honestly;
     - `act_fn(state, key, params)` steers at the pure-pursuit point `lookahead_m` (m) ahead on
       that path (yaw rate by heading error, as the greedy policy) and flies 2 m/s when aligned,
       slower in turns.
     """
-    cfg = env.config
-    clearance = cfg.quad_radius_m + margin_m
-    graph = planner.build_graph(cfg.layout, clearance, margin_m) if env.worlds.fixed else None
+    clearance = env.config.quad_radius_m + margin_m
 
     def plan_fn(start: np.ndarray, goal: np.ndarray, world=None) -> dict[str, np.ndarray]:
         start, goal = np.asarray(start)[:, :2], np.asarray(goal)[:, :2]
-        if graph is not None:
-            paths = planner.plan(graph, start, goal)
-        else:
-            layouts = [worlds.to_layout(worlds.index(world, i)) for i in range(len(start))]
-            paths = planner.plan_each(layouts, start, goal, clearance, margin_m)
-            paths = [
-                p if p is not None else np.stack([s, g])
-                for p, s, g in zip(paths, start, goal, strict=True)
-            ]
+        paths = env.worlds.plan(start, goal, world, clearance, margin_m)
+        paths = [
+            p if p is not None else np.stack([s, g])
+            for p, s, g in zip(paths, start, goal, strict=True)
+        ]
         return {"waypoints": planner.pad_paths(paths, num_waypoints)}
 
     def act(state: State, key: jax.Array, params: dict) -> jax.Array:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jp
 
+from uav_rl.layout import box_distance
 from uav_rl.sensor import Geometry
 
 
@@ -20,9 +21,7 @@ def clearance(g: Geometry, center: jax.Array, radius: float) -> jax.Array:
     d = jp.inf
     if g.box_pos.shape[0]:
         lp = jp.sum(g.box_rot * (center[None] - g.box_pos)[:, :, None], axis=1)  # (B, 3)
-        q = jp.abs(lp) - g.box_half
-        out = jp.linalg.norm(jp.maximum(q, 0.0), axis=-1)
-        d = jp.minimum(d, jp.min(out + jp.minimum(jp.max(q, -1), 0.0)))
+        d = jp.minimum(d, jp.min(box_distance(lp, g.box_half, jp)))
     if g.cap_pos.shape[0]:
         lp = jp.sum(g.cap_rot * (center[None] - g.cap_pos)[:, :, None], axis=1)  # (C, 3)
         z = jp.clip(lp[:, 2], -g.cap_half, g.cap_half)

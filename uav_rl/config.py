@@ -7,12 +7,12 @@ import math
 
 import numpy as np
 
-from uav_rl.layout import DEFAULT_LAYOUT, Box, Layout, Pillar, Rect
+from uav_rl.layout import DEFAULT_LAYOUT, SPLITS, Box, Layout, Pillar, Rect
 from uav_rl.validation import ConfigError, is_int, is_real
 from uav_rl.worlds import WorldConfig
 
-SPLITS = ("train", "test")
 PHYSICS = ("rigid", "mjx")
+"""The `physics` choices (`uav_rl/physics.py`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -22,11 +22,10 @@ class EnvConfig:
 
     split: str = "train"
     """Which start/goal rectangles reset draws from: "train" (red, Fig. 2) or "test" (blue)."""
-    layout: Layout = DEFAULT_LAYOUT
-    """The fixed world of the "paper" family: arena, obstacles, rectangles."""
     world: WorldConfig = WorldConfig()
-    """Where episodes fly (`uav_rl/worlds.py`): family "paper" (default) is `layout` in every
-    episode; "random", "forest", "city" draw a new world every episode."""
+    """Where episodes fly (`uav_rl/worlds.py`): family "paper" (default) flies its `layout`
+    (the paper's map unless given another) in every episode; "random", "forest", "city" draw a
+    new world every episode."""
 
     physics: str = "rigid"
     """How a physics substep is computed: "rigid" (default), the quad's free-body step reduced
@@ -152,8 +151,8 @@ class EnvConfig:
             self.camera_offset_m,
         )
         _check(isinstance(self.world, WorldConfig), "world", "a WorldConfig", self.world)
-        if self.world.kind == "fixed":
-            _check_layout(self)
+        if self.world.fixed_layout is not None:
+            _check_layout(self, self.world.fixed_layout)
         else:
             need = self.start_clearance_m + 0.25
             _check(
@@ -167,7 +166,12 @@ class EnvConfig:
     @property
     def half_extent_m(self) -> float:
         """The arena is |x|, |y| <= this (m): the layout's for "paper", else the world's."""
-        return self.layout.half_extent_m if self.world.kind == "fixed" else self.world.half_extent_m
+        return self.world.arena_half_extent_m
+
+    @property
+    def layout(self) -> Layout:  # renovation: remove once callers move
+        """`world.layout`."""
+        return self.world.layout
 
     @property
     def obs_size(self) -> int:
@@ -200,23 +204,19 @@ class EnvConfig:
     @classmethod
     def from_dict(cls, d: dict) -> EnvConfig:
         """The config of `to_dict` (a run's config.json "env"); keys left out take their
-        defaults. ConfigError naming the key for an unknown key or a bad value."""
-        _known(cls, d, "")
+        defaults. ConfigError naming the key for an unknown key or a bad value.
+
+        Older forms still load: a config written before the fixed world's layout moved into
+        `world` has it at "layout" (read into `world.layout`); one written before
+        `substep_unroll` takes the default."""
+        _known(cls, d, "", legacy=("layout",))
         d = dict(d)
-        if "layout" in d:
-            lay = dict(d["layout"])
-            _known(Layout, lay, "layout.")
-            for key, kind in (("boxes", Box), ("pillars", Pillar)):
-                lay[key] = tuple(
-                    kind(**_known(kind, x, f"layout.{key}.")) for x in lay.get(key, ())
-                )
-            for key in ("train_rects", "test_rects"):
-                lay[key] = tuple(
-                    Rect(**_known(Rect, x, f"layout.{key}.")) for x in lay.get(key, ())
-                )
-            d["layout"] = dataclasses.replace(DEFAULT_LAYOUT, **lay)
-        if "world" in d:
-            w = _known(WorldConfig, d["world"], "world.")
+        if "world" in d or "layout" in d:
+            w = dict(_known(WorldConfig, d.pop("world", {}), "world."))
+            if "layout" in w:
+                w["layout"] = _layout_from_dict(w["layout"], "world.layout.")
+            if "layout" in d:  # the older form
+                w.setdefault("layout", _layout_from_dict(d.pop("layout"), "layout."))
             try:
                 d["world"] = WorldConfig(
                     **{k: tuple(v) if isinstance(v, list) else v for k, v in w.items()}
@@ -232,15 +232,26 @@ class EnvConfig:
 __all__ = ["SPLITS", "ConfigError", "EnvConfig", "WorldConfig", "is_real"]
 
 
-def _known(cls, d, prefix: str) -> dict:
-    """`d` itself if it is a dict whose keys are all fields of `cls`, else ConfigError."""
+def _known(cls, d, prefix: str, legacy: tuple[str, ...] = ()) -> dict:
+    """`d` itself if it is a dict whose keys are all fields of `cls` (or `legacy` keys that
+    `from_dict` still reads), else ConfigError."""
     names = [f.name for f in dataclasses.fields(cls)]
     if not isinstance(d, dict):
         raise ConfigError("EnvConfig", prefix.rstrip(".") or "env", "a JSON object", d)
     for key in d:
-        if key not in names:
+        if key not in names and key not in legacy:
             raise ConfigError("EnvConfig", prefix + key, f"a known key ({', '.join(names)})", key)
     return d
+
+
+def _layout_from_dict(lay, prefix: str) -> Layout:
+    """The `Layout` of its `dataclasses.asdict` form; keys left out take `DEFAULT_LAYOUT`'s."""
+    lay = dict(_known(Layout, lay, prefix))
+    for key, kind in (("boxes", Box), ("pillars", Pillar)):
+        lay[key] = tuple(kind(**_known(kind, x, f"{prefix}{key}.")) for x in lay.get(key, ()))
+    for key in ("train_rects", "test_rects"):
+        lay[key] = tuple(Rect(**_known(Rect, x, f"{prefix}{key}.")) for x in lay.get(key, ()))
+    return dataclasses.replace(DEFAULT_LAYOUT, **lay)
 
 
 def _check(ok: bool, field: str, allowed: str, value) -> None:
@@ -248,21 +259,24 @@ def _check(ok: bool, field: str, allowed: str, value) -> None:
         raise ConfigError("EnvConfig", field, allowed, value)
 
 
-def _check_layout(cfg: EnvConfig) -> None:
-    lay = cfg.layout
+def _check_layout(cfg: EnvConfig, lay: Layout) -> None:
+    """The fixed world's layout `lay` is a valid arena for `cfg`: its errors name
+    `world.layout.<field>`."""
     _check(
         is_real(lay.half_extent_m) and lay.half_extent_m >= 10.0,
-        "layout.half_extent_m",
+        "world.layout.half_extent_m",
         ">= 10 (a 20 m x 20 m arena at least)",
         lay.half_extent_m,
     )
     for b in lay.boxes:
-        _check(min(b.half_x_m, b.half_y_m, b.height_m) > 0, "layout.boxes", "positive sizes", b)
+        _check(
+            min(b.half_x_m, b.half_y_m, b.height_m) > 0, "world.layout.boxes", "positive sizes", b
+        )
     for p in lay.pillars:
-        _check(min(p.radius_m, p.height_m) > 0, "layout.pillars", "positive sizes", p)
+        _check(min(p.radius_m, p.height_m) > 0, "world.layout.pillars", "positive sizes", p)
     for split in SPLITS:
         rects = lay.rects(split)
-        name = f"layout.{split}_rects"
+        name = f"world.layout.{split}_rects"
         _check(len(rects) >= 2, name, "at least 2 rectangles (start and goal differ)", len(rects))
         for r in rects:
             inside = -lay.half_extent_m < r.x_min < r.x_max < lay.half_extent_m and (
@@ -287,4 +301,6 @@ def _check_layout(cfg: EnvConfig) -> None:
             overlap = (
                 a.x_min < b.x_max and b.x_min < a.x_max and a.y_min < b.y_max and b.y_min < a.y_max
             )
-            _check(not overlap, "layout.test_rects", "disjoint from every training rectangle", b)
+            _check(
+                not overlap, "world.layout.test_rects", "disjoint from every training rectangle", b
+            )

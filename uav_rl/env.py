@@ -27,6 +27,7 @@ from mujoco import mjx
 
 from uav_rl import physics, scene, sensor, task, worlds
 from uav_rl.config import EnvConfig
+from uav_rl.layout import Layout
 from uav_rl.quadrotor import GRAVITY_M_S2, MASS_KG, quat_to_mat, yaw_of
 
 OUTCOME_FLAGS = tuple(task.OUTCOMES.values())
@@ -73,7 +74,7 @@ class Env:
         # belongs to process 0 and other processes cannot reach it
         self._device = jax.local_devices()[0]
         self.mj_model, self.mjx_model = _models(cfg, self._device)
-        self.worlds = worlds.Worlds(cfg, self.mj_model)
+        self.worlds = worlds.make_worlds(cfg.world, cfg.split, cfg.flight_altitude_m, self.mj_model)
         self.camera = sensor.camera_from_model(
             self.mj_model, scene.DEPTH_CAMERA, cfg.image_rows, cfg.image_cols, cfg.max_range_m
         )
@@ -127,20 +128,13 @@ class Env:
 
     @property
     def geometry(self) -> sensor.Geometry:
-        """The fixed layout's primitives (family "paper"); sampled families have one per world:
-        `env.worlds.geometry(state.info["world"])`."""
-        if not self.worlds.fixed:
-            raise AttributeError(
-                f"a {self.config.world.family!r} env has a geometry per world: "
-                'use env.worlds.geometry(state.info["world"])'
-            )
+        """The fixed layout's primitives (family "paper"); sampled families have one per world
+        (ValueError here): `env.worlds.geometry(state.info["world"])`."""
         return self.worlds.geometry(None)
 
     def depth_image(self, data: mjx.Data, world: worlds.World | None = None) -> jax.Array:
         """(H, W) z-depth in metres seen by camera `depth` for an mjx.Data in `world` (the
         episode's, `state.info["world"]`; may be left out for the fixed "paper" family)."""
-        if world is None and not self.worlds.fixed:
-            raise ValueError(f"a {self.config.world.family!r} env needs the world to render in")
         geom = self.worlds.geometry(world)
         return sensor.depth_image(geom, self.camera, *self.quad_pose(data))
 
@@ -317,8 +311,6 @@ def make_config(
         overrides["split"] = split
     if world is not None:
         overrides["world"] = worlds.family(world)
-    elif "layout" in overrides:
-        overrides["world"] = worlds.FAMILIES["paper"]
     return cfg.replace(**overrides) if overrides else cfg
 
 
@@ -327,10 +319,16 @@ def make_env(
     *,
     split: str | None = None,
     world: str | worlds.WorldConfig | None = None,
+    layout: Layout | None = None,  # renovation: remove once callers move
     **overrides,
 ) -> Env:
     """The env with the paper's defaults; `split="test"` for the test rectangles (or held-out
-    worlds), `world="random"` (a family of `worlds.FAMILIES` or a `WorldConfig`) for a new
-    world every episode, any other `EnvConfig` field as a keyword, or a whole `EnvConfig`.
-    A `layout=` given without `world=` makes a fixed-world ("paper" family) env of it."""
+    worlds), `world="random"` (a family of `worlds.FAMILIES` or a `WorldConfig`, e.g.
+    `worlds.of_layout(layout)` for a fixed world of another map) for a new world every
+    episode, any other `EnvConfig` field as a keyword, or a whole `EnvConfig`. `layout=` is
+    `world=worlds.of_layout(layout)`."""
+    if layout is not None:
+        world = (worlds.family(world) if world is not None else worlds.FAMILIES["paper"]).replace(
+            layout=layout
+        )
     return Env(make_config(config, split=split, world=world, **overrides))

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jp
 import numpy as np
 
-from uav_rl import planner, task, worlds
+from uav_rl import planner, task
 from uav_rl.env import Env, State
 
 EVAL_KEY = 0
@@ -204,22 +204,18 @@ def shortest_paths(env: Env, episodes: dict[str, Any], workers: int | None = Non
     (m) from its start to within the goal radius of its goal, among its own world's obstacles
     inflated by the quad's radius (`planner`). Where no such path exists (obstacles that touch
     can wall a goal in) the straight-line distance stands in, a lower bound of any path.
-    Sampled worlds are planned one by one, over `workers` processes when there are many."""
+    Sampled worlds are planned one by one, over `workers` processes when there are many
+    (`Worlds.plan`)."""
     cfg = env.config
     start, goal = np.asarray(episodes["start"])[:, :2], np.asarray(episodes["goal"])[:, :2]
-    if env.worlds.fixed:
-        lengths = planner.shortest_path_length(cfg.layout, start, goal, cfg.quad_radius_m)
-    else:
-        w = worlds.from_ids(episodes["world_id"], cfg.world)
-        layouts = [worlds.to_layout(worlds.index(w, i)) for i in range(len(start))]
-        paths = planner.plan_each(layouts, start, goal, cfg.quad_radius_m, 0.0, workers)
-        straight = np.linalg.norm(goal - start, axis=-1)
-        lengths = np.array(
-            [
-                planner.path_length(p) if p is not None else d
-                for p, d in zip(paths, straight, strict=True)
-            ]
-        )
+    paths = env.worlds.plan(start, goal, episodes["world_id"], cfg.quad_radius_m, 0.0, workers)
+    straight = np.linalg.norm(goal - start, axis=-1)
+    lengths = np.array(
+        [
+            planner.path_length(p) if p is not None else d
+            for p, d in zip(paths, straight, strict=True)
+        ]
+    )
     return lengths - cfg.goal_radius_m
 
 

@@ -10,6 +10,18 @@ import dataclasses
 
 import numpy as np
 
+SPLITS = ("train", "test")
+"""The two sets of start/goal rectangles (or of sampled worlds): trained on, and held out."""
+
+
+def box_distance(local, half, xp=np):
+    """Signed distance (...) from points `local` (..., D), in a box's own frame, to the surface
+    of the box of half sizes `half` (..., D): negative inside. The one box distance of the
+    package: on the host (`xp=np`) and in traced code (`xp=jax.numpy`: world sampling, the hull
+    test)."""
+    q = xp.abs(local) - half
+    return xp.linalg.norm(xp.maximum(q, 0.0), axis=-1) + xp.minimum(xp.max(q, -1), 0.0)
+
 
 @dataclasses.dataclass(frozen=True)
 class Box:
@@ -61,6 +73,7 @@ class Layout:
         return len(self.boxes) + len(self.pillars)
 
     def rects(self, split: str) -> tuple[Rect, ...]:
+        """The start/goal rectangles of `split` (one of `SPLITS`)."""
         return {"train": self.train_rects, "test": self.test_rects}[split]
 
     def clearance(self, xy: np.ndarray) -> np.ndarray:
@@ -71,14 +84,9 @@ class Layout:
             c, s = np.cos(b.yaw_rad), np.sin(b.yaw_rad)
             rel = xy - np.array([b.x_m, b.y_m])
             local = np.stack(
-                [c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1]]
+                [c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1]], -1
             )
-            q = np.abs(local) - np.array([b.half_x_m, b.half_y_m])[:, None].reshape(
-                (2,) + (1,) * (local.ndim - 1)
-            )
-            outside = np.linalg.norm(np.maximum(q, 0.0), axis=0)
-            inside = np.minimum(np.max(q, axis=0), 0.0)
-            d = np.minimum(d, outside + inside)
+            d = np.minimum(d, box_distance(local, np.array([b.half_x_m, b.half_y_m])))
         for p in self.pillars:
             d = np.minimum(d, np.linalg.norm(xy - np.array([p.x_m, p.y_m]), axis=-1) - p.radius_m)
         return d

@@ -41,7 +41,7 @@ def build_spec(cfg: EnvConfig, contacts: bool = False) -> mujoco.MjSpec:
         spec.add_material(name=name, rgba=rgba)
     col = dict(contype=1 if contacts else 0, conaffinity=1 if contacts else 0)
     # a sampled family's obstacles are per-episode arrays (`worlds.py`), not model geoms
-    lay = cfg.layout if cfg.world.kind == "fixed" else None
+    lay = cfg.world.fixed_layout
     world = spec.worldbody
     world.add_light(pos=[0, 0, 20], dir=[0, 0, -1], diffuse=[0.8, 0.8, 0.8])
     size = cfg.half_extent_m + cfg.max_range_m + 5.0  # every in-range ray from the arena hits it

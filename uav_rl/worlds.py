@@ -5,9 +5,9 @@ number of obstacles varies from world to world while every shape stays static), 
 envs holds one world each and `sample_world` is jit-able and vmappable. Families by name in
 `FAMILIES`:
 
-- `"paper"`: the fixed `EnvConfig.layout` (by default `DEFAULT_LAYOUT`, the paper's world) with
-  start and goal drawn from the split's rim rectangles, exactly as before worlds existed. Its
-  geometry is compiled into the MuJoCo model and the sensor reads it as constants.
+- `"paper"`: a fixed `Layout` (`WorldConfig.layout`; by default `DEFAULT_LAYOUT`, the paper's
+  world) with start and goal drawn from the split's rim rectangles, exactly as before worlds
+  existed. Its geometry is compiled into the MuJoCo model and the sensor reads it as constants.
 - `"random"`: a uniform scatter of boxes (random sizes and yaw) and capsule pillars over the
   arena; the family the random-world policy trains on.
 - `"forest"`: dense pillars of mixed radii; held out (never trained on in the reported figures).
@@ -21,14 +21,16 @@ Train and test worlds never meet: an env draws a world id, an int whose lowest b
 (0 train, 1 test), and the world is a function of its id alone (`world_from_id`). A test-split
 env therefore only ever sees worlds that no training env can draw.
 
-`Worlds` is what an env holds: it draws an episode's world and hands the sensor and the
-collision test the episode's geometry. `to_layout` turns one world back into a host `Layout`,
-so that `make_env(layout=to_layout(world))` is a fixed-world env of that same world (scene,
-renderer, planner and plots all work on it).
+`Worlds` is what an env holds, one interface for the fixed and the sampled families
+(`make_worlds`): it draws an episode's world, hands the sensor and the collision test the
+episode's geometry, gives a world's host `Layout` and plans shortest paths in it. `to_layout`
+turns one sampled world into a host `Layout`, so that `make_env(world=of_layout(layout))` is a
+fixed-world env of that same world (scene, renderer, planner and plots all work on it).
 """
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 import math
 from typing import TYPE_CHECKING
@@ -38,14 +40,12 @@ import jax.numpy as jp
 import numpy as np
 from flax import struct
 
-from uav_rl import sensor, task
-from uav_rl.layout import Box, Layout, Pillar, Rect
+from uav_rl import planner, sensor, task
+from uav_rl.layout import DEFAULT_LAYOUT, SPLITS, Box, Layout, Pillar, Rect, box_distance
 from uav_rl.validation import check, is_int, is_real
 
 if TYPE_CHECKING:
     import mujoco
-
-    from uav_rl.config import EnvConfig
 
 KINDS = {"paper": "fixed", "random": "scatter", "forest": "scatter", "city": "grid"}
 """Family name -> its generator: the fixed layout, a uniform scatter, or a jittered grid."""
@@ -85,10 +85,13 @@ class World:
 class WorldConfig:
     """How a family's worlds are drawn. Ranges are (low, high), both inclusive; fields that a
     family's generator does not use are ignored by it (`city_*` outside "city", counts and sizes
-    for "paper"). `FAMILIES` holds the documented defaults of each family."""
+    for "paper", `layout` outside it). `FAMILIES` holds the documented defaults of each family."""
 
     family: str = "paper"
-    """One of `KINDS`: "paper" (the fixed `EnvConfig.layout`), "random", "forest", "city"."""
+    """One of `KINDS`: "paper" (the fixed `layout`), "random", "forest", "city"."""
+    layout: Layout = DEFAULT_LAYOUT
+    """The fixed family's world: arena, obstacles, start/goal rectangles (`EnvConfig` checks it
+    against its start clearance). The sampled families draw their own and ignore it."""
     half_extent_m: float = 15.0
     """Sampled families: the arena is |x|, |y| <= this (m). "paper" uses its layout's."""
     num_boxes: tuple[int, int] = (0, 0)
@@ -121,6 +124,7 @@ class WorldConfig:
     def __post_init__(self):
         own = "WorldConfig"
         check(own, self.family in KINDS, "family", f"one of {tuple(KINDS)}", self.family)
+        check(own, isinstance(self.layout, Layout), "layout", "a Layout", self.layout)
         check(
             own,
             is_real(self.half_extent_m) and self.half_extent_m >= 10,
@@ -223,6 +227,18 @@ class WorldConfig:
         return KINDS[self.family]
 
     @property
+    def fixed_layout(self) -> Layout | None:
+        """The layout every episode flies, compiled into the scene: `layout` for the fixed
+        family, None for the sampled ones (their obstacles are per-episode arrays)."""
+        return self.layout if self.kind == "fixed" else None
+
+    @property
+    def arena_half_extent_m(self) -> float:
+        """The arena is |x|, |y| <= this (m): the layout's for the fixed family, else
+        `half_extent_m`."""
+        return self.layout.half_extent_m if self.kind == "fixed" else self.half_extent_m
+
+    @property
     def cell_m(self) -> float:
         """City: side of one block of the grid (m)."""
         return 2 * self.half_extent_m / self.city_blocks
@@ -266,7 +282,8 @@ HELD_OUT = ("forest", "city")
 
 
 def family(name_or_config: str | WorldConfig) -> WorldConfig:
-    """The `WorldConfig` of a family name (its defaults), or the config itself."""
+    """The `WorldConfig` of a family name (its defaults), or the config itself: where a family
+    name is checked (ConfigError naming `EnvConfig.world` for an unknown one)."""
     if isinstance(name_or_config, WorldConfig):
         return name_or_config
     check(
@@ -279,6 +296,11 @@ def family(name_or_config: str | WorldConfig) -> WorldConfig:
     return FAMILIES[name_or_config]
 
 
+def of_layout(layout: Layout) -> WorldConfig:
+    """The fixed family ("paper") flying `layout` in every episode."""
+    return FAMILIES["paper"].replace(layout=layout)
+
+
 # --- sampling ------------------------------------------------------------------------------
 
 
@@ -287,8 +309,7 @@ def _box_clearance(xy, half, yaw, p):
     c, s = jp.cos(yaw), jp.sin(yaw)
     rel = p - xy
     local = jp.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], -1)
-    q = jp.abs(local) - half
-    return jp.linalg.norm(jp.maximum(q, 0.0), axis=-1) + jp.minimum(jp.max(q, -1), 0.0)
+    return box_distance(local, half, jp)
 
 
 def _start_goal(key: jax.Array, c: WorldConfig):
@@ -438,42 +459,127 @@ def geometry(world: World, floor: sensor.Geometry) -> sensor.Geometry:
     )
 
 
-class Worlds:
-    """The worlds an env's episodes fly in: its `EnvConfig.world` on its split.
+class Worlds(abc.ABC):
+    """The worlds an env's episodes fly in: its `EnvConfig.world` on its split (`make_worlds`).
 
-    `sample(key) -> World` draws an episode's world (for "paper": the layout, with start and goal
-    from the split's rectangles, the same draw as before worlds existed); `geometry(world)` is
-    what the depth sensor and the collision test see of it.
+    `sample(key)` draws an episode's `World`; `geometry(world)` is what the depth sensor and
+    the collision test see of it; `layout(world)` is one world as a host `Layout`; `plan` finds
+    shortest paths in each episode's own world (the oracle's and SPL's reference).
     """
 
-    def __init__(self, cfg: EnvConfig, model: mujoco.MjModel):
-        from uav_rl.config import SPLITS
+    fixed: bool  # renovation: remove once callers move (render.py, plotting.py)
 
-        self.config = cfg.world
-        self.fixed = cfg.world.kind == "fixed"
-        self._split_bit = SPLITS.index(cfg.split)
-        self._altitude_m = cfg.flight_altitude_m
-        # the model holds the fixed layout's obstacles (or none) and the floor
-        self._model_geometry = sensor.geometry_from_model(model)
-        if self.fixed:
-            self._layout = cfg.layout
-            rects = np.stack([r.as_array() for r in cfg.layout.rects(cfg.split)])
-            self._rects = jax.device_put(rects.astype(np.float32))  # converted on the host
-
+    @abc.abstractmethod
     def sample(self, key: jax.Array) -> World:
         """One episode's world drawn from `key`."""
-        if self.fixed:
-            start, goal = task.sample_start_goal(key, self._rects, self._altitude_m)
-            return from_layout(self._layout, start[:2], goal[:2])
+
+    @abc.abstractmethod
+    def geometry(self, world: World | None) -> sensor.Geometry:
+        """The primitives of `world` (no batch axes) for `sensor.depth_image` and
+        `collision.collides`."""
+
+    @abc.abstractmethod
+    def layout(self, world: World | None) -> Layout:
+        """`world` (no batch axes) as a host `Layout`."""
+
+    @abc.abstractmethod
+    def plan(
+        self,
+        start_xy: np.ndarray,
+        goal_xy: np.ndarray,
+        world: World | np.ndarray | None,
+        clearance_m: float,
+        border_m: float = 0.0,
+        workers: int | None = None,
+    ) -> list[np.ndarray | None]:
+        """Shortest paths (k_i, 2) m from start_xy[i] to goal_xy[i] ((N, 2) m) in episode i's
+        world (`world`: a batch (N,) of host `World`s, or their ids (N,)), with obstacles
+        inflated by `clearance_m` and the arena's edge kept `border_m` away (`planner`)."""
+
+
+class FixedWorlds(Worlds):
+    """The fixed family: one layout, start and goal drawn from the split's rectangles. Its
+    obstacles are the model's own geoms (constants to XLA)."""
+
+    fixed = True
+
+    def __init__(self, config: WorldConfig, split: str, altitude_m: float, model: mujoco.MjModel):
+        self.config = config
+        self._layout = config.layout
+        self._altitude_m = altitude_m
+        self._model_geometry = sensor.geometry_from_model(model)
+        rects = np.stack([r.as_array() for r in config.layout.rects(split)])
+        self._rects = jax.device_put(rects.astype(np.float32))  # converted on the host
+
+    def sample(self, key: jax.Array) -> World:
+        """The layout, with start and goal from the split's rectangles (`task.sample_start_goal`,
+        the same draw as before worlds existed)."""
+        start, goal = task.sample_start_goal(key, self._rects, self._altitude_m)
+        return from_layout(self._layout, start[:2], goal[:2])
+
+    def geometry(self, world: World | None = None) -> sensor.Geometry:
+        """The model's geoms, whatever the world (equal to its arrays); `world` may be None."""
+        return self._model_geometry
+
+    def layout(self, world: World | None = None) -> Layout:
+        """The fixed layout; `world` may be None."""
+        return self._layout
+
+    def plan(self, start_xy, goal_xy, world, clearance_m, border_m=0.0, workers=None):
+        """`Worlds.plan` on the one layout's visibility graph (`world` may be None): every path
+        exists (start and goal rectangles are clear of the obstacles), else ValueError."""
+        graph = planner.build_graph(self._layout, clearance_m, border_m)
+        return planner.plan(graph, start_xy, goal_xy)
+
+
+class SampledWorlds(Worlds):
+    """A sampled family: a new world per episode, drawn by id, the id's lowest bit its split."""
+
+    fixed = False
+
+    def __init__(self, config: WorldConfig, split: str, model: mujoco.MjModel):
+        self.config = config
+        self._split_bit = SPLITS.index(split)
+        # the model holds no obstacles, only the floor
+        self._floor = sensor.geometry_from_model(model)
+
+    def sample(self, key: jax.Array) -> World:
+        """The world of an id drawn from `key` on this split (`world_from_id`)."""
         draw = jax.random.randint(key, (), 0, 2**30, jp.int32)
         return world_from_id(2 * draw + self._split_bit, self.config)
 
-    def geometry(self, world: World) -> sensor.Geometry:
-        """The primitives of `world` for `sensor.depth_image` and `collision.collides`. A fixed
-        layout's are the model's own geoms (constants to XLA; equal to the world's arrays)."""
-        if self.fixed:
-            return self._model_geometry
-        return geometry(world, self._model_geometry)
+    def geometry(self, world: World | None) -> sensor.Geometry:
+        """The world's boxes and pillars (`geometry`) and the model's floor."""
+        if world is None:
+            raise ValueError(
+                f"a {self.config.family!r} env has a geometry per world: pass the episode's "
+                '(state.info["world"])'
+            )
+        return geometry(world, self._floor)
+
+    def layout(self, world: World | None) -> Layout:
+        """`to_layout(world)`."""
+        if world is None:
+            raise ValueError(f"a {self.config.family!r} env has a layout per world")
+        return to_layout(world)
+
+    def plan(self, start_xy, goal_xy, world, clearance_m, border_m=0.0, workers=None):
+        """`Worlds.plan`, one world at a time (over `workers` processes when there are many);
+        None where a world leaves no path (obstacles that touch can wall a goal in)."""
+        if not isinstance(world, World):
+            world = from_ids(world, self.config)
+        layouts = [to_layout(index(world, i)) for i in range(len(start_xy))]
+        return planner.plan_each(layouts, start_xy, goal_xy, clearance_m, border_m, workers)
+
+
+def make_worlds(
+    config: WorldConfig, split: str, altitude_m: float, model: mujoco.MjModel
+) -> Worlds:
+    """The `Worlds` of family `config` on `split`, its starts and goals at `altitude_m` (m),
+    for the scene `model` (`scene.build_model`: the fixed layout's geoms, or only the floor)."""
+    if config.kind == "fixed":
+        return FixedWorlds(config, split, altitude_m, model)
+    return SampledWorlds(config, split, model)
 
 
 # --- back to the host ----------------------------------------------------------------------
@@ -485,7 +591,7 @@ _TEST_SHIFT_M = 0.15  # ... and their test twins, this far east (disjoint from t
 def to_layout(world: World) -> Layout:
     """One world (no batch axes) as a host `Layout`: its valid obstacles, and 0.1 m training
     rectangles centred on its start and its goal (test rectangles 0.15 m east of them), so
-    that `make_env(layout=to_layout(world))` is a fixed-world env of this world."""
+    that `make_env(world=of_layout(to_layout(world)))` is a fixed-world env of this world."""
     w = jax.device_get(world)
     if np.ndim(w.start) != 1:
         raise ValueError(
