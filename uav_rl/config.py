@@ -1,4 +1,5 @@
-"""`EnvConfig`: every knob of the navigation task, with units, defaults and validation."""
+"""`EnvConfig`: every knob of the navigation task, with units, defaults and validation; and
+`WorldConfig`, how its worlds are drawn (`uav_rl/worlds.py` draws them)."""
 
 from __future__ import annotations
 
@@ -8,8 +9,188 @@ import math
 import numpy as np
 
 from uav_rl.layout import DEFAULT_LAYOUT, SPLITS, Box, Layout, Pillar, Rect
-from uav_rl.validation import ConfigError, is_int, is_real
-from uav_rl.worlds import WorldConfig
+from uav_rl.validation import ConfigError, check, is_int, is_real
+
+KINDS = {"paper": "fixed", "random": "scatter", "forest": "scatter", "city": "grid"}
+"""Family name -> its generator: the fixed layout, a uniform scatter, or a jittered grid."""
+
+
+@dataclasses.dataclass(frozen=True)
+class WorldConfig:
+    """How a family's worlds are drawn. Ranges are (low, high), both inclusive; fields that a
+    family's generator does not use are ignored by it (`city_*` outside "city", counts and sizes
+    for "paper", `layout` outside it). `worlds.FAMILIES` holds the documented defaults of each
+    family."""
+
+    family: str = "paper"
+    """One of `KINDS`: "paper" (the fixed `layout`), "random", "forest", "city"."""
+    layout: Layout = DEFAULT_LAYOUT
+    """The fixed family's world: arena, obstacles, start/goal rectangles (`EnvConfig` checks it
+    against its start clearance). The sampled families draw their own and ignore it."""
+    half_extent_m: float = 15.0
+    """Sampled families: the arena is |x|, |y| <= this (m). "paper" uses its layout's."""
+    num_boxes: tuple[int, int] = (0, 0)
+    """Scatter: range of the number of boxes drawn (before those near start or goal drop)."""
+    num_pillars: tuple[int, int] = (0, 0)
+    """Scatter: range of the number of pillars drawn (before those near start or goal drop)."""
+    box_half_m: tuple[float, float] = (0.3, 1.5)
+    """Scatter: range of each half size of a box (m)."""
+    box_yaw: bool = True
+    """Scatter: boxes turned by a uniform yaw (True) or axis-aligned."""
+    pillar_radius_m: tuple[float, float] = (0.2, 0.7)
+    """Scatter: range of pillar radii (m)."""
+    height_m: float = 4.0
+    """Height of every obstacle (m): above the flight altitude, so the quad must go around."""
+    min_start_goal_m: float = 10.0
+    """Least straight-line distance between start and goal (m)."""
+    clearance_m: float = 1.5
+    """Obstacles whose surface comes closer than this (m) to the start or the goal are dropped."""
+    edge_margin_m: float = 1.5
+    """Start and goal keep this far (m) inside the arena's edge."""
+    city_blocks: int = 6
+    """City: blocks per side of the grid."""
+    city_street_m: tuple[float, float] = (2.0, 3.0)
+    """City: range of the street width (m), one width per world; streets never narrow below it."""
+    city_fill: float = 0.8
+    """City: probability that a block holds a building."""
+    city_jitter_m: float = 0.5
+    """City: largest shift (m) of a building inside its block (never into the street)."""
+
+    def __post_init__(self):
+        own = "WorldConfig"
+        check(own, self.family in KINDS, "family", f"one of {tuple(KINDS)}", self.family)
+        check(own, isinstance(self.layout, Layout), "layout", "a Layout", self.layout)
+        check(
+            own,
+            is_real(self.half_extent_m) and self.half_extent_m >= 10,
+            "half_extent_m",
+            ">= 10 (a 20 m x 20 m arena at least)",
+            self.half_extent_m,
+        )
+        for name in ("num_boxes", "num_pillars"):
+            v = getattr(self, name)
+            ok = isinstance(v, tuple) and len(v) == 2 and all(is_int(x) for x in v)
+            check(
+                own,
+                ok and 0 <= v[0] <= v[1] <= 4096,
+                name,
+                "(low, high) ints, 0 <= low <= high <= 4096",
+                v,
+            )
+        for name in ("box_half_m", "pillar_radius_m", "city_street_m"):
+            v = getattr(self, name)
+            ok = isinstance(v, tuple) and len(v) == 2 and all(is_real(x) for x in v)
+            check(own, ok and 0 < v[0] <= v[1], name, "(low, high) numbers, 0 < low <= high (m)", v)
+        check(own, isinstance(self.box_yaw, bool), "box_yaw", "a bool", self.box_yaw)
+        check(
+            own,
+            is_real(self.height_m) and self.height_m >= 2 * self.pillar_radius_m[1],
+            "height_m",
+            f"a number >= 2 x the largest pillar radius = {2 * self.pillar_radius_m[1]} m "
+            "(a capsule's caps fit in its height)",
+            self.height_m,
+        )
+        check(
+            own,
+            is_real(self.clearance_m) and self.clearance_m > 0,
+            "clearance_m",
+            "a number > 0 (m)",
+            self.clearance_m,
+        )
+        check(
+            own,
+            is_real(self.edge_margin_m) and 0.5 <= self.edge_margin_m < self.half_extent_m,
+            "edge_margin_m",
+            f"a number in [0.5, half_extent_m={self.half_extent_m}) (m)",
+            self.edge_margin_m,
+        )
+        reach = (self.half_extent_m - self.edge_margin_m) * math.sqrt(2)
+        check(
+            own,
+            is_real(self.min_start_goal_m) and 0 <= self.min_start_goal_m <= reach,
+            "min_start_goal_m",
+            f"a number in [0, {reach:.2f}] m (the arena, less its margins, from its centre to "
+            "a corner: a start anywhere can find a goal that far)",
+            self.min_start_goal_m,
+        )
+        side = 2 * self.half_extent_m
+        footprint = (
+            self.num_boxes[1] * 4 * self.box_half_m[0] ** 2
+            + self.num_pillars[1] * math.pi * self.pillar_radius_m[0] ** 2
+        )
+        check(
+            own,
+            self.kind != "scatter" or footprint <= 0.5 * side * side,
+            "num_pillars" if self.num_pillars[1] else "num_boxes",
+            f"few enough that the smallest obstacles cover at most half the arena "
+            f"({0.5 * side * side:.0f} m^2; these cover {footprint:.0f} m^2)",
+            self.num_pillars if self.num_pillars[1] else self.num_boxes,
+        )
+        check(
+            own,
+            is_int(self.city_blocks) and self.city_blocks >= 1,
+            "city_blocks",
+            "an int >= 1",
+            self.city_blocks,
+        )
+        check(
+            own,
+            self.kind != "grid" or self.city_street_m[1] < self.cell_m - 0.2,
+            "city_street_m",
+            f"streets narrower than a block less 0.2 m (block {self.cell_m:.2f} m for "
+            f"city_blocks={self.city_blocks})",
+            self.city_street_m,
+        )
+        check(
+            own,
+            is_real(self.city_fill) and 0 <= self.city_fill <= 1,
+            "city_fill",
+            "a number in [0, 1]",
+            self.city_fill,
+        )
+        check(
+            own,
+            is_real(self.city_jitter_m) and self.city_jitter_m >= 0,
+            "city_jitter_m",
+            "a number >= 0 (m)",
+            self.city_jitter_m,
+        )
+
+    @property
+    def kind(self) -> str:
+        """The family's generator: "fixed", "scatter" or "grid"."""
+        return KINDS[self.family]
+
+    @property
+    def fixed_layout(self) -> Layout | None:
+        """The layout every episode flies, compiled into the scene: `layout` for the fixed
+        family, None for the sampled ones (their obstacles are per-episode arrays)."""
+        return self.layout if self.kind == "fixed" else None
+
+    @property
+    def arena_half_extent_m(self) -> float:
+        """The arena is |x|, |y| <= this (m): the layout's for the fixed family, else
+        `half_extent_m`."""
+        return self.layout.half_extent_m if self.kind == "fixed" else self.half_extent_m
+
+    @property
+    def cell_m(self) -> float:
+        """City: side of one block of the grid (m)."""
+        return 2 * self.half_extent_m / self.city_blocks
+
+    @property
+    def max_boxes(self) -> int:
+        """B of a sampled world's arrays."""
+        return self.city_blocks**2 if self.kind == "grid" else self.num_boxes[1]
+
+    @property
+    def max_pillars(self) -> int:
+        """P of a sampled world's arrays."""
+        return 0 if self.kind == "grid" else self.num_pillars[1]
+
+    def replace(self, **changes) -> WorldConfig:
+        return dataclasses.replace(self, **changes)
+
 
 PHYSICS = ("rigid", "mjx")
 """The `physics` choices (`uav_rl/physics.py`)."""
@@ -229,7 +410,7 @@ class EnvConfig:
         return cls(**d)
 
 
-__all__ = ["SPLITS", "ConfigError", "EnvConfig", "WorldConfig", "is_real"]
+__all__ = ["KINDS", "SPLITS", "ConfigError", "EnvConfig", "WorldConfig", "is_real"]
 
 
 def _known(cls, d, prefix: str, legacy: tuple[str, ...] = ()) -> dict:
