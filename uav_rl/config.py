@@ -1,4 +1,5 @@
-"""`EnvConfig`: every knob of the navigation task, with units, defaults and validation."""
+"""`EnvConfig`: every knob of the navigation task, with units, defaults and validation; and
+`WorldConfig`, how its worlds are drawn (`uav_rl/worlds.py` draws them)."""
 
 from __future__ import annotations
 
@@ -7,12 +8,192 @@ import math
 
 import numpy as np
 
-from uav_rl.layout import DEFAULT_LAYOUT, Box, Layout, Pillar, Rect
-from uav_rl.validation import ConfigError, is_real
-from uav_rl.worlds import WorldConfig
+from uav_rl.layout import DEFAULT_LAYOUT, SPLITS, Box, Layout, Pillar, Rect
+from uav_rl.validation import ConfigError, check, is_int, is_real
 
-SPLITS = ("train", "test")
+KINDS = {"paper": "fixed", "random": "scatter", "forest": "scatter", "city": "grid"}
+"""Family name -> its generator: the fixed layout, a uniform scatter, or a jittered grid."""
+
+
+@dataclasses.dataclass(frozen=True)
+class WorldConfig:
+    """How a family's worlds are drawn. Ranges are (low, high), both inclusive; fields that a
+    family's generator does not use are ignored by it (`city_*` outside "city", counts and sizes
+    for "paper", `layout` outside it). `worlds.FAMILIES` holds the documented defaults of each
+    family."""
+
+    family: str = "paper"
+    """One of `KINDS`: "paper" (the fixed `layout`), "random", "forest", "city"."""
+    layout: Layout = DEFAULT_LAYOUT
+    """The fixed family's world: arena, obstacles, start/goal rectangles (`EnvConfig` checks it
+    against its start clearance). The sampled families draw their own and ignore it."""
+    half_extent_m: float = 15.0
+    """Sampled families: the arena is |x|, |y| <= this (m). "paper" uses its layout's."""
+    num_boxes: tuple[int, int] = (0, 0)
+    """Scatter: range of the number of boxes drawn (before those near start or goal drop)."""
+    num_pillars: tuple[int, int] = (0, 0)
+    """Scatter: range of the number of pillars drawn (before those near start or goal drop)."""
+    box_half_m: tuple[float, float] = (0.3, 1.5)
+    """Scatter: range of each half size of a box (m)."""
+    box_yaw: bool = True
+    """Scatter: boxes turned by a uniform yaw (True) or axis-aligned."""
+    pillar_radius_m: tuple[float, float] = (0.2, 0.7)
+    """Scatter: range of pillar radii (m)."""
+    height_m: float = 4.0
+    """Height of every obstacle (m): above the flight altitude, so the quad must go around."""
+    min_start_goal_m: float = 10.0
+    """Least straight-line distance between start and goal (m)."""
+    clearance_m: float = 1.5
+    """Obstacles whose surface comes closer than this (m) to the start or the goal are dropped."""
+    edge_margin_m: float = 1.5
+    """Start and goal keep this far (m) inside the arena's edge."""
+    city_blocks: int = 6
+    """City: blocks per side of the grid."""
+    city_street_m: tuple[float, float] = (2.0, 3.0)
+    """City: range of the street width (m), one width per world; streets never narrow below it."""
+    city_fill: float = 0.8
+    """City: probability that a block holds a building."""
+    city_jitter_m: float = 0.5
+    """City: largest shift (m) of a building inside its block (never into the street)."""
+
+    def __post_init__(self):
+        own = "WorldConfig"
+        check(own, self.family in KINDS, "family", f"one of {tuple(KINDS)}", self.family)
+        check(own, isinstance(self.layout, Layout), "layout", "a Layout", self.layout)
+        check(
+            own,
+            is_real(self.half_extent_m) and self.half_extent_m >= 10,
+            "half_extent_m",
+            ">= 10 (a 20 m x 20 m arena at least)",
+            self.half_extent_m,
+        )
+        for name in ("num_boxes", "num_pillars"):
+            v = getattr(self, name)
+            ok = isinstance(v, tuple) and len(v) == 2 and all(is_int(x) for x in v)
+            check(
+                own,
+                ok and 0 <= v[0] <= v[1] <= 4096,
+                name,
+                "(low, high) ints, 0 <= low <= high <= 4096",
+                v,
+            )
+        for name in ("box_half_m", "pillar_radius_m", "city_street_m"):
+            v = getattr(self, name)
+            ok = isinstance(v, tuple) and len(v) == 2 and all(is_real(x) for x in v)
+            check(own, ok and 0 < v[0] <= v[1], name, "(low, high) numbers, 0 < low <= high (m)", v)
+        check(own, isinstance(self.box_yaw, bool), "box_yaw", "a bool", self.box_yaw)
+        check(
+            own,
+            is_real(self.height_m) and self.height_m >= 2 * self.pillar_radius_m[1],
+            "height_m",
+            f"a number >= 2 x the largest pillar radius = {2 * self.pillar_radius_m[1]} m "
+            "(a capsule's caps fit in its height)",
+            self.height_m,
+        )
+        check(
+            own,
+            is_real(self.clearance_m) and self.clearance_m > 0,
+            "clearance_m",
+            "a number > 0 (m)",
+            self.clearance_m,
+        )
+        check(
+            own,
+            is_real(self.edge_margin_m) and 0.5 <= self.edge_margin_m < self.half_extent_m,
+            "edge_margin_m",
+            f"a number in [0.5, half_extent_m={self.half_extent_m}) (m)",
+            self.edge_margin_m,
+        )
+        reach = (self.half_extent_m - self.edge_margin_m) * math.sqrt(2)
+        check(
+            own,
+            is_real(self.min_start_goal_m) and 0 <= self.min_start_goal_m <= reach,
+            "min_start_goal_m",
+            f"a number in [0, {reach:.2f}] m (the arena, less its margins, from its centre to "
+            "a corner: a start anywhere can find a goal that far)",
+            self.min_start_goal_m,
+        )
+        side = 2 * self.half_extent_m
+        footprint = (
+            self.num_boxes[1] * 4 * self.box_half_m[0] ** 2
+            + self.num_pillars[1] * math.pi * self.pillar_radius_m[0] ** 2
+        )
+        check(
+            own,
+            self.kind != "scatter" or footprint <= 0.5 * side * side,
+            "num_pillars" if self.num_pillars[1] else "num_boxes",
+            f"few enough that the smallest obstacles cover at most half the arena "
+            f"({0.5 * side * side:.0f} m^2; these cover {footprint:.0f} m^2)",
+            self.num_pillars if self.num_pillars[1] else self.num_boxes,
+        )
+        check(
+            own,
+            is_int(self.city_blocks) and self.city_blocks >= 1,
+            "city_blocks",
+            "an int >= 1",
+            self.city_blocks,
+        )
+        check(
+            own,
+            self.kind != "grid" or self.city_street_m[1] < self.cell_m - 0.2,
+            "city_street_m",
+            f"streets narrower than a block less 0.2 m (block {self.cell_m:.2f} m for "
+            f"city_blocks={self.city_blocks})",
+            self.city_street_m,
+        )
+        check(
+            own,
+            is_real(self.city_fill) and 0 <= self.city_fill <= 1,
+            "city_fill",
+            "a number in [0, 1]",
+            self.city_fill,
+        )
+        check(
+            own,
+            is_real(self.city_jitter_m) and self.city_jitter_m >= 0,
+            "city_jitter_m",
+            "a number >= 0 (m)",
+            self.city_jitter_m,
+        )
+
+    @property
+    def kind(self) -> str:
+        """The family's generator: "fixed", "scatter" or "grid"."""
+        return KINDS[self.family]
+
+    @property
+    def fixed_layout(self) -> Layout | None:
+        """The layout every episode flies, compiled into the scene: `layout` for the fixed
+        family, None for the sampled ones (their obstacles are per-episode arrays)."""
+        return self.layout if self.kind == "fixed" else None
+
+    @property
+    def arena_half_extent_m(self) -> float:
+        """The arena is |x|, |y| <= this (m): the layout's for the fixed family, else
+        `half_extent_m`."""
+        return self.layout.half_extent_m if self.kind == "fixed" else self.half_extent_m
+
+    @property
+    def cell_m(self) -> float:
+        """City: side of one block of the grid (m)."""
+        return 2 * self.half_extent_m / self.city_blocks
+
+    @property
+    def max_boxes(self) -> int:
+        """B of a sampled world's arrays."""
+        return self.city_blocks**2 if self.kind == "grid" else self.num_boxes[1]
+
+    @property
+    def max_pillars(self) -> int:
+        """P of a sampled world's arrays."""
+        return 0 if self.kind == "grid" else self.num_pillars[1]
+
+    def replace(self, **changes) -> WorldConfig:
+        return dataclasses.replace(self, **changes)
+
+
 PHYSICS = ("rigid", "mjx")
+"""The `physics` choices (`uav_rl/physics.py`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -22,16 +203,21 @@ class EnvConfig:
 
     split: str = "train"
     """Which start/goal rectangles reset draws from: "train" (red, Fig. 2) or "test" (blue)."""
-    layout: Layout = DEFAULT_LAYOUT
-    """The fixed world of the "paper" family: arena, obstacles, rectangles."""
     world: WorldConfig = WorldConfig()
-    """Where episodes fly (`uav_rl/worlds.py`): family "paper" (default) is `layout` in every
-    episode; "random", "forest", "city" draw a new world every episode."""
+    """Where episodes fly (`uav_rl/worlds.py`): family "paper" (default) flies its `layout`
+    (the paper's map unless given another) in every episode; "random", "forest", "city" draw a
+    new world every episode."""
 
     physics: str = "rigid"
     """How a physics substep is computed: "rigid" (default), the quad's free-body step reduced
     from MuJoCo's Euler step (`uav_rl/rigid_body.py`, tested against `mjx.step` and `mj_step`),
     or "mjx", the generic `mjx.step` (the reference path)."""
+    substep_unroll: int = 2
+    """A compile option, not a change of results: rigid-body substeps per iteration of the
+    control step's substep loop (a scan's unroll: the same operations in the same order for any
+    value). More cut kernel launches where a step is short (few envs); fewer compile faster.
+    The "mjx" physics runs its loop unrolled once. Run configs written before this field take
+    the default (their `train.substep_unroll` is the trainer's, applied to its env)."""
     physics_dt_s: float = 0.01
     """MuJoCo timestep (s)."""
     control_dt_s: float = 0.1
@@ -82,6 +268,12 @@ class EnvConfig:
     def __post_init__(self):
         _check(self.split in SPLITS, "split", f"one of {SPLITS}", self.split)
         _check(self.physics in PHYSICS, "physics", f"one of {PHYSICS}", self.physics)
+        _check(
+            is_int(self.substep_unroll) and self.substep_unroll >= 1,
+            "substep_unroll",
+            "an int >= 1",
+            self.substep_unroll,
+        )
         for name in (
             "physics_dt_s",
             "control_dt_s",
@@ -140,8 +332,8 @@ class EnvConfig:
             self.camera_offset_m,
         )
         _check(isinstance(self.world, WorldConfig), "world", "a WorldConfig", self.world)
-        if self.world.kind == "fixed":
-            _check_layout(self)
+        if self.world.fixed_layout is not None:
+            _check_layout(self, self.world.fixed_layout)
         else:
             need = self.start_clearance_m + 0.25
             _check(
@@ -155,7 +347,12 @@ class EnvConfig:
     @property
     def half_extent_m(self) -> float:
         """The arena is |x|, |y| <= this (m): the layout's for "paper", else the world's."""
-        return self.layout.half_extent_m if self.world.kind == "fixed" else self.world.half_extent_m
+        return self.world.arena_half_extent_m
+
+    @property
+    def layout(self) -> Layout:  # renovation: remove once callers move
+        """`world.layout`."""
+        return self.world.layout
 
     @property
     def obs_size(self) -> int:
@@ -188,23 +385,19 @@ class EnvConfig:
     @classmethod
     def from_dict(cls, d: dict) -> EnvConfig:
         """The config of `to_dict` (a run's config.json "env"); keys left out take their
-        defaults. ConfigError naming the key for an unknown key or a bad value."""
-        _known(cls, d, "")
+        defaults. ConfigError naming the key for an unknown key or a bad value.
+
+        Older forms still load: a config written before the fixed world's layout moved into
+        `world` has it at "layout" (read into `world.layout`); one written before
+        `substep_unroll` takes the default."""
+        _known(cls, d, "", legacy=("layout",))
         d = dict(d)
-        if "layout" in d:
-            lay = dict(d["layout"])
-            _known(Layout, lay, "layout.")
-            for key, kind in (("boxes", Box), ("pillars", Pillar)):
-                lay[key] = tuple(
-                    kind(**_known(kind, x, f"layout.{key}.")) for x in lay.get(key, ())
-                )
-            for key in ("train_rects", "test_rects"):
-                lay[key] = tuple(
-                    Rect(**_known(Rect, x, f"layout.{key}.")) for x in lay.get(key, ())
-                )
-            d["layout"] = dataclasses.replace(DEFAULT_LAYOUT, **lay)
-        if "world" in d:
-            w = _known(WorldConfig, d["world"], "world.")
+        if "world" in d or "layout" in d:
+            w = dict(_known(WorldConfig, d.pop("world", {}), "world."))
+            if "layout" in w:
+                w["layout"] = _layout_from_dict(w["layout"], "world.layout.")
+            if "layout" in d:  # the older form
+                w.setdefault("layout", _layout_from_dict(d.pop("layout"), "layout."))
             try:
                 d["world"] = WorldConfig(
                     **{k: tuple(v) if isinstance(v, list) else v for k, v in w.items()}
@@ -217,18 +410,29 @@ class EnvConfig:
         return cls(**d)
 
 
-__all__ = ["SPLITS", "ConfigError", "EnvConfig", "WorldConfig", "is_real"]
+__all__ = ["KINDS", "SPLITS", "ConfigError", "EnvConfig", "WorldConfig", "is_real"]
 
 
-def _known(cls, d, prefix: str) -> dict:
-    """`d` itself if it is a dict whose keys are all fields of `cls`, else ConfigError."""
+def _known(cls, d, prefix: str, legacy: tuple[str, ...] = ()) -> dict:
+    """`d` itself if it is a dict whose keys are all fields of `cls` (or `legacy` keys that
+    `from_dict` still reads), else ConfigError."""
     names = [f.name for f in dataclasses.fields(cls)]
     if not isinstance(d, dict):
         raise ConfigError("EnvConfig", prefix.rstrip(".") or "env", "a JSON object", d)
     for key in d:
-        if key not in names:
+        if key not in names and key not in legacy:
             raise ConfigError("EnvConfig", prefix + key, f"a known key ({', '.join(names)})", key)
     return d
+
+
+def _layout_from_dict(lay, prefix: str) -> Layout:
+    """The `Layout` of its `dataclasses.asdict` form; keys left out take `DEFAULT_LAYOUT`'s."""
+    lay = dict(_known(Layout, lay, prefix))
+    for key, kind in (("boxes", Box), ("pillars", Pillar)):
+        lay[key] = tuple(kind(**_known(kind, x, f"{prefix}{key}.")) for x in lay.get(key, ()))
+    for key in ("train_rects", "test_rects"):
+        lay[key] = tuple(Rect(**_known(Rect, x, f"{prefix}{key}.")) for x in lay.get(key, ()))
+    return dataclasses.replace(DEFAULT_LAYOUT, **lay)
 
 
 def _check(ok: bool, field: str, allowed: str, value) -> None:
@@ -236,21 +440,24 @@ def _check(ok: bool, field: str, allowed: str, value) -> None:
         raise ConfigError("EnvConfig", field, allowed, value)
 
 
-def _check_layout(cfg: EnvConfig) -> None:
-    lay = cfg.layout
+def _check_layout(cfg: EnvConfig, lay: Layout) -> None:
+    """The fixed world's layout `lay` is a valid arena for `cfg`: its errors name
+    `world.layout.<field>`."""
     _check(
         is_real(lay.half_extent_m) and lay.half_extent_m >= 10.0,
-        "layout.half_extent_m",
+        "world.layout.half_extent_m",
         ">= 10 (a 20 m x 20 m arena at least)",
         lay.half_extent_m,
     )
     for b in lay.boxes:
-        _check(min(b.half_x_m, b.half_y_m, b.height_m) > 0, "layout.boxes", "positive sizes", b)
+        _check(
+            min(b.half_x_m, b.half_y_m, b.height_m) > 0, "world.layout.boxes", "positive sizes", b
+        )
     for p in lay.pillars:
-        _check(min(p.radius_m, p.height_m) > 0, "layout.pillars", "positive sizes", p)
+        _check(min(p.radius_m, p.height_m) > 0, "world.layout.pillars", "positive sizes", p)
     for split in SPLITS:
         rects = lay.rects(split)
-        name = f"layout.{split}_rects"
+        name = f"world.layout.{split}_rects"
         _check(len(rects) >= 2, name, "at least 2 rectangles (start and goal differ)", len(rects))
         for r in rects:
             inside = -lay.half_extent_m < r.x_min < r.x_max < lay.half_extent_m and (
@@ -275,4 +482,6 @@ def _check_layout(cfg: EnvConfig) -> None:
             overlap = (
                 a.x_min < b.x_max and b.x_min < a.x_max and a.y_min < b.y_max and b.y_min < a.y_max
             )
-            _check(not overlap, "layout.test_rects", "disjoint from every training rectangle", b)
+            _check(
+                not overlap, "world.layout.test_rects", "disjoint from every training rectangle", b
+            )

@@ -5,9 +5,9 @@ number of obstacles varies from world to world while every shape stays static), 
 envs holds one world each and `sample_world` is jit-able and vmappable. Families by name in
 `FAMILIES`:
 
-- `"paper"`: the fixed `EnvConfig.layout` (by default `DEFAULT_LAYOUT`, the paper's world) with
-  start and goal drawn from the split's rim rectangles, exactly as before worlds existed. Its
-  geometry is compiled into the MuJoCo model and the sensor reads it as constants.
+- `"paper"`: a fixed `Layout` (`WorldConfig.layout`; by default `DEFAULT_LAYOUT`, the paper's
+  world) with start and goal drawn from the split's rim rectangles, exactly as before worlds
+  existed. Its geometry is compiled into the MuJoCo model and the sensor reads it as constants.
 - `"random"`: a uniform scatter of boxes (random sizes and yaw) and capsule pillars over the
   arena; the family the random-world policy trains on.
 - `"forest"`: dense pillars of mixed radii; held out (never trained on in the reported figures).
@@ -21,16 +21,19 @@ Train and test worlds never meet: an env draws a world id, an int whose lowest b
 (0 train, 1 test), and the world is a function of its id alone (`world_from_id`). A test-split
 env therefore only ever sees worlds that no training env can draw.
 
-`Worlds` is what an env holds: it draws an episode's world and hands the sensor and the
-collision test the episode's geometry. `to_layout` turns one world back into a host `Layout`,
-so that `make_env(layout=to_layout(world))` is a fixed-world env of that same world (scene,
-renderer, planner and plots all work on it).
+`WorldConfig`, how a family's worlds are drawn, lives in `config.py` beside the env's config
+(configs import nothing that draws), and is re-exported here.
+
+`Worlds` is what an env holds, one interface for the fixed and the sampled families
+(`make_worlds`): it draws an episode's world, hands the sensor and the collision test the
+episode's geometry, gives a world's host `Layout` and plans shortest paths in it. `to_layout`
+turns one sampled world into a host `Layout`, so that `make_env(world=of_layout(layout))` is a
+fixed-world env of that same world (scene, renderer, planner and plots all work on it).
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
+import abc
 from typing import TYPE_CHECKING
 
 import jax
@@ -38,17 +41,13 @@ import jax.numpy as jp
 import numpy as np
 from flax import struct
 
-from uav_rl import sensor, task
-from uav_rl.layout import Box, Layout, Pillar, Rect
-from uav_rl.validation import check, is_int, is_real
+from uav_rl import planner, sensor, task
+from uav_rl.config import WorldConfig
+from uav_rl.layout import SPLITS, Box, Layout, Pillar, Rect, box_distance
+from uav_rl.validation import check
 
 if TYPE_CHECKING:
     import mujoco
-
-    from uav_rl.config import EnvConfig
-
-KINDS = {"paper": "fixed", "random": "scatter", "forest": "scatter", "city": "grid"}
-"""Family name -> its generator: the fixed layout, a uniform scatter, or a jittered grid."""
 
 _AWAY_M = 1000.0
 """Depth below the floor (m) where an invalid obstacle is put for the sensor and the collision
@@ -81,166 +80,6 @@ class World:
         return jp.sum(self.box_valid, -1) + jp.sum(self.pillar_valid, -1)
 
 
-@dataclasses.dataclass(frozen=True)
-class WorldConfig:
-    """How a family's worlds are drawn. Ranges are (low, high), both inclusive; fields that a
-    family's generator does not use are ignored by it (`city_*` outside "city", counts and sizes
-    for "paper"). `FAMILIES` holds the documented defaults of each family."""
-
-    family: str = "paper"
-    """One of `KINDS`: "paper" (the fixed `EnvConfig.layout`), "random", "forest", "city"."""
-    half_extent_m: float = 15.0
-    """Sampled families: the arena is |x|, |y| <= this (m). "paper" uses its layout's."""
-    num_boxes: tuple[int, int] = (0, 0)
-    """Scatter: range of the number of boxes drawn (before those near start or goal drop)."""
-    num_pillars: tuple[int, int] = (0, 0)
-    """Scatter: range of the number of pillars drawn (before those near start or goal drop)."""
-    box_half_m: tuple[float, float] = (0.3, 1.5)
-    """Scatter: range of each half size of a box (m)."""
-    box_yaw: bool = True
-    """Scatter: boxes turned by a uniform yaw (True) or axis-aligned."""
-    pillar_radius_m: tuple[float, float] = (0.2, 0.7)
-    """Scatter: range of pillar radii (m)."""
-    height_m: float = 4.0
-    """Height of every obstacle (m): above the flight altitude, so the quad must go around."""
-    min_start_goal_m: float = 10.0
-    """Least straight-line distance between start and goal (m)."""
-    clearance_m: float = 1.5
-    """Obstacles whose surface comes closer than this (m) to the start or the goal are dropped."""
-    edge_margin_m: float = 1.5
-    """Start and goal keep this far (m) inside the arena's edge."""
-    city_blocks: int = 6
-    """City: blocks per side of the grid."""
-    city_street_m: tuple[float, float] = (2.0, 3.0)
-    """City: range of the street width (m), one width per world; streets never narrow below it."""
-    city_fill: float = 0.8
-    """City: probability that a block holds a building."""
-    city_jitter_m: float = 0.5
-    """City: largest shift (m) of a building inside its block (never into the street)."""
-
-    def __post_init__(self):
-        own = "WorldConfig"
-        check(own, self.family in KINDS, "family", f"one of {tuple(KINDS)}", self.family)
-        check(
-            own,
-            is_real(self.half_extent_m) and self.half_extent_m >= 10,
-            "half_extent_m",
-            ">= 10 (a 20 m x 20 m arena at least)",
-            self.half_extent_m,
-        )
-        for name in ("num_boxes", "num_pillars"):
-            v = getattr(self, name)
-            ok = isinstance(v, tuple) and len(v) == 2 and all(is_int(x) for x in v)
-            check(
-                own,
-                ok and 0 <= v[0] <= v[1] <= 4096,
-                name,
-                "(low, high) ints, 0 <= low <= high <= 4096",
-                v,
-            )
-        for name in ("box_half_m", "pillar_radius_m", "city_street_m"):
-            v = getattr(self, name)
-            ok = isinstance(v, tuple) and len(v) == 2 and all(is_real(x) for x in v)
-            check(own, ok and 0 < v[0] <= v[1], name, "(low, high) numbers, 0 < low <= high (m)", v)
-        check(own, isinstance(self.box_yaw, bool), "box_yaw", "a bool", self.box_yaw)
-        check(
-            own,
-            is_real(self.height_m) and self.height_m >= 2 * self.pillar_radius_m[1],
-            "height_m",
-            f"a number >= 2 x the largest pillar radius = {2 * self.pillar_radius_m[1]} m "
-            "(a capsule's caps fit in its height)",
-            self.height_m,
-        )
-        check(
-            own,
-            is_real(self.clearance_m) and self.clearance_m > 0,
-            "clearance_m",
-            "a number > 0 (m)",
-            self.clearance_m,
-        )
-        check(
-            own,
-            is_real(self.edge_margin_m) and 0.5 <= self.edge_margin_m < self.half_extent_m,
-            "edge_margin_m",
-            f"a number in [0.5, half_extent_m={self.half_extent_m}) (m)",
-            self.edge_margin_m,
-        )
-        reach = (self.half_extent_m - self.edge_margin_m) * math.sqrt(2)
-        check(
-            own,
-            is_real(self.min_start_goal_m) and 0 <= self.min_start_goal_m <= reach,
-            "min_start_goal_m",
-            f"a number in [0, {reach:.2f}] m (the arena, less its margins, from its centre to "
-            "a corner: a start anywhere can find a goal that far)",
-            self.min_start_goal_m,
-        )
-        side = 2 * self.half_extent_m
-        footprint = (
-            self.num_boxes[1] * 4 * self.box_half_m[0] ** 2
-            + self.num_pillars[1] * math.pi * self.pillar_radius_m[0] ** 2
-        )
-        check(
-            own,
-            self.kind != "scatter" or footprint <= 0.5 * side * side,
-            "num_pillars" if self.num_pillars[1] else "num_boxes",
-            f"few enough that the smallest obstacles cover at most half the arena "
-            f"({0.5 * side * side:.0f} m^2; these cover {footprint:.0f} m^2)",
-            self.num_pillars if self.num_pillars[1] else self.num_boxes,
-        )
-        check(
-            own,
-            is_int(self.city_blocks) and self.city_blocks >= 1,
-            "city_blocks",
-            "an int >= 1",
-            self.city_blocks,
-        )
-        check(
-            own,
-            self.kind != "grid" or self.city_street_m[1] < self.cell_m - 0.2,
-            "city_street_m",
-            f"streets narrower than a block less 0.2 m (block {self.cell_m:.2f} m for "
-            f"city_blocks={self.city_blocks})",
-            self.city_street_m,
-        )
-        check(
-            own,
-            is_real(self.city_fill) and 0 <= self.city_fill <= 1,
-            "city_fill",
-            "a number in [0, 1]",
-            self.city_fill,
-        )
-        check(
-            own,
-            is_real(self.city_jitter_m) and self.city_jitter_m >= 0,
-            "city_jitter_m",
-            "a number >= 0 (m)",
-            self.city_jitter_m,
-        )
-
-    @property
-    def kind(self) -> str:
-        """The family's generator: "fixed", "scatter" or "grid"."""
-        return KINDS[self.family]
-
-    @property
-    def cell_m(self) -> float:
-        """City: side of one block of the grid (m)."""
-        return 2 * self.half_extent_m / self.city_blocks
-
-    @property
-    def max_boxes(self) -> int:
-        """B of a sampled world's arrays."""
-        return self.city_blocks**2 if self.kind == "grid" else self.num_boxes[1]
-
-    @property
-    def max_pillars(self) -> int:
-        """P of a sampled world's arrays."""
-        return 0 if self.kind == "grid" else self.num_pillars[1]
-
-    def replace(self, **changes) -> WorldConfig:
-        return dataclasses.replace(self, **changes)
-
-
 FAMILIES: dict[str, WorldConfig] = {
     "paper": WorldConfig(),
     "random": WorldConfig(
@@ -266,7 +105,8 @@ HELD_OUT = ("forest", "city")
 
 
 def family(name_or_config: str | WorldConfig) -> WorldConfig:
-    """The `WorldConfig` of a family name (its defaults), or the config itself."""
+    """The `WorldConfig` of a family name (its defaults), or the config itself: where a family
+    name is checked (ConfigError naming `EnvConfig.world` for an unknown one)."""
     if isinstance(name_or_config, WorldConfig):
         return name_or_config
     check(
@@ -279,6 +119,11 @@ def family(name_or_config: str | WorldConfig) -> WorldConfig:
     return FAMILIES[name_or_config]
 
 
+def of_layout(layout: Layout) -> WorldConfig:
+    """The fixed family ("paper") flying `layout` in every episode."""
+    return FAMILIES["paper"].replace(layout=layout)
+
+
 # --- sampling ------------------------------------------------------------------------------
 
 
@@ -287,8 +132,7 @@ def _box_clearance(xy, half, yaw, p):
     c, s = jp.cos(yaw), jp.sin(yaw)
     rel = p - xy
     local = jp.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], -1)
-    q = jp.abs(local) - half
-    return jp.linalg.norm(jp.maximum(q, 0.0), axis=-1) + jp.minimum(jp.max(q, -1), 0.0)
+    return box_distance(local, half, jp)
 
 
 def _start_goal(key: jax.Array, c: WorldConfig):
@@ -438,42 +282,127 @@ def geometry(world: World, floor: sensor.Geometry) -> sensor.Geometry:
     )
 
 
-class Worlds:
-    """The worlds an env's episodes fly in: its `EnvConfig.world` on its split.
+class Worlds(abc.ABC):
+    """The worlds an env's episodes fly in: its `EnvConfig.world` on its split (`make_worlds`).
 
-    `sample(key) -> World` draws an episode's world (for "paper": the layout, with start and goal
-    from the split's rectangles, the same draw as before worlds existed); `geometry(world)` is
-    what the depth sensor and the collision test see of it.
+    `sample(key)` draws an episode's `World`; `geometry(world)` is what the depth sensor and
+    the collision test see of it; `layout(world)` is one world as a host `Layout`; `plan` finds
+    shortest paths in each episode's own world (the oracle's and SPL's reference).
     """
 
-    def __init__(self, cfg: EnvConfig, model: mujoco.MjModel):
-        from uav_rl.config import SPLITS
+    fixed: bool  # renovation: remove once callers move (render.py, plotting.py)
 
-        self.config = cfg.world
-        self.fixed = cfg.world.kind == "fixed"
-        self._split_bit = SPLITS.index(cfg.split)
-        self._altitude_m = cfg.flight_altitude_m
-        # the model holds the fixed layout's obstacles (or none) and the floor
-        self._model_geometry = sensor.geometry_from_model(model)
-        if self.fixed:
-            self._layout = cfg.layout
-            rects = np.stack([r.as_array() for r in cfg.layout.rects(cfg.split)])
-            self._rects = jax.device_put(rects.astype(np.float32))  # converted on the host
-
+    @abc.abstractmethod
     def sample(self, key: jax.Array) -> World:
         """One episode's world drawn from `key`."""
-        if self.fixed:
-            start, goal = task.sample_start_goal(key, self._rects, self._altitude_m)
-            return from_layout(self._layout, start[:2], goal[:2])
+
+    @abc.abstractmethod
+    def geometry(self, world: World | None) -> sensor.Geometry:
+        """The primitives of `world` (no batch axes) for `sensor.depth_image` and
+        `collision.collides`."""
+
+    @abc.abstractmethod
+    def layout(self, world: World | None) -> Layout:
+        """`world` (no batch axes) as a host `Layout`."""
+
+    @abc.abstractmethod
+    def plan(
+        self,
+        start_xy: np.ndarray,
+        goal_xy: np.ndarray,
+        world: World | np.ndarray | None,
+        clearance_m: float,
+        border_m: float = 0.0,
+        workers: int | None = None,
+    ) -> list[np.ndarray | None]:
+        """Shortest paths (k_i, 2) m from start_xy[i] to goal_xy[i] ((N, 2) m) in episode i's
+        world (`world`: a batch (N,) of host `World`s, or their ids (N,)), with obstacles
+        inflated by `clearance_m` and the arena's edge kept `border_m` away (`planner`)."""
+
+
+class FixedWorlds(Worlds):
+    """The fixed family: one layout, start and goal drawn from the split's rectangles. Its
+    obstacles are the model's own geoms (constants to XLA)."""
+
+    fixed = True
+
+    def __init__(self, config: WorldConfig, split: str, altitude_m: float, model: mujoco.MjModel):
+        self.config = config
+        self._layout = config.layout
+        self._altitude_m = altitude_m
+        self._model_geometry = sensor.geometry_from_model(model)
+        rects = np.stack([r.as_array() for r in config.layout.rects(split)])
+        self._rects = jax.device_put(rects.astype(np.float32))  # converted on the host
+
+    def sample(self, key: jax.Array) -> World:
+        """The layout, with start and goal from the split's rectangles (`task.sample_start_goal`,
+        the same draw as before worlds existed)."""
+        start, goal = task.sample_start_goal(key, self._rects, self._altitude_m)
+        return from_layout(self._layout, start[:2], goal[:2])
+
+    def geometry(self, world: World | None = None) -> sensor.Geometry:
+        """The model's geoms, whatever the world (equal to its arrays); `world` may be None."""
+        return self._model_geometry
+
+    def layout(self, world: World | None = None) -> Layout:
+        """The fixed layout; `world` may be None."""
+        return self._layout
+
+    def plan(self, start_xy, goal_xy, world, clearance_m, border_m=0.0, workers=None):
+        """`Worlds.plan` on the one layout's visibility graph (`world` may be None): every path
+        exists (start and goal rectangles are clear of the obstacles), else ValueError."""
+        graph = planner.build_graph(self._layout, clearance_m, border_m)
+        return planner.plan(graph, start_xy, goal_xy)
+
+
+class SampledWorlds(Worlds):
+    """A sampled family: a new world per episode, drawn by id, the id's lowest bit its split."""
+
+    fixed = False
+
+    def __init__(self, config: WorldConfig, split: str, model: mujoco.MjModel):
+        self.config = config
+        self._split_bit = SPLITS.index(split)
+        # the model holds no obstacles, only the floor
+        self._floor = sensor.geometry_from_model(model)
+
+    def sample(self, key: jax.Array) -> World:
+        """The world of an id drawn from `key` on this split (`world_from_id`)."""
         draw = jax.random.randint(key, (), 0, 2**30, jp.int32)
         return world_from_id(2 * draw + self._split_bit, self.config)
 
-    def geometry(self, world: World) -> sensor.Geometry:
-        """The primitives of `world` for `sensor.depth_image` and `collision.collides`. A fixed
-        layout's are the model's own geoms (constants to XLA; equal to the world's arrays)."""
-        if self.fixed:
-            return self._model_geometry
-        return geometry(world, self._model_geometry)
+    def geometry(self, world: World | None) -> sensor.Geometry:
+        """The world's boxes and pillars (`geometry`) and the model's floor."""
+        if world is None:
+            raise ValueError(
+                f"a {self.config.family!r} env has a geometry per world: pass the episode's "
+                '(state.info["world"])'
+            )
+        return geometry(world, self._floor)
+
+    def layout(self, world: World | None) -> Layout:
+        """`to_layout(world)`."""
+        if world is None:
+            raise ValueError(f"a {self.config.family!r} env has a layout per world")
+        return to_layout(world)
+
+    def plan(self, start_xy, goal_xy, world, clearance_m, border_m=0.0, workers=None):
+        """`Worlds.plan`, one world at a time (over `workers` processes when there are many);
+        None where a world leaves no path (obstacles that touch can wall a goal in)."""
+        if not isinstance(world, World):
+            world = from_ids(world, self.config)
+        layouts = [to_layout(index(world, i)) for i in range(len(start_xy))]
+        return planner.plan_each(layouts, start_xy, goal_xy, clearance_m, border_m, workers)
+
+
+def make_worlds(
+    config: WorldConfig, split: str, altitude_m: float, model: mujoco.MjModel
+) -> Worlds:
+    """The `Worlds` of family `config` on `split`, its starts and goals at `altitude_m` (m),
+    for the scene `model` (`scene.build_model`: the fixed layout's geoms, or only the floor)."""
+    if config.kind == "fixed":
+        return FixedWorlds(config, split, altitude_m, model)
+    return SampledWorlds(config, split, model)
 
 
 # --- back to the host ----------------------------------------------------------------------
@@ -485,7 +414,7 @@ _TEST_SHIFT_M = 0.15  # ... and their test twins, this far east (disjoint from t
 def to_layout(world: World) -> Layout:
     """One world (no batch axes) as a host `Layout`: its valid obstacles, and 0.1 m training
     rectangles centred on its start and its goal (test rectangles 0.15 m east of them), so
-    that `make_env(layout=to_layout(world))` is a fixed-world env of this world."""
+    that `make_env(world=of_layout(to_layout(world)))` is a fixed-world env of this world."""
     w = jax.device_get(world)
     if np.ndim(w.start) != 1:
         raise ValueError(
