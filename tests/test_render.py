@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import uav_rl
-from uav_rl import render
+from uav_rl import render, rendering
 from uav_rl.policy import resolve_run
 
 # A renderer on an empty model: does this backend start in a fresh process?
@@ -90,7 +90,7 @@ def test_gif_path_writes_every_frame(tmp_path):
     rng = np.random.default_rng(0)
     frames = rng.integers(0, 256, (3, 24, 32, 3), dtype=np.uint8)
     frames[1] = 0  # frames that differ, so the GIF keeps all three
-    path = render.write_video(frames, str(tmp_path / "v.gif"), fps=5)
+    path = rendering.write_video(frames, str(tmp_path / "v.gif"), fps=5)
     assert path == str(tmp_path / "v.gif")
     with Image.open(path) as im:
         assert im.size == (32, 24) and im.n_frames == 3
@@ -145,6 +145,6 @@ def test_depth_inset_near_is_bright():
     frame = np.zeros((120, 160, 3), np.uint8)
     depth = np.full((9, 12), 10.0)
     depth[0, 0] = 0.0
-    out = render._inset(frame, depth, 10.0, 4)
+    out = rendering.depth_inset(frame, depth, 10.0, 4)
     assert out[6, -6 - 48, 0] == 255  # pixel (0, 0) of the inset: nearest, white
     assert out[6 + 35, -7, 0] == 0  # a far pixel: black

@@ -42,8 +42,10 @@ import numpy as np
 import tyro
 
 from uav_rl import policy
+from uav_rl.cli.parsing import fail, flags_of, parse_or_exit
+from uav_rl.cli.runs import check_run
 from uav_rl.config import EnvConfig
-from uav_rl.ppo import checkpoint, cli
+from uav_rl.ppo import checkpoint
 from uav_rl.ppo import networks as nets
 from uav_rl.ppo.config import PPOConfig
 from uav_rl.provenance import commit
@@ -224,39 +226,17 @@ def write_atomic(path: pathlib.Path, data: bytes) -> None:
 
 def parse(argv: list[str]) -> Args:
     """Args from the command line; exits 2 with one line on a bad flag, run, seed or step."""
-    args = cli.parse_or_exit(
+    args = parse_or_exit(
         PROG,
         lambda: tyro.cli(Args, args=argv, prog=PROG),
         argv,
-        ["--out", "--seed-index", "--step"],
+        flags_of(Args),
     )
     if args.out.is_dir():
-        cli.fail(PROG, f"--out must be a file path; {args.out} is a directory")
+        fail(PROG, f"--out must be a file path; {args.out} is a directory")
     if not args.out.parent.is_dir():
-        cli.fail(PROG, f"--out's directory {args.out.parent} does not exist")
-    try:
-        run = policy.resolve_run(args.run)
-    except ValueError as e:
-        cli.fail(PROG, f"RUN_OR_NAME: {e}")
-    if not (run / "config.json").is_file():
-        what = "missing" if not run.exists() else "not a run directory (no config.json)"
-        cli.fail(PROG, f"RUN_OR_NAME must be a run directory of uav_rl.train; {args.run} is {what}")
-    try:
-        config, _ = cli.read_config_file(run / "config.json")
-    except cli.ConfigFileError as e:
-        cli.fail(PROG, f"RUN_OR_NAME: {e}")
-    if not 0 <= args.seed_index < config.num_seeds:
-        cli.fail(
-            PROG,
-            f"--seed-index must be in [0, {config.num_seeds}) (the run's seeds); "
-            f"got {args.seed_index}",
-        )
-    if checkpoint.latest_step(run / "checkpoints") is None:
-        cli.fail(PROG, f"RUN_OR_NAME must hold a finalized checkpoint; {args.run} has none")
-    # a finalized step is a directory named by its number (an unfinished one has a suffix)
-    if args.step is not None and not (run / "checkpoints" / str(args.step)).is_dir():
-        steps = sorted(int(p.name) for p in (run / "checkpoints").iterdir() if p.name.isdigit())
-        cli.fail(PROG, f"--step must be one of the run's checkpoints {steps}; got {args.step}")
+        fail(PROG, f"--out's directory {args.out.parent} does not exist")
+    check_run(PROG, args.run, seed_index=args.seed_index, step=args.step, name="RUN_OR_NAME")
     return args
 
 
@@ -266,11 +246,11 @@ def main(argv: list[str] | None = None) -> None:
         import jax2onnx  # noqa: F401
         import onnx  # noqa: F401
     except ImportError:
-        cli.fail(PROG, "needs jax2onnx and onnx (pip install 'uav_rl[export]')")
+        fail(PROG, "needs jax2onnx and onnx (pip install 'uav_rl[export]')")
     try:
         model = export_model(args.run, args.seed_index, args.step)
     except ValueError as e:
-        cli.fail(PROG, f"RUN_OR_NAME: {e}")
+        fail(PROG, f"RUN_OR_NAME: {e}")
     write_atomic(args.out, model.SerializeToString())
     meta = {k: json.loads(v) for k, v in onnx_meta(model).items()}
     print(

@@ -124,56 +124,29 @@ def policy_episodes(
     (`policy="greedy"` / `"oracle"`), on the run's env (the paper's for a baseline) or on world
     family `world`. Episode i is the same start, goal and world as episode i of
     `python -m uav_rl.evaluate` (key fold_in(key(EVAL_KEY), i); `eval_key` for another key).
-    Returns the episodes of
-    `evaluation.run_episodes(..., record_trajectory=True)`, a title and the env."""
+    Returns the episodes of `evaluation.run_episodes(..., record_trajectory=True)`, a title and
+    the env. ValueError for a policy that is no baseline and no run directory."""
     import jax
 
-    from uav_rl import baselines, evaluation
-    from uav_rl.env import make_env
-    from uav_rl.policy import load_policy, make_env_for, resolve_run
-    from uav_rl.ppo.runner import EVAL_KEY
+    from uav_rl import evaluation
+    from uav_rl.cli.flight import BASELINES, flight_env, policy_source, run_of
 
-    where = {"split": split, **({"world": world} if world else {})}
-    is_run = policy not in ("greedy", "oracle")
-    env = make_env_for(policy, **where) if is_run and _is_run(policy) else make_env(**where)
-    key = jax.random.key(EVAL_KEY if eval_key is None else eval_key)
-    kwargs = dict(record_trajectory=True)
-    if policy == "greedy":
-        act = baselines.greedy_policy(env)
-        title = "greedy baseline"
-    elif policy == "oracle":
-        act, plan = baselines.oracle_policy(env)
-        kwargs["act_params"] = plan
-        title = "oracle baseline"
+    env = flight_env(policy, split=split, world=world)
+    act, act_params = policy_source(policy, env, deterministic=deterministic, seed_index=seed_index)
+    if policy in BASELINES:
+        title = f"{policy} baseline"
     else:
-        run_dir = resolve_run(policy)
-        if not (run_dir / "config.json").exists():
-            raise ValueError(
-                f"policy must be 'greedy', 'oracle' or a run directory with config.json; "
-                f"got {str(policy)!r}"
-            )
-        pi = load_policy(run_dir, deterministic=deterministic, seed_index=seed_index)
-
-        def act(state, k):
-            return pi(state.obs, k)
-
-        title = f"{run_dir.name} (seed index {seed_index})"
-    eps = evaluation.run_episodes(env, act, key, episodes, **kwargs)
+        title = f"{run_of(policy).name} (seed index {seed_index})"
+    key = jax.random.key(evaluation.EVAL_KEY if eval_key is None else eval_key)
+    eps = evaluation.run_episodes(
+        env, act, key, episodes, record_trajectory=True, act_params=act_params
+    )
     rate = float(np.mean(eps["goal_reached"]))
     family = env.config.world.family
     where = f"{split} split" if family == "paper" else f"held-out {family} worlds"
     if family != "paper" and split == "train":
         where = f"training-split {family} worlds"
     return eps, f"{title}: {where}, {rate:.0%} goals over {episodes} episodes", env
-
-
-def _is_run(path) -> bool:
-    from uav_rl.policy import resolve_run
-
-    try:
-        return (resolve_run(path) / "config.json").exists()
-    except ValueError:
-        return False
 
 
 def worlds_figure(env, episodes: dict[str, np.ndarray], title: str | None = None, panels: int = 9):

@@ -36,8 +36,10 @@ import time
 import tyro
 
 from uav_rl import compile_cache, worlds
+from uav_rl.cli import parsing as cli
+from uav_rl.cli.runs import read_config_or_exit
 from uav_rl.config import EnvConfig
-from uav_rl.ppo import checkpoint, cli, runner
+from uav_rl.ppo import checkpoint, runner
 from uav_rl.ppo.config import PRESETS, PROCESS_FIELDS, ConfigError, TrainConfig, preset
 
 
@@ -48,7 +50,7 @@ class Args:
     preset: str = "paper"
     """Which preset supplies the defaults: paper, fast or worlds (the default with a sampled
     --world)."""
-    world: str | None = None
+    world: cli.WorldName = None
     """The world family to train on: paper (the fixed map) or random (a new world every
     episode); forest and city are kept for held-out evaluation. Default: paper, or the
     --config-file's env."""
@@ -71,44 +73,33 @@ class Args:
 PROG = "python -m uav_rl.train"
 
 
-def _value(argv: list[str], name: str, allowed: str) -> str | None:
-    """The value of flag `name` in argv (`--x v` or `--x=v`, the last one), or None."""
-    value = None
-    for i, a in enumerate(argv):
-        if a == name:
-            if i + 1 >= len(argv) or argv[i + 1].startswith("--"):
-                cli.fail(PROG, f"{name} needs a value: {allowed}")
-            value = argv[i + 1]
-        elif a.startswith(name + "="):
-            value = a.split("=", 1)[1]
-    return value
-
-
 def _world(argv: list[str]) -> worlds.WorldConfig | None:
     """The family of --world, or None when not given; exits 2 on an unknown name."""
-    name = _value(argv, "--world", f"one of {tuple(worlds.FAMILIES)}")
+    name = cli.flag_value(PROG, argv, "--world", f"one of {tuple(worlds.FAMILIES)}")
     if name is None:
         return None
-    if name not in worlds.FAMILIES:
-        cli.fail(PROG, f"--world must be one of {tuple(worlds.FAMILIES)}; got {name!r}")
-    return worlds.FAMILIES[name]
+    try:
+        return worlds.FAMILIES[cli.world_name(name)]
+    except ValueError as e:
+        cli.fail(PROG, f"--world {e}")
 
 
 def _defaults(argv: list[str]) -> tuple[str, TrainConfig, EnvConfig]:
     """(preset name, default config, env config) from --preset or --config-file, and --world."""
     world = _world(argv)
     sampled = world is not None and world.kind != "fixed"
-    name = _value(argv, "--preset", f"one of {PRESETS}") or ("worlds" if sampled else "paper")
+    name = cli.flag_value(PROG, argv, "--preset", f"one of {PRESETS}")
+    name = name or ("worlds" if sampled else "paper")
     if name not in PRESETS:
         cli.fail(PROG, f"--preset must be one of {PRESETS}; got {name!r}")
-    file = _value(argv, "--config-file", "a JSON config file")
+    file = cli.flag_value(PROG, argv, "--config-file", "a JSON config file")
     if file is None:
         env = EnvConfig()
         config = preset(name)
     else:
         if cli.given(argv, "--preset"):
             cli.fail(PROG, "--preset and --config-file both supply the defaults; give one of them")
-        config, record = _read_config(file, "--config-file")
+        config, record = read_config_or_exit(PROG, file, "--config-file")
         name = record.get("preset") or name
         try:
             env = EnvConfig.from_dict(record.get("env", {}))
@@ -119,13 +110,6 @@ def _defaults(argv: list[str]) -> tuple[str, TrainConfig, EnvConfig]:
     if world is not None:
         env = env.replace(world=world)
     return name, config, env
-
-
-def _read_config(path, what: str):
-    try:
-        return cli.read_config_file(path)
-    except cli.ConfigFileError as e:
-        cli.fail(PROG, f"{what}: {e}")
 
 
 def parse(argv: list[str]) -> Args:
@@ -181,7 +165,7 @@ def _resumed(args: Args, argv: list[str]) -> tuple[TrainConfig, str | None]:
             f"--resume must be a run directory with config.json; {run} has none "
             "(not a run, or one killed before it started: train it afresh with --out)",
         )
-    saved, record = _read_config(run / "config.json", "--resume")
+    saved, record = read_config_or_exit(PROG, run / "config.json", "--resume")
     run_fields = checkpoint.fingerprint(saved)  # not the limits, nor a process's place
     for a, field in cli.config_flags().items():
         if field.split(".")[0] not in run_fields or not cli.given(argv, a):

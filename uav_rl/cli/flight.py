@@ -1,0 +1,187 @@
+"""What evaluate, render and plot share: the fields that say which policy flies which episodes
+and where the output goes (`FlightArgs`; `PolicyArgs` adds the baselines), declared and checked
+once, and the env and act function a policy source flies (`flight_env`, `policy_source`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import pathlib
+from collections.abc import Sequence
+from typing import Annotated, Any, Literal, TypeVar
+
+import tyro
+
+from uav_rl.cli.parsing import WorldName, fail, flags_of, parse_or_exit, policy_switch
+from uav_rl.cli.runs import check_run, default_output, output_tags
+from uav_rl.evaluation import EVAL_KEY
+from uav_rl.validation import check, is_int
+
+Split = Literal["train", "test"]
+"""Start/goal rectangles (`uav_rl.config.SPLITS`), or for sampled worlds training or held-out
+worlds."""
+
+BASELINES = ("greedy", "oracle")
+"""The policy sources that need no run (`uav_rl.baselines`)."""
+
+A = TypeVar("A", bound="FlightArgs")
+
+
+@dataclasses.dataclass(frozen=True)
+class FlightArgs:
+    """Which policy flies which test episodes, and where the output goes."""
+
+    run_dir: Annotated[str | None, tyro.conf.Positional, tyro.conf.arg(metavar="RUN_DIR")] = None
+    """RUN_DIR: a run directory written by `python -m uav_rl.train`, or a shipped policy
+    (`pretrained:fast`, `pretrained:random`)."""
+    episodes: int = 100
+    """Episodes to fly."""
+    split: Split = "test"
+    """Start/goal rectangles (or, for sampled worlds, training or held-out worlds)."""
+    world: WorldName = None
+    """World family to fly (paper, random, forest, city); default the run's own (the paper's
+    for a baseline). Each episode is drawn in its own world."""
+    deterministic: bool = True
+    """Argmax actions (--deterministic) or sampled ones (--stochastic, RLlib's default)."""
+    seed_index: int | None = None
+    """Which seed of the run flies (0 .. num_seeds - 1); default every seed (evaluate) or seed
+    0 (render, plot)."""
+    eval_key: int = EVAL_KEY
+    """Episode i uses fold_in(key(eval_key), i): the default is the test set every run,
+    `python -m uav_rl.evaluate`, `uav_rl.render` and `uav_rl.plot` fly."""
+    out: pathlib.Path | None = None
+    """Output file; default named by the flags given, in RUN_DIR (for a shipped policy or a
+    baseline in the working directory): e.g. RUN_DIR/eval_[WORLD_]SPLIT_MODE_EPISODES.json,
+    video_..._keyK.mp4, trajectories_..._seedK.png."""
+
+    def __post_init__(self):
+        check(
+            type(self).__name__,
+            is_int(self.episodes) and 0 < self.episodes < 2**31,
+            "episodes",
+            "an int in [1, 2**31)",
+            self.episodes,
+        )
+
+    @property
+    def trained(self) -> bool:
+        """Whether a run's trained policy flies (not a baseline)."""
+        return True
+
+    @property
+    def source(self) -> str | None:
+        """What flies: RUN_DIR, or a baseline's name."""
+        return self.run_dir
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicyArgs(FlightArgs):
+    """`FlightArgs` whose policy may be a baseline instead of a run's (render, plot)."""
+
+    policy: Literal["trained", "greedy", "oracle"] = "trained"
+    """Which policy flies: the run's trained one (RUN_DIR), or a baseline (no run needed)."""
+
+    @property
+    def trained(self) -> bool:
+        return self.policy == "trained"
+
+    @property
+    def source(self) -> str | None:
+        return self.run_dir if self.trained else self.policy
+
+
+def parse(prog: str, cls: type[A], argv: Sequence[str]) -> A:
+    """`cls` (a `FlightArgs`) from the command line, `--stochastic` read as
+    `--no-deterministic`; exits 2 with one line on a bad flag or value."""
+    argv = policy_switch(argv)
+    return parse_or_exit(
+        prog,
+        lambda: tyro.cli(cls, args=argv, prog=prog),
+        argv,
+        [*flags_of(cls), "--stochastic"],
+    )
+
+
+def check_flight(
+    prog: str, args: FlightArgs, *, step: int | None = None
+) -> tuple[pathlib.Path | None, int | None]:
+    """The checks of parsed `args` that look at files: --out not a directory, RUN_DIR given
+    where a trained policy flies, and a run with seed `seed_index` and checkpoint `step`. Exits
+    2 with one line. (run directory, checkpoint step: `step`, default the newest) of a trained
+    policy, (None, None) for a baseline."""
+    if args.out is not None and args.out.is_dir():
+        fail(prog, f"--out must be a file path; {args.out} is a directory")
+    if not args.trained:
+        return None, None
+    if args.run_dir is None:
+        hint = (
+            " with --policy trained (or use greedy|oracle)"
+            if isinstance(args, PolicyArgs)
+            else ": a run directory of python -m uav_rl.train, or pretrained:NAME"
+        )
+        fail(prog, f"RUN_DIR is required{hint}")
+    run, _, step = check_run(prog, args.run_dir, seed_index=args.seed_index, step=step)
+    return run, step
+
+
+def default_out(args: FlightArgs, stem: str, ext: str, *, step: int | None = None):
+    """The default output of `args` (`default_output` named by `output_tags`): the mode of a
+    trained policy, the step where given."""
+    tags = output_tags(
+        world=args.world,
+        split=args.split,
+        deterministic=args.deterministic if args.trained else None,
+        episodes=args.episodes,
+        seed_index=args.seed_index,
+        step=step,
+        eval_key=args.eval_key,
+    )
+    return default_output(args.source, stem, ext, tags, run=args.trained)
+
+
+def run_of(source: str | pathlib.Path) -> pathlib.Path:
+    """The run directory of a policy source that is no baseline; ValueError where it is an
+    unknown shipped name or a path without config.json."""
+    from uav_rl.policy import resolve_run
+
+    run = resolve_run(source)
+    if not (run / "config.json").exists():
+        raise ValueError(
+            f"policy must be 'greedy', 'oracle' or a run directory with config.json; "
+            f"got {str(source)!r}"
+        )
+    return run
+
+
+def flight_env(source: str | pathlib.Path, *, split: str, world: str | None = None):
+    """The env `source` flies: a run's own (`make_env_for`), or the paper's defaults for a
+    baseline (`BASELINES`), on split `split` and, where given, world family `world`."""
+    import uav_rl
+
+    where = {"split": split, **({"world": world} if world else {})}
+    if source in BASELINES:
+        return uav_rl.make_env(**where)
+    return uav_rl.make_env_for(run_of(source), **where)
+
+
+def acts_on_obs(policy, state, key):
+    """`act_fn(state, key)` of a policy of observations (`uav_rl.load_policy`)."""
+    return policy(state.obs, key)
+
+
+def policy_source(
+    source: str | pathlib.Path, env, *, deterministic: bool = True, seed_index: int = 0
+) -> tuple[Any, Any]:
+    """(act_fn, act_params) for `evaluation.run_episodes(env, act_fn, ..., act_params=...)` of a
+    policy source: "greedy" (act_params None), "oracle" (act_params its host planner
+    `(start (B, 3), goal (B, 3), world) -> {"waypoints": ...}`), or a run directory / shipped
+    policy (its `load_policy`, act_params None). ValueError for a source that is none of them."""
+    from uav_rl import baselines
+    from uav_rl.policy import load_policy
+
+    if source == "greedy":
+        return baselines.greedy_policy(env), None
+    if source == "oracle":
+        return baselines.oracle_policy(env)
+    policy = load_policy(run_of(source), deterministic=deterministic, seed_index=seed_index)
+    return functools.partial(acts_on_obs, policy), None

@@ -1,0 +1,193 @@
+"""tyro parsing for the commands: every error one line `PROG: error: ...` with status 2
+(argparse's), flags named as the user typed them, and the typed fields several commands share."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import difflib
+import io
+import re
+import sys
+from collections.abc import Callable, Sequence
+from typing import Annotated, NoReturn, TypeVar
+
+from tyro.constructors import PrimitiveConstructorSpec
+
+from uav_rl import worlds
+from uav_rl.validation import ConfigError
+
+T = TypeVar("T")
+
+
+def fail(prog: str, message: str) -> NoReturn:
+    """Prints `prog: error: message` to stderr and exits with status 2 (argparse's)."""
+    print(f"{prog}: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def flag(field: str) -> str:
+    """The flag of a (possibly dotted) config field: `ppo.minibatch_size` -> `--minibatch-size`."""
+    return "--" + field.split(".")[-1].replace("_", "-")
+
+
+def flags_of(cls: type) -> list[str]:
+    """The flags of an argument dataclass's fields (`seed_index` -> `--seed-index`), for the
+    "did you mean" of an unknown flag."""
+    return [flag(f.name) for f in dataclasses.fields(cls)]
+
+
+def config_flags() -> dict[str, str]:
+    """{flag: dotted field} of every `TrainConfig` / `PPOConfig` field: `--lr` -> `ppo.lr`."""
+    from uav_rl.ppo.config import PPOConfig, TrainConfig
+
+    out = {flag(f.name): f.name for f in dataclasses.fields(TrainConfig) if f.name != "ppo"}
+    out.update({flag(f.name): f"ppo.{f.name}" for f in dataclasses.fields(PPOConfig)})
+    return out
+
+
+def given(argv: Sequence[str], name: str) -> bool:
+    """Whether `argv` sets flag `name` (`--x v`, `--x=v`, or `--no-x` for a bool)."""
+    neg = "--no-" + name[2:]
+    return any(a in (name, neg) or a.startswith(name + "=") for a in argv)
+
+
+def flag_value(prog: str, argv: Sequence[str], name: str, allowed: str) -> str | None:
+    """The value of flag `name` in `argv` (`--x v` or `--x=v`, the last one), or None where it is
+    not given: for a flag read before tyro parses (one that picks the defaults). Exits 2 where
+    it has no value, naming what it takes (`allowed`)."""
+    value = None
+    for i, a in enumerate(argv):
+        if a == name:
+            if i + 1 >= len(argv) or argv[i + 1].startswith("--"):
+                fail(prog, f"{name} needs a value: {allowed}")
+            value = argv[i + 1]
+        elif a.startswith(name + "="):
+            value = a.split("=", 1)[1]
+    return value
+
+
+def world_name(name: str) -> str:
+    """`name` where it names a world family of `worlds.FAMILIES`; else ValueError saying which
+    do. The one check of a `--world` value."""
+    if name not in worlds.FAMILIES:
+        raise ValueError(f"must be one of {tuple(worlds.FAMILIES)}; got {name!r}")
+    return name
+
+
+def _world_from_str(args: list[str]) -> str:
+    return world_name(args[0])
+
+
+def _is_world(value: object) -> bool:
+    return value is None or value in worlds.FAMILIES
+
+
+def _world_to_str(value: str | None) -> list[str]:
+    return [str(value)]
+
+
+WorldName = Annotated[
+    str | None,
+    PrimitiveConstructorSpec(
+        nargs=1,
+        metavar="{" + ",".join(worlds.FAMILIES) + "}",
+        instance_from_str=_world_from_str,
+        is_instance=_is_world,
+        str_from_instance=_world_to_str,
+    ),
+]
+"""A `--world` field: a family name of `worlds.FAMILIES`, or None (not given)."""
+
+
+def one_line(text: str, argv: Sequence[str] = (), flags: Sequence[str] = ()) -> str:
+    """tyro's boxed error as one line: the box's first section, frame characters removed, a
+    config field's name replaced by its flag, a parse error turned into what the flag takes; an
+    unknown flag gets the nearest of `flags`, a stray value the flag before it in `argv`."""
+    sections: list[list[str]] = [[]]
+    boxed = text.lstrip().startswith("╭")  # rich's box; without a terminal it may draw ASCII
+    for raw in text.splitlines():
+        raw = raw.strip()
+        if raw.startswith(("╭", "╰")):  # the box's title and bottom edges
+            continue
+        if set(raw) <= set("│─- "):
+            if sections[-1]:
+                sections.append([])  # a rule: the title, message and help text are apart
+            continue
+        sections[-1].append(raw.strip("│ "))
+    sections = [sec for sec in sections if sec]
+    first = 0 if boxed or len(sections) < 2 else 1  # ASCII: the title is a section of its own
+    msg = " ".join(sections[first]) if sections else "bad arguments (see --help)"
+    msg = re.sub(  # a field's own validation (`__post_init__`) of a config or argument class
+        r"(?:Error parsing [A-Za-z_.]*: )?\b\w*(?:Config|Args)\.([a-z_.]+)",
+        lambda m: flag(m.group(1)),
+        msg,
+    )
+    m = re.fullmatch(r"Error parsing (--[a-z0-9-]+): (must be .*)", msg)  # a typed field's own
+    if m:
+        return f"{m.group(1)} {m.group(2)}"
+    for pattern, takes in _PARSE_ERRORS:
+        m = re.fullmatch(r"Error parsing (--[a-z0-9-]+): " + pattern, msg)
+        if m:
+            return f"{m.group(1)} must be {takes}; got {m.group(2)}"
+    m = re.fullmatch(r"Missing value for argument '(--[a-z0-9-]+)'\. Expected .*", msg)
+    if m:
+        return f"{m.group(1)} needs a value"
+    m = re.fullmatch(r"invalid choice (.*) for argument '(--[a-z0-9-]+)'\. Expected (.*?)\.?", msg)
+    if m:
+        return f"{m.group(2)} must be {m.group(3).rstrip()}; got {m.group(1)}"
+    m = re.fullmatch(r"Unrecognized options: (.*)", msg)
+    if m:
+        return _unrecognized(m.group(1).split(", ")[0], list(argv), list(flags)) or msg
+    return msg
+
+
+_PARSE_ERRORS = (
+    (r"invalid literal for int\(\) with base 10: (.*)", "an int"),
+    (r"could not convert string to float: (.*)", "a number"),
+    (r"no type matching \{None\}\|INT could be instantiated from \[(.*)\]\.?", "None or an int"),
+    (
+        r"no type matching \{None\}\|FLOAT could be instantiated from \[(.*)\]\.?",
+        "None or a number",
+    ),
+    (r"Could not find valid parse for arguments: \[(.*)\]", "one or more ints"),
+)
+
+
+def _unrecognized(token: str, argv: list[str], flags: list[str]) -> str | None:
+    if token.startswith("--"):
+        near = difflib.get_close_matches(token.split("=")[0], flags, n=1)
+        hint = f"did you mean {near[0]}?" if near else "see --help for the flags"
+        return f"unknown flag {token} ({hint})"
+    if token in argv:
+        before = argv[argv.index(token) - 1] if argv.index(token) > 0 else ""
+        if before.startswith("--"):
+            return (
+                f"{before} takes no value here ({before} or --no-{before[2:].removeprefix('no-')}"
+                f" for a switch); got {token!r}"
+            )
+    return f"unexpected argument {token!r} (flags are --name value; see --help)"
+
+
+def parse_or_exit(
+    prog: str, parse: Callable[[], T], argv: Sequence[str] = (), flags: Sequence[str] = ()
+) -> T:
+    """`parse()` (a tyro.cli call) with its error box turned into one line and status 2;
+    `argv` and `flags` (the known ones) sharpen the message of an unknown flag or a stray
+    value."""
+    stderr = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(stderr):
+            return parse()
+    except ConfigError as e:
+        fail(prog, f"{flag(e.field)} must be {e.allowed}; got {e.value!r}")
+    except SystemExit as e:
+        if e.code in (0, None):
+            raise
+        fail(prog, one_line(stderr.getvalue(), argv, flags))
+
+
+def policy_switch(argv: Sequence[str]) -> list[str]:
+    """`argv` with `--stochastic` spelled as tyro's `--no-deterministic`: evaluate, render and
+    plot share the switch `--deterministic` (argmax, the default) / `--stochastic` (sampled)."""
+    return ["--no-deterministic" if a == "--stochastic" else a for a in argv]

@@ -1,0 +1,189 @@
+"""Frames of episodes with MuJoCo's own renderer: a camera that follows the quad, the goal as a
+green marker and the depth image inset; the MuJoCo model of a world (`world_scene`) and the
+video file. `python -m uav_rl.render` is the command over it; `uav_rl.gym_env` draws its
+`render()` frames with it.
+
+MuJoCo picks its OpenGL backend (`MUJOCO_GL`: egl, osmesa) when it is first imported, so set it
+before `import uav_rl`; `make_renderer` raises `NoGLBackend` where none starts.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from uav_rl import worlds
+from uav_rl.config import EnvConfig
+
+
+class NoGLBackend(RuntimeError):
+    """No OpenGL backend could start for MuJoCo's renderer."""
+
+
+class Scene(NamedTuple):
+    """What a frame is drawn from: the MuJoCo model of one world and the env config (goal
+    radius, depth range). An `Env` has both fields too: its fixed map's scene."""
+
+    mj_model: Any  # mujoco.MjModel
+    config: EnvConfig
+
+
+def world_scene(env, world) -> Scene:
+    """The scene of `world` (a `worlds.World` of one env, host arrays) in `env`: the env's own
+    model for the fixed map; for a sampled world, the MuJoCo model of the world's layout alone
+    (`scene.build_model`: MuJoCo draws a model, and a sampled world has none of its own)."""
+    from uav_rl import scene
+    from uav_rl.env import make_config
+
+    if env.worlds.fixed:
+        return Scene(env.mj_model, env.config)
+    config = make_config(env.config, layout=worlds.to_layout(world))  # a fixed world of it
+    return Scene(scene.build_model(config), config)
+
+
+def record_episode(env, act_fn, key, act_params=None):
+    """One episode of `act_fn(state, key[, act_params])` from key `key` (reset and act keys
+    split from it, as `evaluation.run_episodes`' episode): qpos (T + 1, 7), depth (T + 1, H, W)
+    in metres, the outcome name and the goal (3,) m."""
+    import jax
+
+    step = jax.jit(env.step)
+    act = jax.jit(act_fn)
+    k_reset, k_act = jax.random.split(key)
+    state = jax.jit(env.reset)(k_reset)
+    qpos, depth = [np.asarray(state.data.qpos)], [np.asarray(state.obs["depth"])]
+    for t in range(env.config.max_episode_steps):
+        a = act(state, jax.random.fold_in(k_act, t), *([] if act_params is None else [act_params]))
+        state = step(state, a)
+        qpos.append(np.asarray(state.data.qpos))
+        depth.append(np.asarray(state.obs["depth"]))
+        if state.done:
+            break
+    info = state.info
+    outcome = (
+        "goal"
+        if info["goal_reached"]
+        else "collision"
+        if info["collision"]
+        else "timeout"
+        if info["truncated"]
+        else "nonfinite"
+    )
+    scale = env.config.max_range_m
+    return np.stack(qpos), np.stack(depth) * scale, outcome, np.asarray(info["goal"])
+
+
+def depth_inset(
+    frame: np.ndarray, depth_m: np.ndarray, max_range_m: float, scale: int
+) -> np.ndarray:
+    """`frame` (height, width, 3) with the depth image `depth_m` (rows, cols) pasted into its
+    top-right corner, near = bright, `scale` pixels a depth pixel, in a white border."""
+    grey = (255 * (1 - np.clip(depth_m / max_range_m, 0, 1))).astype(np.uint8)
+    big = np.kron(grey, np.ones((scale, scale), np.uint8))
+    h, w = big.shape
+    out = frame.copy()
+    out[4 : 8 + h, -8 - w : -4] = 255  # a white border
+    out[6 : 6 + h, -6 - w : -6] = big[..., None]
+    return out
+
+
+def make_renderer(model, width: int, height: int):
+    """A `mujoco.Renderer` of `model` for width x height frames; ValueError if they do not fit
+    the model's offscreen buffer, NoGLBackend (one line naming MUJOCO_GL) if no OpenGL backend
+    starts."""
+    import mujoco
+
+    buffer = model.vis.global_  # the largest frame MuJoCo draws offscreen
+    if not (0 < width <= buffer.offwidth and 0 < height <= buffer.offheight):
+        raise ValueError(
+            f"a frame must fit the scene's offscreen buffer, {buffer.offwidth} x "
+            f"{buffer.offheight}; got {width} x {height}"
+        )
+    try:
+        return mujoco.Renderer(model, height, width)
+    except Exception as e:  # noqa: BLE001 - every GL failure means the same to the user
+        reason = f"{type(e).__name__}: {e}".splitlines()[0]
+        raise NoGLBackend(
+            f"MuJoCo's renderer could not start with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r} "
+            f"({reason}). Set MUJOCO_GL before mujoco is first imported (before `import uav_rl`):"
+            " egl (a GPU, or Mesa's EGL), or osmesa on a CPU machine (apt-get install "
+            "libosmesa6)."
+        ) from e
+
+
+def draw_frame(renderer, data, config, qpos, depth_m, goal, inset_scale: int = 12) -> np.ndarray:
+    """One RGB frame (height, width, 3) uint8 of the quad at `qpos` (7,), from a camera that
+    follows it, the goal (3,) m as a green marker and the depth image `depth_m` (rows, cols) in
+    metres inset (`inset_scale` pixels a depth pixel, fewer where the inset would be wider than a
+    quarter of the frame); `data` is an `MjData` of the renderer's model, `config` the env's."""
+    import mujoco
+
+    m = renderer.model
+    data.qpos[:] = qpos
+    mujoco.mj_forward(m, data)
+    cam = mujoco.MjvCamera()
+    cam.distance, cam.elevation = 12.0, -65.0  # high enough to see over the 4 m obstacles
+    cam.lookat[:] = qpos[:3]
+    q = qpos[3:7]
+    cam.azimuth = np.degrees(
+        np.arctan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
+    )
+    renderer.update_scene(data, camera=cam)
+    scn = renderer.scene
+    if scn.ngeom < scn.maxgeom:  # the goal as a green marker
+        mujoco.mjv_initGeom(
+            scn.geoms[scn.ngeom],
+            mujoco.mjtGeom.mjGEOM_SPHERE,
+            np.array([config.goal_radius_m, 0, 0]),
+            np.asarray(goal, np.float64),
+            np.eye(3).ravel(),
+            np.array([0.1, 0.8, 0.2, 0.4], np.float32),
+        )
+        scn.ngeom += 1
+    scale = max(1, min(inset_scale, renderer.width // (4 * depth_m.shape[1])))  # a small frame
+    return depth_inset(renderer.render(), depth_m, config.max_range_m, scale)
+
+
+def render_frames(scene, qpos, depth, goal, width=640, height=480, inset_scale=12):
+    """RGB frames (T, height, width, 3) uint8 of a recorded episode (`record_episode`: qpos
+    (T, 7), depth (T, rows, cols) m, goal (3,) m) in `scene` (a `Scene`, or an `Env` for its
+    fixed map)."""
+    import mujoco
+
+    renderer = make_renderer(scene.mj_model, width, height)
+    data = mujoco.MjData(scene.mj_model)
+    try:
+        frames = [
+            draw_frame(renderer, data, scene.config, q, img, goal, inset_scale)
+            for q, img in zip(qpos, depth, strict=True)
+        ]
+    finally:
+        renderer.close()
+    return np.stack(frames)
+
+
+def write_video(frames: np.ndarray, path: str, fps: int) -> str:
+    """MP4 through imageio-ffmpeg where available, else GIF (Pillow). Returns the path written."""
+    if not path.endswith(".gif"):
+        try:
+            import imageio.v2 as imageio
+            import imageio_ffmpeg  # noqa: F401
+
+            with imageio.get_writer(path, fps=fps, macro_block_size=8) as w:
+                for f in frames:
+                    w.append_data(f)
+            return path
+        except ImportError:
+            path = os.path.splitext(path)[0] + ".gif"
+            print(
+                f"no MP4 encoder (pip install imageio imageio-ffmpeg); writing {path}",
+                file=sys.stderr,
+            )
+    from PIL import Image
+
+    images = [Image.fromarray(f) for f in frames]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    return path
