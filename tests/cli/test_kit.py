@@ -1,0 +1,96 @@
+"""The CLI kit (`uav_rl/cli/`): the flight commands' shared fields checked once, the typed
+`--world`, the one policy-source dispatch and the scene of a sampled world built without an
+env. No compiles: envs are built, never stepped."""
+
+import typing
+
+import numpy as np
+import pytest
+
+import uav_rl
+from uav_rl import baselines, evaluate, plot, render, rendering, worlds
+from uav_rl import train as train_cli
+from uav_rl.cli import flight
+from uav_rl.config import SPLITS
+from uav_rl.validation import ConfigError
+
+WORLD_ERROR = "--world must be one of ('paper', 'random', 'forest', 'city'); got 'moon'"
+COMMANDS = {  # command -> argv that flies without a run
+    "train": (train_cli, []),
+    "evaluate": (evaluate, ["pretrained:fast"]),
+    "render": (render, ["--policy", "greedy"]),
+    "plot": (plot, ["--policy", "greedy"]),
+}
+
+
+def error_line(module, argv, capsys) -> str:
+    with pytest.raises(SystemExit) as e:
+        module.parse(argv)
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    return err[0].split(": error: ", 1)[1]
+
+
+@pytest.mark.parametrize("prog", COMMANDS)
+@pytest.mark.parametrize("world", [["--world", "moon"], ["--world=moon"]])
+def test_every_command_checks_world_the_same_way(prog, world, capsys):
+    module, argv = COMMANDS[prog]
+    assert error_line(module, [*argv, *world], capsys) == WORLD_ERROR
+    assert module.parse([*argv, "--world", "forest"]).world == "forest"
+
+
+@pytest.mark.parametrize("prog", ["evaluate", "render", "plot"])
+def test_episodes_are_checked_by_the_shared_fields(prog, capsys):
+    module, argv = COMMANDS[prog]
+    line = error_line(module, [*argv, "--episodes", "0"], capsys)
+    assert line == "--episodes must be an int in [1, 2**31); got 0"
+
+
+def test_the_fields_validate_themselves():
+    with pytest.raises(ConfigError, match=r"episodes must be an int in \[1, 2\*\*31\); got 0"):
+        flight.FlightArgs(episodes=0)
+    with pytest.raises(ConfigError, match="fps must be an int > 0; got 0"):
+        render.RenderArgs(fps=0)
+    assert render.RenderArgs().episodes == 3 and plot.PlotArgs().episodes == 100
+    assert typing.get_args(flight.Split) == SPLITS
+
+
+def test_evaluate_needs_a_run_dir(capsys):
+    assert error_line(evaluate, [], capsys).startswith("RUN_DIR is required: a run directory")
+    line = error_line(render, [], capsys)
+    assert line == "RUN_DIR is required with --policy trained (or use greedy|oracle)"
+
+
+def test_one_policy_source_for_baselines_and_runs():
+    env = flight.flight_env("greedy", split="test", world="forest")
+    assert env.config.world.family == "forest" and env.config.split == "test"
+    assert flight.policy_source("greedy", env) == (baselines.greedy_policy(env), None)
+    act, plan = flight.policy_source("oracle", env)
+    assert (act, plan) == baselines.oracle_policy(env) and callable(plan)
+    run_env = flight.flight_env("pretrained:random", split="train")
+    assert run_env.config.world.family == "random" and run_env.config.split == "train"
+    act, params = flight.policy_source("pretrained:fast", uav_rl.make_env(), seed_index=2)
+    assert params is None and act.func is flight.acts_on_obs
+    with pytest.raises(ValueError, match="policy must be 'greedy', 'oracle' or a run directory"):
+        flight.policy_source("no/such/run", env)
+
+
+def test_a_sampled_worlds_scene_is_its_model_alone(monkeypatch):
+    """The scene of a sampled world is the MuJoCo model `make_env(layout=...)` would build for
+    it (the same obstacles), built without an `Env` (no MJX model, nothing cached)."""
+    env = uav_rl.make_env(world="random")
+    world = worlds.index(worlds.from_ids(np.array([3]), env.config.world), 0)
+    want = uav_rl.make_env(env.config, layout=worlds.to_layout(world))
+    fixed = uav_rl.make_env()
+
+    def no_env(*args, **kwargs):
+        raise AssertionError("world_scene built an Env")
+
+    monkeypatch.setattr(uav_rl.env.Env, "__init__", no_env)
+    scene = rendering.world_scene(env, world)
+    assert scene.config == want.config
+    assert scene.mj_model.ngeom == want.mj_model.ngeom
+    np.testing.assert_array_equal(scene.mj_model.geom_size, want.mj_model.geom_size)
+    np.testing.assert_array_equal(scene.mj_model.geom_pos, want.mj_model.geom_pos)
+    assert rendering.world_scene(fixed, None) == (fixed.mj_model, fixed.config)
