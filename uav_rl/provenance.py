@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import importlib.metadata
+import json
 import os
 import re
 import subprocess
 import sys
 
 import jax
+
+from uav_rl.runs.files import write_atomic
 
 _PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint", "numpy")
 
@@ -65,12 +68,7 @@ def provenance() -> dict:
 
 
 def write_result(path: str, result: dict) -> None:
-    """`result` as indented JSON at `path` (folders made), atomically: a temporary file beside
-    it renamed over it, so a benchmark cut off mid-write keeps its previous file."""
-    import json
-
+    """`result` as indented JSON at `path` (folders made), atomically (`runs.files.write_atomic`),
+    so a benchmark cut off mid-write keeps its previous file."""
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    with open(path + ".tmp", "w") as f:
-        json.dump(result, f, indent=2, default=str)
-        f.write("\n")
-    os.replace(path + ".tmp", path)
+    write_atomic(path, json.dumps(result, indent=2, default=str) + "\n")
