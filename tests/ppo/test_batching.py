@@ -9,6 +9,7 @@ import jax.numpy as jp
 import numpy as np
 import pytest
 
+from uav_rl.ppo import learning
 from uav_rl.ppo import train as T
 
 
@@ -68,11 +69,11 @@ def test_only_whole_episodes_and_none_lost(fake_complete):
 
 def test_minibatch_order_takes_valid_steps_first():
     mask = jax.random.uniform(jax.random.PRNGKey(3), (500,)) < 0.3
-    order = np.asarray(T.minibatch_order(mask, jax.random.PRNGKey(4)))
+    order = np.asarray(learning.minibatch_order(mask, jax.random.PRNGKey(4)))
     k = int(mask.sum())
     assert sorted(order[:k]) == list(np.flatnonzero(np.asarray(mask)))
     assert sorted(order) == list(range(500))
-    other = np.asarray(T.minibatch_order(mask, jax.random.PRNGKey(5)))
+    other = np.asarray(learning.minibatch_order(mask, jax.random.PRNGKey(5)))
     assert not np.array_equal(order[:k], other[:k])  # a fresh permutation per key
 
 

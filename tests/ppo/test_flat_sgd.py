@@ -9,6 +9,7 @@ import pytest
 from jax.flatten_util import ravel_pytree
 
 from uav_rl.ppo import config as C
+from uav_rl.ppo import learning
 from uav_rl.ppo import networks as nets
 from uav_rl.ppo import train as T
 
@@ -22,7 +23,7 @@ def params():
 def test_flat_adam_is_tree_adam(params, preset):
     opt = T.make_optimizer(C.PRESET_FNS[preset]().ppo)
     tree_state = opt.init(params)
-    flat_state, unravel_opt = T.ravel_moments(tree_state, params)
+    flat_state, unravel_opt = learning.ravel_moments(tree_state, params)
     flat, unravel = ravel_pytree(params)
     # the flat state is what the optimizer initialises for the raveled params
     ref = opt.init(flat)
@@ -57,7 +58,7 @@ def test_flat_adam_is_tree_adam(params, preset):
 def test_ravel_moments_round_trip(params):
     state = T.make_optimizer(C.paper().ppo).init(params)
     state = jax.tree.map(lambda x: x + 1.0, state)  # nonzero moments, count 1
-    flat, unravel = T.ravel_moments(state, params)
+    flat, unravel = learning.ravel_moments(state, params)
     assert sum(x.ndim == 1 for x in jax.tree.leaves(flat)) == 2  # mu and nu, one vector each
     back = unravel(flat)
     assert jax.tree.structure(back) == jax.tree.structure(state)

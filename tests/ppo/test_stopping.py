@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from uav_rl.ppo import config as C
+from uav_rl.ppo import learning
 from uav_rl.ppo import train as T
 
 
@@ -13,8 +14,8 @@ def run_rule(goal_rates, episodes=None, cfg=None, steps_per_iter=10_000):
     episodes = episodes or [100] * len(goal_rates)
     streak = 0
     for i, (g, n) in enumerate(zip(goal_rates, episodes, strict=True), start=1):
-        streak = int(T.update_streak(streak, n, g, cfg.stop_goal_rate))
-        code = int(T.stop_code_for(cfg, i, i * steps_per_iter, streak))
+        streak = int(learning.update_streak(streak, n, g, cfg.stop_goal_rate))
+        code = int(learning.stop_code_for(cfg, i, i * steps_per_iter, streak))
         if code:
             return i, T.STOP_REASONS[code]
     return None, "running"

@@ -125,6 +125,14 @@ def replicated(mesh: Mesh) -> NamedSharding:
     return NamedSharding(mesh, PartitionSpec())
 
 
+def constrain(mesh: Mesh | None, spec: PartitionSpec, tree: Any) -> Any:
+    """`tree`'s leaves constrained to `spec` on `mesh` inside a traced function; no-op without a
+    mesh (wherever JAX puts the arrays)."""
+    if mesh is None:
+        return tree
+    return jax.lax.with_sharding_constraint(tree, NamedSharding(mesh, spec))
+
+
 def place(tree: Any, shardings: Any) -> Any:
     """`tree` with each leaf on its sharding. A leaf already a `jax.Array` with that sharding is
     kept; any other (NumPy, a single-device array) must hold the whole value, the same in every

@@ -9,6 +9,9 @@ import jax.numpy as jp
 
 from uav_rl.ppo import networks as nets
 
+STAT_KEYS = ("total_loss", "policy_loss", "vf_loss", "kl", "entropy")
+"""The keys of `ppo_loss`'s statistics."""
+
 
 class Minibatch(NamedTuple):
     """One SGD minibatch of M steps."""
