@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 import uav_rl
-from uav_rl import evaluation, policy
+from uav_rl import evaluation
+from uav_rl.evaluation import EVAL_KEY
 from uav_rl.ppo import networks as nets
-from uav_rl.ppo.runner import EVAL_KEY
+from uav_rl.runs import policies
 
 SHIPPED = ("pretrained:fast", "pretrained:random")
 EPISODES = 100  # the recorded outcomes
@@ -23,11 +24,11 @@ FAMILY = "random"
 
 
 def _record(name: str) -> dict:
-    return json.loads((policy.resolve_run(name) / "pretrained.json").read_text())
+    return json.loads((policies.resolve_run(name) / "pretrained.json").read_text())
 
 
 def test_the_documented_policies_are_shipped_with_their_figures():
-    assert set(SHIPPED) <= set(policy.pretrained_names())
+    assert set(SHIPPED) <= set(policies.pretrained_names())
     for name in SHIPPED:
         record = _record(name)
         assert record["eval_key"] == EVAL_KEY
@@ -39,7 +40,7 @@ def test_the_documented_policies_are_shipped_with_their_figures():
 
 def test_unknown_pretrained_name_lists_the_shipped_ones():
     with pytest.raises(ValueError, match="pretrained:fast"):
-        policy.resolve_run("pretrained:nope")
+        policies.resolve_run("pretrained:nope")
 
 
 @pytest.fixture(scope="module")
@@ -48,17 +49,17 @@ def flown():
     compiled for all (same network and observation)."""
     envs, out = {}, {}
     for name in SHIPPED:
-        cfg = policy.load_env_config(name).replace(world=uav_rl.FAMILIES[FAMILY], split="test")
+        cfg = policies.load_env_config(name).replace(world=uav_rl.FAMILIES[FAMILY], split="test")
         env = envs.setdefault(cfg, uav_rl.make_env(cfg))
-        train_cfg = policy.load_config(name)
+        train_cfg = policies.load_config(name)
         networks = nets.make_networks(cfg.num_actions, train_cfg.ppo.hidden_sizes)
-        act = policy.act_fn(networks, train_cfg.ppo, True)
+        act = policies.act_fn(networks, train_cfg.ppo, True)
         out[name] = evaluation.run_episodes(
             env,
             act,
             jax.random.key(EVAL_KEY),
             EPISODES,
-            policy_params=policy.load_params(name),
+            policy_params=policies.load_params(name),
         )
     return out
 
@@ -77,9 +78,9 @@ def test_shipped_policy_flies_held_out_episodes_as_recorded(flown, name):
 def test_seed_index_picks_one_of_the_shipped_seeds():
     """`load_params` / `load_policy(seed_index=...)` pick seed k of a 3-seed run, and an index
     past the last names the range."""
-    p0, p1 = (policy.load_params("pretrained:random", k) for k in (0, 1))
+    p0, p1 = (policies.load_params("pretrained:random", k) for k in (0, 1))
     leaves0, leaves1 = jax.tree.leaves(p0), jax.tree.leaves(p1)
     assert [x.shape for x in leaves0] == [x.shape for x in leaves1]
     assert not all(np.array_equal(a, b) for a, b in zip(leaves0, leaves1, strict=True))
     with pytest.raises(ValueError, match=r"seed_index must be in \[0, 3\)"):
-        policy.load_params("pretrained:random", 3)
+        policies.load_params("pretrained:random", 3)

@@ -126,8 +126,8 @@ def fake_config():
     )
 
 
+@functools.cache
 def _compiled(cfg):
-    from types import SimpleNamespace
 
     from uav_rl.ppo import train as T
 

@@ -88,8 +88,8 @@ def test_fast_preset_and_lookup():
 def test_substep_unroll_reaches_the_trainers_env(env):
     """The fast preset compiles its env step's substep loop once per substep (`substep_unroll`
     1), the paper preset two at a time; the trainer's env and the evaluation's carry it."""
-    from uav_rl.ppo import runner
     from uav_rl.ppo.train import make_trainer
+    from uav_rl.runs import loop
 
     assert (C.fast().substep_unroll, C.worlds().substep_unroll, C.paper().substep_unroll) == (
         1,
@@ -99,7 +99,7 @@ def test_substep_unroll_reaches_the_trainers_env(env):
     ppo = dataclasses.replace(C.fast().ppo, minibatch_size=64)
     trainer = make_trainer(C.fast().replace(num_envs=8, train_batch_size=64, ppo=ppo), env)
     assert trainer.env.substep_unroll == 1 and env.substep_unroll == 2
-    assert runner._eval_env(trainer, "test").substep_unroll == 1
+    assert loop.test_env(env, trainer.config).substep_unroll == 1
     with pytest.raises(C.ConfigError, match=r"TrainConfig\.substep_unroll must be an int > 0"):
         C.TrainConfig(substep_unroll=0)
 

@@ -36,13 +36,13 @@ SUMMARY = ("stop_reason", "iterations", "env_steps")  # what every process must 
 def worker(out: str, resume: str) -> None:
     """One process of the job (`python -c`; where it sits comes from UAV_RL_* variables):
     trains TINY for 3 iterations, or resumes it."""
-    from uav_rl.ppo import runner
+    from uav_rl.runs import files, loop
 
     mesh = distributed.setup(TINY)
     assert [d.process_index for d in mesh.devices.flat] == [0, 1]
-    result = runner.train_run(TINY, out, resume=resume == "resume")
+    result = loop.train_run(TINY, out, resume=resume == "resume")
     summary = {k: result["training"]["per_seed"][0][k] for k in SUMMARY}
-    print("RESULT " + json.dumps(summary, default=runner._json_value), flush=True)
+    print("RESULT " + json.dumps(summary, default=files.json_value), flush=True)
 
 
 def _free_port() -> int:

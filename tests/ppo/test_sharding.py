@@ -15,7 +15,7 @@ from jax.sharding import PartitionSpec as P
 
 from uav_rl import train as train_cli
 from uav_rl.ppo import config as C
-from uav_rl.ppo import distributed, runner
+from uav_rl.ppo import distributed
 from uav_rl.ppo import train as T
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -23,16 +23,16 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 def _run(cfg, devices: int, iterations: int = 2, programs: int = 1):
     """(final state, metrics per iteration, compiled step) of `iterations` on `devices`, the
-    step as one program or as the CLI's two (`runner._seed_halves`)."""
+    step as one program or as the CLI's two (`programs.seed_halves`)."""
     from tests.ppo.conftest import FAKE_L, FakeAutoResetEnv
 
     cfg = cfg.replace(devices=devices)
     mesh = distributed.make_mesh(cfg)
     trainer = T.make_trainer(cfg, FakeAutoResetEnv(FAKE_L), mesh)
-    init, step = runner._seed_fns(trainer, cfg.num_seeds)
-    ts = init(distributed.place(runner._seed_keys(cfg), distributed.replicated(mesh)))
+    init, step = programs.seed_fns(trainer, cfg.num_seeds)
+    ts = init(distributed.place(programs.seed_keys(cfg), distributed.replicated(mesh)))
     if programs == 2:
-        compiled, _ = runner._compile_halves(*runner._seed_halves(trainer, ts), ts)
+        compiled, _ = programs.compile_halves(*programs.seed_halves(trainer, ts), ts)
     else:
         compiled = step.lower(ts).compile()
     metrics = []

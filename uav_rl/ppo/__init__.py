@@ -1,16 +1,20 @@
 """PPO for the navigation task: RLlib 1.x's algorithm (the paper's `PPOTrainer`) in JAX.
 
-- `config`: `PPOConfig` / `TrainConfig` and the `paper` and `fast` presets (measurements in
-  their docstrings).
+- `config`: `PPOConfig` / `TrainConfig` and the `paper`, `fast` and `worlds` presets.
 - `networks`: separate policy and value MLPs over the flat observation (depth raveled,
   heading rad, distance / 30 m), categorical policy.
 - `losses`: RLlib's surrogate + KL penalty + clipped value loss - entropy, adaptive KL.
 - `gae`: GAE as a reverse scan.
+- `state`: the static `Learner` bundle, `TrainState`, `Transition` (its outcome fields from
+  `uav_rl.task.OUTCOMES`), `Rollout`.
+- `acting`: the rollout; `learning`: GAE, SGD and the learn step.
 - `train`: `make_train(config)(key)` (a whole run, vmappable over seeds) and
   `make_trainer(config)` (`init` / `iteration` for a driver); batching modes in its docstring.
-- `checkpoint`: orbax checkpoints that resume a run exactly.
-- `runner`: the run directory (metrics.jsonl, checkpoints, eval.json, curves.png);
-  `curves`: the plots; `cli`: one-line flag errors for `python -m uav_rl.train` / `evaluate`.
+- `programs`: the jitted per-seed programs a run compiles (`seed_fns`, `seed_halves`,
+  `compile_halves`).
+- `distributed`: the device mesh and multi-host start-up; `curves`: the training plots.
+
+The run directory (files, checkpoints, the loop, evaluation, policies) is `uav_rl.runs`.
 """
 
 from uav_rl.ppo.config import PPOConfig, TrainConfig, fast, paper, preset

@@ -6,7 +6,7 @@ import jax
 import numpy as np
 import pytest
 
-from uav_rl.ppo import checkpoint
+from uav_rl.runs import checkpoint
 
 
 def leaves_equal(a, b) -> bool:
@@ -84,7 +84,7 @@ def test_keeps_newest(tmp_path, fake_complete):
 SAVE_ON_TWO_DEVICES = """
 import jax, jax.numpy as jp, numpy as np, orbax.checkpoint as ocp, sys
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
-from uav_rl.ppo import checkpoint
+from uav_rl.runs import checkpoint
 mesh = Mesh(np.array(jax.devices()), ("data",))
 x = jax.device_put(jp.arange(8.0).reshape(4, 2), NamedSharding(mesh, P("data")))
 w = jax.device_put(jp.ones(3), NamedSharding(mesh, P()))
@@ -122,7 +122,7 @@ def test_params_restore_is_quiet_but_other_warnings_pass(caplog):
     """Orbax's "Metadata file does not exist" on a params-only restore is dropped, only there."""
     import logging
 
-    from uav_rl.policy import resolve_run
+    from uav_rl.runs.policies import resolve_run
 
     absl = logging.getLogger("absl")
     with caplog.at_level(logging.WARNING, logger="absl"):

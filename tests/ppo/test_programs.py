@@ -1,20 +1,18 @@
-"""The run driver's pieces: seeds vmapped in one state, a stopped seed frozen, JSON lines."""
-
-import json
+"""The compiled programs a run drives: seeds vmapped in one state, a stopped seed frozen, the
+step as two programs the same as the step as one."""
 
 import jax
 import jax.numpy as jp
 import numpy as np
-import pytest
 
-from uav_rl.ppo import distributed, runner
+from uav_rl.ppo import distributed, programs
 from uav_rl.ppo import train as T
 
 
 def test_seeds_run_apart_and_a_stopped_seed_freezes(fake_complete):
     cfg = fake_complete.config.replace(num_seeds=2)
-    init, step = runner._seed_fns(fake_complete.trainer, 2)
-    ts = init(runner._seed_keys(cfg))
+    init, step = programs.seed_fns(fake_complete.trainer, 2)
+    ts = init(programs.seed_keys(cfg))
     assert ts.iteration.shape == (2,)
     ts, m, finite = step(ts)
     assert all(np.asarray(f).tolist() == [True, True] for f in jax.tree.leaves(finite))
@@ -30,26 +28,6 @@ def test_seeds_run_apart_and_a_stopped_seed_freezes(fake_complete):
         if not np.array_equal(a, b)
     ]
     assert differ == []
-
-
-def test_jsonl_lines_are_whole_and_nan_is_null(tmp_path):
-    path = tmp_path / "m.jsonl"
-    runner.append_jsonl(path, {"a": np.float32(1.5), "b": float("nan"), "c": np.int32(3)})
-    runner.append_jsonl(path, {"a": 2})
-    assert runner.read_jsonl(path) == [{"a": 1.5, "b": None, "c": 3}, {"a": 2}]
-    assert all(json.loads(x) for x in path.read_text().splitlines())
-
-
-def test_csv_rows_follow_the_header_and_nan_is_empty(tmp_path):
-    path = tmp_path / "p.csv"
-    # values as metrics.jsonl writes them: a float32 in full, NaN and None as nothing
-    runner.append_csv(path, {"iteration": np.int32(1), "loss": np.float32(0.1), "why": None})
-    runner.append_csv(path, {"loss": float("nan"), "iteration": 2, "why": "goal_rate"})
-    assert path.read_text() == "iteration,loss,why\n1,0.10000000149011612,\n2,,goal_rate\n"
-    runner.write_csv(path, [{"iteration": 1, "loss": 0.25, "why": None}])
-    assert path.read_text() == "iteration,loss,why\n1,0.25,\n"
-    runner.write_csv(path, [])
-    assert not path.exists()
 
 
 def test_rollout_and_learn_compiled_apart_are_the_iteration(fake_complete):
@@ -70,7 +48,7 @@ def test_rollout_and_learn_compiled_apart_are_the_iteration(fake_complete):
 
 
 def test_the_step_as_two_programs_is_the_step(fake_complete):
-    """`_seed_halves` (the CLI's step, compiled as two programs at once) gives `_seed_fns`'s
+    """`seed_halves` (the CLI's step, compiled as two programs at once) gives `seed_fns`'s
     state, metrics and finite flags: one seed, and two seeds of which one has stopped; without a
     mesh, and on the one-device mesh the CLI builds (states and rollouts laid out on it)."""
     from tests.ppo.conftest import FAKE_L, FakeAutoResetEnv
@@ -80,12 +58,12 @@ def test_the_step_as_two_programs_is_the_step(fake_complete):
     for t in (fake_complete.trainer, meshed):
         for num_seeds in (1, 2):
             cfg = fake_complete.config.replace(num_seeds=num_seeds)
-            init, step = runner._seed_fns(t, num_seeds)
-            ts = init(distributed.place(runner._seed_keys(cfg), distributed.replicated(mesh)))
+            init, step = programs.seed_fns(t, num_seeds)
+            ts = init(distributed.place(programs.seed_keys(cfg), distributed.replicated(mesh)))
             if num_seeds == 2:
                 ts = ts.replace(stop_code=jp.array([0, 1], jp.int32))
             abstract = jax.eval_shape(lambda x: x, ts)
-            halves, seconds = runner._compile_halves(*runner._seed_halves(t, abstract), abstract)
+            halves, seconds = programs.compile_halves(*programs.seed_halves(t, abstract), abstract)
             assert seconds > 0
             ref, got = step(ts), halves(ts)
             for a, b in zip(jax.tree.leaves(ref), jax.tree.leaves(got), strict=True):
@@ -96,12 +74,3 @@ def test_the_step_as_two_programs_is_the_step(fake_complete):
                 want = T.state_sharding(abstract, mesh, lead=1)
                 for x, sharding in zip(jax.tree.leaves(got[0]), jax.tree.leaves(want), strict=True):
                     assert x.sharding.is_equivalent_to(sharding, x.ndim)
-
-
-def test_step_programs_setting_is_checked(monkeypatch):
-    for value, want in (("1", 1), ("2", 2), (" 2 ", 2)):
-        monkeypatch.setenv("UAV_RL_STEP_PROGRAMS", value)
-        assert runner._step_programs() == want
-    monkeypatch.setenv("UAV_RL_STEP_PROGRAMS", "two")
-    with pytest.raises(ValueError, match="UAV_RL_STEP_PROGRAMS must be 1 or 2"):
-        runner._step_programs()

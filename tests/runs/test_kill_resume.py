@@ -24,7 +24,7 @@ import jax
 import numpy as np
 import pytest
 
-from uav_rl.ppo import checkpoint, runner
+from uav_rl.runs import checkpoint, files
 
 from ..conftest import train_in_background
 
@@ -62,16 +62,16 @@ die = lambda: os.kill(os.getpid(), signal.SIGKILL)
 import jax
 from orbax.checkpoint._src.path import atomicity, deleter
 from uav_rl import train
-from uav_rl.ppo import runner
+from uav_rl.runs import evaluate, files
 if kind == "half":
-    append = runner.append_jsonl
+    append = files.append_jsonl
     def hook(path, rec):
         if int(rec["iteration"]) == n:
             with open(path, "a") as f:
-                f.write(runner.json.dumps({k: runner._json_value(v) for k, v in rec.items()})[:40])
+                f.write(files.json.dumps({k: files.json_value(v) for k, v in rec.items()})[:40])
             die()
         append(path, rec)
-    runner.append_jsonl = hook
+    files.append_jsonl = hook
 elif kind == "compute":
     get, seen = jax.device_get, [0]
     def hook(x):
@@ -83,13 +83,13 @@ elif kind == "compute":
         return get(x)
     jax.device_get = hook
 elif kind == "rewrite":
-    write = runner.write_atomic
+    write = files.write_atomic
     def hook(path, text):
         if path.name == "metrics.jsonl":
             path.with_name(path.name + ".tmp").write_text(text)
             die()
         write(path, text)
-    runner.write_atomic = hook
+    files.write_atomic = hook
 elif kind in ("tmp", "commit"):
     finalize = atomicity.AtomicRenameTemporaryPath.finalize
     async def hook(self, *a, **k):
@@ -111,7 +111,7 @@ elif kind == "delete":
 elif kind == "eval":
     def hook(*a, **k):
         die()
-    runner.evaluate_params = hook
+    evaluate.evaluate_params = hook
 train.main(argv)
 raise SystemExit("the kill point was never reached")
 """
@@ -276,8 +276,8 @@ def test_unfinished_steps_and_cut_short_rows_are_ignored(tmp_path, fake_complete
     assert sorted(p.name for p in tmp_path.iterdir()) == ["1"]
 
     path = tmp_path / "m.jsonl"
-    runner.write_atomic(path, '{"iteration": 1}\n{"iteration": 2}\n{"iter')
-    assert [r["iteration"] for r in runner.read_jsonl(path)] == [1, 2]
+    files.write_atomic(path, '{"iteration": 1}\n{"iteration": 2}\n{"iter')
+    assert [r["iteration"] for r in files.read_jsonl(path)] == [1, 2]
     assert not path.with_name("m.jsonl.tmp").exists()
 
 

@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 from uav_rl import train as train_cli
-from uav_rl.policy import load_policy
-from uav_rl.ppo import checkpoint, runner
 from uav_rl.ppo import config as C
+from uav_rl.ppo import programs
 from uav_rl.ppo.train import make_trainer
+from uav_rl.runs import checkpoint, loop
+from uav_rl.runs.policies import load_policy
 
 FAKE_RUN = [
     "--num-envs", "4",
@@ -31,10 +32,10 @@ FAKE_RUN = [
 
 
 def poisoned_trainers(monkeypatch, fake_env_cls, what: str, at: int):
-    """`runner.make_trainer` on the fake env whose iteration `at` returns a NaN `what` (a loss
+    """`loop.make_trainer` on the fake env whose iteration `at` returns a NaN `what` (a loss
     statistic, or "params"): its `iteration` (the step as one program) and its `learn` (the
     CLI's step as two) alike."""
-    real = runner.make_trainer
+    real = loop.make_trainer
 
     def make(config, env=None, *args, **kwargs):
         t = real(config, fake_env_cls(20), *args, **kwargs)
@@ -50,7 +51,7 @@ def poisoned_trainers(monkeypatch, fake_env_cls, what: str, at: int):
             learn=lambda ts, ro: poison(*t.learn(ts, ro)),
         )
 
-    monkeypatch.setattr(runner, "make_trainer", make)
+    monkeypatch.setattr(loop, "make_trainer", make)
 
 
 @pytest.mark.parametrize(
@@ -86,18 +87,18 @@ def test_check_finite_names_iteration_seed_and_leaf():
     metrics = {"iteration": np.array([4, 4]), "total_loss": np.array([1.0, 2.0])}
     params = {"policy": {"w": jp.array([[1.0, 2.0], [3.0, jp.inf]])}}
     with pytest.raises(
-        runner.NonFiniteError,
+        loop.NonFiniteError,
         match=r"iteration 4: non-finite params\['policy'\]\['w'\] \(seed 11\)",
     ):
-        runner.check_finite(metrics, runner.finite_per_seed(params), seed0=10)
+        loop.check_finite(metrics, programs.finite_per_seed(params), seed0=10)
     metrics["total_loss"] = np.array([np.nan, 2.0])
     with pytest.raises(
-        runner.NonFiniteError, match=r"iteration 4: non-finite total_loss \(seed 10\)"
+        loop.NonFiniteError, match=r"iteration 4: non-finite total_loss \(seed 10\)"
     ):
-        runner.check_finite(metrics, runner.finite_per_seed(params), seed0=10)
-    runner.check_finite(
+        loop.check_finite(metrics, programs.finite_per_seed(params), seed0=10)
+    loop.check_finite(
         {"iteration": np.array([1]), "kl": np.array([0.0])},
-        runner.finite_per_seed({"w": jp.ones((1, 3))}),
+        programs.finite_per_seed({"w": jp.ones((1, 3))}),
         seed0=0,
     )
 
@@ -138,9 +139,9 @@ def test_nonfinite_state_is_counted_and_never_reaches_the_learner(env):
     rates = ("goal_rate", "collision_rate", "timeout_rate", "nonfinite_rate")
     assert sum(float(m[k]) for k in rates) == pytest.approx(1.0)
     assert m["mean_return"] < -900  # a failure: the collision penalty
-    runner.check_finite(
+    loop.check_finite(
         jax.tree.map(lambda x: np.asarray(x)[None], m),
-        runner.finite_per_seed(jax.tree.map(lambda x: x[None], ts.params)),
+        programs.finite_per_seed(jax.tree.map(lambda x: x[None], ts.params)),
         0,
     )
     assert np.isfinite(np.asarray(ts.env_state.data.qvel)).all()

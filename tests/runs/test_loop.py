@@ -13,6 +13,7 @@ import os
 import re
 import shutil
 import sys
+import threading
 
 import jax
 import numpy as np
@@ -20,8 +21,11 @@ import pytest
 
 from tests.ppo.conftest import fake_config
 from uav_rl import train as train_cli
-from uav_rl.ppo import curves, runner
+from uav_rl.evaluation import EVAL_KEY
+from uav_rl.ppo import curves
 from uav_rl.ppo.config import TrainConfig
+from uav_rl.runs import evaluate, loop, sinks
+from uav_rl.runs.files import read_jsonl
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir, os.pardir, "experiments"))
 
@@ -38,14 +42,16 @@ LINE = re.compile(
 )
 
 
-def fake_evaluate(trainer, params, *, num_episodes, extra_episodes=0, deterministic=True, **_):
-    """`runner.evaluate_params`'s result for every seed, with made-up rates."""
+def fake_evaluate(
+    networks, ppo, params, env, *, num_episodes, extra_episodes=0, deterministic=True, seed=0, **_
+):
+    """`evaluate.evaluate_params`'s result for every seed, with made-up rates."""
     per_seed = []
     for s in range(jax.tree.leaves(params)[0].shape[0]):
         rate = 0.25 * (s + 1) + 0.125 * (not deterministic)
         per_seed.append(
             {
-                "seed": trainer.config.seed + s,
+                "seed": seed + s,
                 "num_episodes": num_episodes + extra_episodes,
                 "goal_rate": rate,
                 "goal_rate_ci95": [rate / 2, (1 + rate) / 2],
@@ -58,12 +64,19 @@ def fake_evaluate(trainer, params, *, num_episodes, extra_episodes=0, determinis
         "split": "test",
         "world": "paper",
         "deterministic": deterministic,
-        "eval_key": runner.EVAL_KEY,
+        "eval_key": EVAL_KEY,
         "episodes_first": num_episodes,
         "episodes_extra": extra_episodes,
         "goal_rate": float(np.mean([r["goal_rate"] for r in per_seed])),
         "per_seed": per_seed,
     }
+
+
+def no_warm_up(*args, **kwargs) -> threading.Thread:
+    """A finished thread in place of `evaluate.warm_evaluation`'s."""
+    thread = threading.Thread(target=lambda: None)
+    thread.start()
+    return thread
 
 
 CUT = "12345,0.5,2.7"  # the start of a row, no newline: a write cut short by a kill
@@ -88,13 +101,14 @@ def runs(tmp_path_factory, fake_env_cls):
         extra_eval_episodes=0,
         eval_sampled=True,
     )
-    real = runner.make_trainer
+    real = loop.make_trainer
     run = tmp_path_factory.mktemp("progress") / "run"
     out = {"run": run, "first_log": [], "resumed_log": []}
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(runner, "make_trainer", lambda c, env=None, *a, **k: real(c, fake_env_cls()))
-        mp.setattr(runner, "evaluate_params", fake_evaluate)
-        runner.train_run(config, run, log=out["first_log"].append)
+        mp.setattr(loop, "make_trainer", lambda c, env=None, *a, **k: real(c, fake_env_cls()))
+        mp.setattr(evaluate, "evaluate_params", fake_evaluate)
+        mp.setattr(evaluate, "warm_evaluation", no_warm_up)  # the fake env cannot be flown
+        loop.train_run(config, run, log=out["first_log"].append)
         out["first"] = files(run)
         # Killed as iteration 3's checkpoint was being saved and a CSV row written: the rows of
         # iterations 3 and 4 are on disk, their checkpoints are not.
@@ -103,7 +117,7 @@ def runs(tmp_path_factory, fake_env_cls):
         with open(run / "progress.csv", "a") as f:
             f.write(CUT)
         more = config.replace(max_iterations=5)
-        runner.train_run(more, run, resume=True, log=out["resumed_log"].append)
+        loop.train_run(more, run, resume=True, log=out["resumed_log"].append)
         out["resumed"] = files(run)
     return out
 
@@ -124,14 +138,18 @@ def test_progress_line_has_iteration_of_cap_elapsed_and_eta(runs):
 def test_eta_is_the_mean_iteration_time_to_the_cap_or_to_the_step_limit():
     rec = {"iteration": 2, "env_steps": 200, "stop_reason": None}
     rec |= {"mean_return": 1.0, "goal_rate": 0.5, "sps": 1000.0}
-    line = runner._line([rec], TrainConfig(max_iterations=10), elapsed_s=3725, iteration_s=30)
+    line = sinks.progress_line(
+        [rec], TrainConfig(max_iterations=10), elapsed_s=3725, iteration_s=30
+    )
     assert line.startswith("iter  2/10 | steps        200 | return      1.0 | goal 0.500 |")
     assert line.endswith(" 1,000 steps/s | elapsed 1:02:05 | eta 0:04:00 to the cap"), line
     # 100 env steps per iteration so far: max_env_steps 500 is 3 iterations away, before the cap
     steps = TrainConfig(max_iterations=10, max_env_steps=500)
-    line = runner._line([rec], steps, elapsed_s=0, iteration_s=30)
+    line = sinks.progress_line([rec], steps, elapsed_s=0, iteration_s=30)
     assert line.endswith("| elapsed 0:00:00 | eta 0:01:30 to the cap"), line
-    line = runner._line([{**rec, "stop_reason": "goal_rate"}], steps, elapsed_s=0, iteration_s=30)
+    line = sinks.progress_line(
+        [{**rec, "stop_reason": "goal_rate"}], steps, elapsed_s=0, iteration_s=30
+    )
     assert line.endswith("| eta 0:00:00 (stopped)"), line
 
 
@@ -175,10 +193,10 @@ def test_progress_csv_after_resume_has_each_row_once(runs):
     assert [r["stop_reason"] for r in records[6:]] == [None, None] + ["max_iterations"] * 2
 
 
-def test_runner_writes_nothing_when_tensorboard_x_is_missing(monkeypatch, tmp_path):
+def test_train_run_writes_nothing_when_tensorboard_x_is_missing(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "tensorboardX", None)  # `import tensorboardX` fails
     with pytest.raises(ImportError, match=re.escape('pip install -e ".[tensorboard]"')):
-        runner.train_run(fake_config(), tmp_path / "run", tensorboard=True)
+        loop.train_run(fake_config(), tmp_path / "run", tensorboard=True)
     assert not (tmp_path / "run").exists()
 
 
@@ -222,25 +240,23 @@ def test_evaluations_are_logged_beside_the_metrics(runs):
 def test_evaluating_again_replaces_the_records(tmp_path):
     path = tmp_path / "evaluations.jsonl"
     result = {
-        **fake_evaluate(
-            type("T", (), {"config": TrainConfig()}), {"w": np.zeros((2, 1))}, num_episodes=3
-        ),
+        **fake_evaluate(None, None, {"w": np.zeros((2, 1))}, None, num_episodes=3),
         "training": {"per_seed": [{"seed": s, "iterations": 7, "env_steps": 70} for s in SEEDS]},
     }
-    runner.log_evaluations(path, result)
+    evaluate.log_evaluations(path, result)
     text = path.read_text()
-    runner.log_evaluations(path, result)  # a resumed run that had already finished
+    evaluate.log_evaluations(path, result)  # a resumed run that had already finished
     assert path.read_text() == text and len(text.splitlines()) == 2
 
 
 def test_metrics_jsonl_readers_still_read_the_run(runs, tmp_path):
     """metrics.jsonl keeps one row per iteration and seed, so every reader of it works: the
-    runner's summary and curves, the experiments' curve tables and training summaries, the
+    run layer's summary and curves, the experiments' curve tables and training summaries, the
     determinism comparison and the kill-resume test's row check."""
     run = runs["run"]
-    records = runner.read_jsonl(run / "metrics.jsonl")
+    records = read_jsonl(run / "metrics.jsonl")
     assert all("iteration" in r and "event" not in r for r in records)
-    summary = runner._training_summary(records, TrainConfig(num_seeds=2))
+    summary = evaluate.training_summary(records, TrainConfig(num_seeds=2))
     assert [(p["iterations"], p["stop_reason"]) for p in summary["per_seed"]] == [
         (5, "max_iterations")
     ] * 2
@@ -256,7 +272,7 @@ def test_metrics_jsonl_readers_still_read_the_run(runs, tmp_path):
 
 def test_curves_against_iterations_and_env_steps(runs):
     run = runs["run"]
-    records = runner.read_jsonl(run / "metrics.jsonl")
+    records = read_jsonl(run / "metrics.jsonl")
     for x, label in (("iteration", "iteration"), ("env_steps", "env steps")):
         fig = curves.plot(records, x=x)
         for ax in fig.axes:
@@ -273,10 +289,10 @@ def test_checkpoints_wait_for_their_minimum_interval(tmp_path, fake_env_cls):
     """checkpoint_min_interval_s skips the checkpoints due every `checkpoint_every` iterations
     while the newest is younger than it (the fast preset's 30 s); the last iteration's is always
     saved. With 0, every due iteration saves."""
-    real = runner.make_trainer
+    real = loop.make_trainer
     saved = {}
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(runner, "make_trainer", lambda c, env=None, *a, **k: real(c, fake_env_cls()))
+        mp.setattr(loop, "make_trainer", lambda c, env=None, *a, **k: real(c, fake_env_cls()))
         for interval in (0.0, 3600.0):
             config = fake_config().replace(
                 max_iterations=4,
@@ -287,6 +303,6 @@ def test_checkpoints_wait_for_their_minimum_interval(tmp_path, fake_env_cls):
                 extra_eval_episodes=0,
             )
             run = tmp_path / f"every_{interval:.0f}"
-            runner.train_run(config, run, log=lambda _: None)
+            loop.train_run(config, run, log=lambda _: None)
             saved[interval] = sorted(int(p.name) for p in (run / "checkpoints").iterdir())
     assert saved == {0.0: [1, 2, 3, 4], 3600.0: [4]}
