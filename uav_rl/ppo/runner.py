@@ -7,6 +7,7 @@ outside tests/ppo and tests/runs).
 """
 
 # ruff: noqa: F401  renovation: remove once callers move
+from uav_rl.env import make_env
 from uav_rl.evaluation import EVAL_KEY
 from uav_rl.ppo.programs import cli_trainer, finite_per_seed
 from uav_rl.ppo.programs import compile_halves as _compile_halves
@@ -15,7 +16,8 @@ from uav_rl.ppo.programs import seed_fns as _seed_fns
 from uav_rl.ppo.programs import seed_halves as _seed_halves
 from uav_rl.ppo.programs import seed_keys as _seed_keys
 from uav_rl.ppo.train import make_trainer
-from uav_rl.runs.evaluate import evaluate_params, evaluate_run, log_evaluations, write_eval
+from uav_rl.runs import evaluate as _evaluate
+from uav_rl.runs.evaluate import evaluate_run, log_evaluations, write_eval
 from uav_rl.runs.evaluate import training_summary as _training_summary
 from uav_rl.runs.files import (
     append_csv,
@@ -35,3 +37,15 @@ from uav_rl.runs.loop import (
 )
 from uav_rl.runs.sinks import TENSORBOARD_INSTALL, tensorboard_writer_class
 from uav_rl.runs.sinks import progress_line as _line
+
+
+def evaluate_params(trainer, params, *, split="test", env=None, **kwargs):
+    """The old `evaluate_params(trainer, params, ...)`: `uav_rl.runs.evaluate.evaluate_params`
+    with the trainer's networks, learner and first seed, on `env` (default the trainer's env on
+    `split`, compiled as the trainer's). renovation: remove once callers move."""
+    if env is None:
+        env = make_env(trainer.env.config, split=split)
+        env = env.with_substep_unroll(trainer.env.substep_unroll)
+    return _evaluate.evaluate_params(
+        trainer.networks, trainer.config.ppo, params, env, seed=trainer.config.seed, **kwargs
+    )
