@@ -14,7 +14,8 @@ the evaluator on its own.
    The checkpoints saved inside the loop show as late iteration lines (`checkpoints_in_loop`).
 2. The evaluator (`runner.evaluate_params`, what training and `python -m uav_rl.evaluate` call)
    on a shipped policy's seeds: argmax then sampled then argmax again over `--episodes` test
-   episodes, each seed's wall-clock, and how many rollouts were compiled in all.
+   episodes, each seed's wall-clock, and how many XLA compiles each call ran (one rollout
+   serves every seed and mode, so the later calls should compile nothing).
 Writes experiments/results/bench_cold_start_<device>.json (or --out) with provenance inside.
 """
 
@@ -30,7 +31,7 @@ import sys
 import tempfile
 import time
 
-from uav_rl import provenance
+from common import provenance, result_path, write_result
 
 
 def timed_lines(cmd: list[str], env: dict[str, str]) -> tuple[list[tuple[float, str]], float, int]:
@@ -120,22 +121,29 @@ def bench_command(train_args: list[str], runs: int, root: str) -> list[dict]:
     return out
 
 
+COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
+"""JAX's monitoring event of one XLA compile."""
+
+
 def bench_evaluator(policy_name: str, episodes: int) -> dict:
     import jax
 
-    from uav_rl import evaluation
     from uav_rl.policy import load_config, make_env_for, resolve_run
     from uav_rl.ppo import checkpoint, runner
+
+    compiles = []
+    jax.monitoring.register_event_duration_secs_listener(
+        lambda event, _s, **_kw: compiles.append(1) if event == COMPILE_EVENT else None
+    )
 
     run = resolve_run(policy_name)
     config = load_config(run)
     params, _ = checkpoint.restore_params(run / "checkpoints")
     env = make_env_for(run, split="test")
     trainer = runner.make_trainer(config.replace(num_seeds=len(jax.tree.leaves(params)[0])), env)
-    before = evaluation._rollout._cache_size()
     calls = []
     for deterministic in (True, False, True):
-        t0 = time.perf_counter()
+        before, t0 = len(compiles), time.perf_counter()
         res = runner.evaluate_params(
             trainer, params, num_episodes=episodes, deterministic=deterministic, env=env
         )
@@ -146,6 +154,7 @@ def bench_evaluator(policy_name: str, episodes: int) -> dict:
                 "wall_s": time.perf_counter() - t0,
                 "per_seed_rollout_s": [r["eval_wall_s"] for r in per_seed],
                 "goal_rate": res["goal_rate"],
+                "xla_compiles": len(compiles) - before,
             }
         )
         print(json.dumps(calls[-1]), flush=True)
@@ -153,7 +162,7 @@ def bench_evaluator(policy_name: str, episodes: int) -> dict:
         "policy": policy_name,
         "episodes": episodes,
         "num_seeds": len(per_seed),
-        "rollouts_compiled": evaluation._rollout._cache_size() - before,
+        "xla_compiles": sum(c["xla_compiles"] for c in calls),
         "calls": calls,
         # every rollout after the first one of the process: compiled already
         "rollout_s_after_compile": [s for c in calls for s in c["per_seed_rollout_s"]][1:],
@@ -181,7 +190,7 @@ def main():
     if args.xla_flags:  # before JAX starts here; the train processes inherit it
         os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {args.xla_flags}".strip()
     result = {
-        **provenance.provenance(),
+        **provenance(),
         "train_args": args.train_args,
         "xla_flags": args.xla_flags,
         "settings": {k: v for k, v in os.environ.items() if k.startswith("UAV_RL_")},
@@ -190,10 +199,8 @@ def main():
         result["train_command"] = bench_command(args.train_args, args.runs, root)
     if args.episodes:
         result["evaluator"] = bench_evaluator(args.policy, args.episodes)
-    out = args.out or os.path.join(
-        os.path.dirname(__file__), "results", f"bench_cold_start_{provenance.device_slug()}.json"
-    )
-    provenance.write_result(out, result)
+    out = result_path("bench_cold_start", args.out)
+    write_result(out, result)
     print(f"\nwrote {out}")
     for r in result["train_command"]:
         print(
@@ -206,7 +213,7 @@ def main():
         return
     print(
         f"evaluator: {ev['episodes']} episodes x {ev['num_seeds']} seeds x 3 calls, "
-        f"{ev['rollouts_compiled']} rollout(s) compiled; after compile "
+        f"XLA compiles per call {[c['xla_compiles'] for c in ev['calls']]}; after compile "
         f"{min(ev['rollout_s_after_compile']):.3f}-{max(ev['rollout_s_after_compile']):.3f} s"
     )
 

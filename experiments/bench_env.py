@@ -29,28 +29,16 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
-import time
 
 import jax
 import jax.numpy as jp
 import numpy as np
+from common import provenance, result_path, timeit, write_result
 from mujoco import mjx
 
 import uav_rl
-from uav_rl import provenance, rigid_body, scene, sensor, worlds
+from uav_rl import rigid_body, scene, sensor, worlds
 from uav_rl.layout import DEFAULT_LAYOUT, Box, Pillar
-
-
-def timeit(fn, *args, reps):
-    out = fn(*args)
-    jax.block_until_ready(out)  # compile + warm-up
-    times = []
-    for _ in range(reps):
-        t = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t)
-    return float(np.median(times))
 
 
 def random_layout(n: int, seed: int = 0):
@@ -209,7 +197,7 @@ def world_rows(env, world_envs, fixed, n, steps, reps):
     for label, e in {"paper": env, **world_envs}.items():
         for final_obs in (True, False):
             if e is env:
-                rate, valid = fixed[final_obs], env.config.layout.num_obstacles
+                rate, valid = fixed[final_obs], env.config.world.layout.num_obstacles
             else:
                 rate, valid = bench_full(e, n, steps, reps, final_obs, with_obstacles=True)
             yield {
@@ -274,7 +262,7 @@ def main():
     args = p.parse_args()
 
     env = uav_rl.make_env()
-    prov = provenance.provenance()
+    prov = provenance()
     print(
         f"device: {prov['device']}  jax {prov['versions'].get('jax')}  "
         f"mujoco-mjx {prov['versions'].get('mujoco-mjx')}",
@@ -283,10 +271,9 @@ def main():
     result = {
         **prov,
         "substeps": env.config.substeps,
-        "substep_unroll": env.substep_unroll,
-        "final_render": uav_rl.env.FINAL_RENDER,  # AutoReset's, for the terminal observation
+        "substep_unroll": env.config.substep_unroll,
         "steps_per_scan": args.steps,
-        "num_obstacles": env.config.layout.num_obstacles,
+        "num_obstacles": env.config.world.layout.num_obstacles,
         "primitives": env.geometry.num_primitives,
         "rows": [],
     }
@@ -350,7 +337,7 @@ def main():
     if "scaling" in args.sections:
         n = args.scaling_envs
         for k in (10, 50, 200):
-            e = uav_rl.make_env(layout=random_layout(k))
+            e = uav_rl.make_env(world=worlds.WorldConfig(layout=random_layout(k)))
             record(
                 section="obstacles",
                 num_envs=n,
@@ -428,10 +415,8 @@ def main():
             print(key, {k: round(v, 3) for k, v in result[key].items()})
         print(f"memory bound: {bound:,.0f} env steps/s ({nbytes} B/env, {bw / 1e12:.2f} TB/s)")
 
-    out = args.out or os.path.join(
-        os.path.dirname(__file__), "results", f"bench_env_{provenance.device_slug()}.json"
-    )
-    provenance.write_result(out, result)
+    out = result_path("bench_env", args.out)
+    write_result(out, result)
     print(f"\nwrote {out}")
     print(f"{'section':<20}{'N':>8}  {'what':<40}{'per s':>14}  note")
     for r in result["rows"]:

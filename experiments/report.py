@@ -13,27 +13,13 @@ import json
 import pathlib
 from typing import Any
 
-import matplotlib
+from common import HERE, RESULTS, curves_figure, interval, reproduction_table
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-HERE = pathlib.Path(__file__).resolve().parent
-RESULTS = HERE / "results"
 REPORT = HERE / "REPORT.md"
-PRESET_LABEL = {
-    "paper": "`paper` (RLlib 1.x defaults, 10k-step complete episodes)",
-    "fast": "`fast`",
-}
 
 
 def _load(pattern: str) -> list[tuple[pathlib.Path, dict[str, Any]]]:
     return [(p, json.loads(p.read_text())) for p in sorted(RESULTS.glob(pattern))]
-
-
-def _ci(ci) -> str:
-    return f"[{ci[0]:.3f}, {ci[1]:.3f}]"
 
 
 def _prov(r: dict) -> str:
@@ -43,111 +29,6 @@ def _prov(r: dict) -> str:
         f"{r.get('device', '?')}, jax {v.get('jax', '?')}, mujoco-mjx {v.get('mujoco-mjx', '?')}, "
         f"commit `{commit}`, command `{r.get('command', '?')}`"
     )
-
-
-def curves_figure(result: dict, path: pathlib.Path) -> pathlib.Path:
-    """Mean return (the paper's Fig. 3) and goal rate (Fig. 4) per iteration for each preset:
-    the mean over seeds with the min-max band of the seeds still training at that iteration."""
-    presets = list(result["presets"])
-    fig, axes = plt.subplots(2, len(presets), figsize=(5.5 * len(presets), 6.5), squeeze=False)
-    for col, name in enumerate(presets):
-        curves = result["presets"][name]["curves"]
-        n_iter = max(len(c["iteration"]) for c in curves.values())
-        for row, key in enumerate(("mean_return", "goal_rate")):
-            ax = axes[row, col]
-            table = np.full((len(curves), n_iter), np.nan)
-            for i, c in enumerate(curves.values()):
-                vals = [np.nan if v is None else float(v) for v in c[key]]
-                table[i, : len(vals)] = vals
-            it = np.arange(1, n_iter + 1)
-            for i in range(len(table)):
-                ax.plot(it, table[i], lw=0.6, alpha=0.35, color="tab:blue")
-            with np.errstate(all="ignore"), _quiet():
-                ax.fill_between(
-                    it, np.nanmin(table, 0), np.nanmax(table, 0), color="tab:blue", alpha=0.15
-                )
-                ax.plot(it, np.nanmean(table, 0), color="tab:blue", lw=1.8, label="mean of seeds")
-            if key == "goal_rate":
-                cfg = result["presets"][name]["config"]
-                thr = cfg["stop_goal_rate"]
-                ax.axhline(
-                    thr,
-                    color="k",
-                    ls=":",
-                    lw=1,
-                    label=f"stop: > {thr} in {cfg['stop_patience']} consecutive iterations",
-                )
-                ax.set_ylim(-0.02, 1.02)
-            if name == "paper":
-                ax.axvline(54, color="tab:red", ls="--", lw=1, label="paper: stopped at 54")
-            ax.set_xlabel("iteration")
-            ax.set_ylabel({"mean_return": "mean return", "goal_rate": "goal rate"}[key])
-            ax.set_title(f"{name} preset, {len(curves)} seeds")
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
-class _quiet:
-    """Silences numpy's all-NaN-slice warnings (columns past every seed's end)."""
-
-    def __enter__(self):
-        import warnings
-
-        self._w = warnings.catch_warnings()
-        self._w.__enter__()
-        warnings.simplefilter("ignore", RuntimeWarning)
-
-    def __exit__(self, *exc):
-        self._w.__exit__(*exc)
-
-
-def reproduction_table(result: dict) -> str:
-    """Markdown: the paper's numbers beside ours, per preset and baseline."""
-    paper = result["paper"]
-    rows = [
-        "| run | seeds | iterations to stop | env steps to stop | train s (all seeds) "
-        "| test goals, first 100 | test goals, 1,000 more (pooled, 95% CI) | collisions (1,000) "
-        "| SPL | sampled policy, 1,000 (pooled, 95% CI) |",
-        "|---|---:|---|---|---:|---|---|---|---:|---|",
-        f"| paper (Kim et al.) | 1 | {paper['iterations_to_stop']} | "
-        f"{paper['iterations_to_stop'] * paper['train_batch_size']:,} (>=) | hours (real time) "
-        f"| {paper['test_goals_of_100']}/100 | - | - | - | - |",
-    ]
-    for name, rec in result["presets"].items():
-        s = rec["summary"]
-        iters = s["iterations_to_stop"]
-        rule = sum(s["stopped_by_goal_rule"])
-        g100, g1k, c1k = (
-            s["test_goal_rate_100"],
-            s["test_goal_rate_1000"],
-            s["test_collision_rate_1000"],
-        )
-        steps = np.array(s["env_steps_to_stop"]) / 1e6
-        smp = s.get("test_goal_rate_1000_sampled")
-        sampled = f"{smp['pooled']:.3f} {_ci(smp['pooled_ci95'])}" if smp else "-"
-        rows.append(
-            f"| ours, {name} | {len(iters)} | {' / '.join(map(str, iters))} "
-            f"({rule}/{len(iters)} by the goal rule) | {steps.mean():.2f} M "
-            f"({steps.min():.2f}-{steps.max():.2f}) | {rec['train_wall_s']:.0f} "
-            f"| {g100['mean_over_seeds'] * 100:.1f}/100 mean "
-            f"({g100['min_over_seeds'] * 100:.0f}-{g100['max_over_seeds'] * 100:.0f}) "
-            f"| {g1k['pooled']:.3f} {_ci(g1k['pooled_ci95'])}, seeds "
-            f"{g1k['min_over_seeds']:.3f}-{g1k['max_over_seeds']:.3f} "
-            f"| {c1k['pooled']:.3f} | {s['spl_1000_mean_over_seeds']:.3f} | {sampled} |"
-        )
-    for name, b in result.get("baselines", {}).items():
-        first, extra = b["first"], b["extra"]
-        rows.append(
-            f"| {name} baseline | - | - | - | - | {first['goal_rate'] * 100:.0f}/100 "
-            f"| {extra['goal_rate']:.3f} {_ci(extra['goal_rate_ci95'])} "
-            f"| {extra['collision_rate']:.3f} | {extra['spl']:.3f} | - |"
-        )
-    return "\n".join(rows)
 
 
 def _cap_notes(result: dict) -> list[str]:
@@ -279,7 +160,7 @@ def generalize_table(r: dict) -> list[str]:
                 rates = [x["goal_rate"] for x in seeds]
                 spread = f" ({min(rates):.3f}-{max(rates):.3f})"
             cells.append(
-                f"{s['goal_rate']:.3f} {_ci(s['goal_rate_ci95'])}{spread} / "
+                f"{s['goal_rate']:.3f} {interval(s['goal_rate_ci95'])}{spread} / "
                 f"{s['collision_rate']:.3f} / {s['spl']:.3f}"
             )
         out.append(f"| {name} | " + " | ".join(cells) + " |")

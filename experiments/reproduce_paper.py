@@ -11,7 +11,8 @@ iteration (the paper's Figs. 3 and 4), and the test split's goal / collision / t
 over the paper's 100 episodes and over 1,000 more, with 95% Wilson intervals, and SPL (argmax
 policy), and the sampling policy's goal rate over the 1,000 (RLlib 1.x's `compute_action`
 sampled by default: the paper does not say which its test used). The greedy and oracle
-baselines fly the same test episodes. Timings as `bench_train.py` (compile apart).
+baselines fly the same test episodes. Timings as `bench_train.py` (compile apart;
+`common.train_preset`).
 
 The paper's run had no iteration cap: it trained until the rule held. The `paper` preset's
 cap of 100 iterations exists so that `python -m uav_rl.train` ends within 15 minutes on 2 CPU
@@ -27,7 +28,7 @@ split over several calls of a time-limited machine: `--presets paper --no-baseli
 Writes `<out-dir>/paper_<device>.json` (provenance inside) and the figures
 `<out-dir>/figures/paper_<device>_{curves,trajectories_paper,trajectories_fast,
 trajectories_oracle}.png`, then regenerates `experiments/REPORT.md` from every result file
-(`report.py`) when `<out-dir>` is this folder's `results/`.
+(`python experiments/report.py`) when `<out-dir>` is this folder's `results/`.
 """
 
 from __future__ import annotations
@@ -38,24 +39,29 @@ PROCESS_START = time.perf_counter()
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import os  # noqa: E402
 import pathlib  # noqa: E402
 import shutil  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
-
-HERE = pathlib.Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-
-import bench_train  # noqa: E402
-import report  # noqa: E402
+from common import (  # noqa: E402
+    HERE,
+    RESULTS,
+    curves_figure,
+    device_slug,
+    provenance,
+    reproduction_table,
+    train_preset,
+    write_result,
+)
 
 import uav_rl  # noqa: E402
-from uav_rl import baselines, evaluation, planner, plotting, provenance  # noqa: E402
-from uav_rl.ppo.runner import EVAL_KEY, read_jsonl  # noqa: E402
+from uav_rl import baselines, evaluation, plotting  # noqa: E402
+from uav_rl.evaluation import EVAL_KEY  # noqa: E402
+from uav_rl.runs.files import read_jsonl  # noqa: E402
 
 PAPER = {  # Kim et al., Sec. 4: what the paper reports
     "iterations_to_stop": 54,
@@ -90,7 +96,8 @@ def run_preset(name: str, args, run_root: pathlib.Path) -> dict:
     for field in ("num_envs", "train_batch_size"):
         if getattr(args, field) is not None:
             overrides[field] = getattr(args, field)
-    rec = bench_train.bench_preset(name, args.num_seeds, overrides, str(run_root), PROCESS_START)
+    startup_s = time.perf_counter() - PROCESS_START
+    rec = train_preset(name, args.num_seeds, overrides, str(run_root), startup_s)
     rec["curves"] = curves_per_seed(run_root / name / "metrics.jsonl")
     return rec
 
@@ -98,7 +105,6 @@ def run_preset(name: str, args, run_root: pathlib.Path) -> dict:
 def baseline(name: str, num_episodes: int, extra: int) -> dict:
     """The greedy or oracle baseline on the test split: the trained policies' episodes."""
     env = uav_rl.make_env(split="test")
-    cfg = env.config
     if name == "greedy":
         act, params = baselines.greedy_policy(env), None
     else:
@@ -107,12 +113,7 @@ def baseline(name: str, num_episodes: int, extra: int) -> dict:
     t0 = time.perf_counter()
     eps = evaluation.run_episodes(env, act, jax.random.key(EVAL_KEY), total, act_params=params)
     wall = time.perf_counter() - t0
-    shortest = (
-        planner.shortest_path_length(
-            cfg.layout, eps["start"][:, :2], eps["goal"][:, :2], cfg.quad_radius_m
-        )
-        - cfg.goal_radius_m
-    )
+    shortest = evaluation.shortest_paths(env, eps)
     sets = {"first": slice(0, num_episodes), "extra": slice(num_episodes, total)}
     out = {
         name_: evaluation.summarize({k: v[sl] for k, v in eps.items()}, shortest[sl])
@@ -203,7 +204,7 @@ def main() -> None:
     p.add_argument("--num-envs", type=int, default=None, help="override (smoke runs)")
     p.add_argument("--train-batch-size", type=int, default=None, help="override (smoke runs)")
     p.add_argument("--extra-episodes", type=int, default=1000, help="test episodes after the 100")
-    p.add_argument("--out-dir", type=pathlib.Path, default=HERE / "results")
+    p.add_argument("--out-dir", type=pathlib.Path, default=RESULTS)
     p.add_argument("--keep-runs", type=pathlib.Path, default=None, help="keep run directories")
     p.add_argument("--no-baselines", action="store_true", help="skip the greedy / oracle runs")
     p.add_argument(
@@ -213,12 +214,12 @@ def main() -> None:
     if args.num_seeds < 1 or args.extra_episodes < 1:
         p.error("--num-seeds and --extra-episodes must be >= 1")
 
-    slug = provenance.device_slug()
+    slug = device_slug()
     fig_dir = args.out_dir / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
     out = args.out_dir / f"paper_{slug}.json"
     result = {
-        **provenance.provenance(),
+        **provenance(),
         "paper": PAPER,
         "num_seeds": args.num_seeds,
         "presets": {},
@@ -229,10 +230,8 @@ def main() -> None:
     if args.merge and out.exists():
         result = merge_base(json.loads(out.read_text()), result, args, p.error)
 
-    def save():
-        tmp = out.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(result, indent=2, default=str) + "\n")
-        os.replace(tmp, out)  # after each part: a cut-off run keeps what it finished
+    def save():  # after each part: a cut-off run keeps what it finished
+        write_result(str(out), result)
 
     run_root = pathlib.Path(tempfile.mkdtemp(prefix="reproduce_"))
     try:
@@ -253,7 +252,7 @@ def main() -> None:
             plotting.trajectories_figure("oracle", fig, episodes=100)
             result["figures"]["trajectories_oracle"] = str(fig.relative_to(args.out_dir))
         result["figures"]["curves"] = str(
-            report.curves_figure(result, fig_dir / f"paper_{slug}_curves.png").relative_to(
+            curves_figure(result, fig_dir / f"paper_{slug}_curves.png").relative_to(
                 args.out_dir
             )
         )
@@ -264,9 +263,9 @@ def main() -> None:
     finally:
         shutil.rmtree(run_root, ignore_errors=True)
     print(f"wrote {out}")
-    print(report.reproduction_table(result))
-    if args.out_dir.resolve() == (HERE / "results").resolve():
-        report.main()
+    print(reproduction_table(result))
+    if args.out_dir.resolve() == RESULTS.resolve():
+        subprocess.run([sys.executable, str(HERE / "report.py")], check=True)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,247 @@
+"""What the benchmark scripts of this folder share: where a result file goes and how it is
+written (`uav_rl.provenance`: device, versions, command and commit inside, written atomically),
+timing a jitted function, training one preset into a run directory and summarising it per seed
+(`bench_train.py`, `reproduce_paper.py`), and the paper reproduction's table and curve figure
+(`reproduce_paper.py`, `report.py`).
+
+Each script runs as `python experiments/NAME.py`, which puts this folder first on `sys.path`,
+so `import common` needs no path set-up; no script imports another. Importing it imports JAX:
+a script that sets JAX's or XLA's environment variables does so first.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import re
+import time
+import warnings
+
+import jax
+import numpy as np
+
+from uav_rl.ppo import runner
+from uav_rl.ppo.config import preset
+from uav_rl.provenance import device_slug, provenance, versions, write_result
+
+__all__ = [
+    "HERE",
+    "RESULTS",
+    "curves_figure",
+    "device_slug",
+    "interval",
+    "provenance",
+    "reproduction_table",
+    "result_path",
+    "timeit",
+    "train_preset",
+    "versions",
+    "write_result",
+]
+
+HERE = pathlib.Path(__file__).resolve().parent
+RESULTS = HERE / "results"
+"""Where every script writes its result JSON unless told otherwise (`--out`)."""
+
+
+def result_path(stem: str, out: str | os.PathLike | None = None) -> str:
+    """`out`, or `results/<stem>_<device>.json` (e.g. `bench_env_h100.json`)."""
+    return str(out) if out else str(RESULTS / f"{stem}_{device_slug()}.json")
+
+
+def timeit(fn, *args, reps: int) -> float:
+    """Median seconds of `fn(*args)` over `reps` calls, each waited for, after one call that
+    compiles and warms up."""
+    jax.block_until_ready(fn(*args))
+    times = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t)
+    return float(np.median(times))
+
+
+def train_preset(
+    name: str, num_seeds: int, overrides: dict, run_root: str, startup_s: float
+) -> dict:
+    """Trains and evaluates preset `name` with `num_seeds` seeds vmapped into run_root/name
+    (`train_run`, what `python -m uav_rl.train` runs) and returns its record: compile time,
+    training wall-clock, process start to trained (`startup_s`, the caller's seconds from
+    process start to its imports done, plus this call's time to trained), and per seed the
+    iterations, stop reason and test rates over the first `eval_episodes` and the
+    `extra_eval_episodes` after them."""
+    config = preset(name).replace(
+        **{"num_seeds": num_seeds, "extra_eval_episodes": 1000, **overrides}
+    )
+    lines: list[str] = []
+    trained_at: list[float] = []  # when the runner logged the first "stopped by" line
+
+    def log(line: str) -> None:
+        if not trained_at and re.match(r"seed \d+: stopped by", line):
+            trained_at.append(time.perf_counter())
+        lines.append(line)
+        print(f"[{name}] {line}", flush=True)
+
+    t0 = time.perf_counter()
+    result = runner.train_run(config, os.path.join(run_root, name), preset_name=name, log=log)
+    total = time.perf_counter() - t0
+    compile_s = next(
+        float(m.group(1))
+        for line in lines
+        if (m := re.search(r"compiled the iteration in ([\d.]+) s", line))
+    )
+    training = result["training"]
+    per_seed_eval = result.get("per_seed", [result])
+    first = [r["sets"]["first"] for r in per_seed_eval]
+    extra = [r["sets"]["extra"] for r in per_seed_eval]
+    sampled = result.get("sampled")  # the sampling policy's evaluation, when the config asks
+    sampled_extra = (
+        [r["sets"]["extra"] for r in sampled.get("per_seed", [sampled])]
+        if sampled
+        else [None] * len(extra)
+    )
+    return {
+        "preset": name,
+        "config": config.to_dict(),
+        "num_seeds": num_seeds,
+        "compile_s": compile_s,
+        "train_wall_s": training["wall_s"],  # compile excluded, all seeds together
+        "preset_total_s": total,  # env build + compile + training + evaluation
+        # as if this preset ran alone in its own process: imports, env build, compile, training
+        "process_start_to_trained_s": startup_s + trained_at[0] - t0,
+        "per_seed": [
+            {
+                **s,
+                "test_goal_rate_100": g["goal_rate"],
+                "test_goal_rate_100_ci95": g["goal_rate_ci95"],
+                "test_collision_rate_100": g["collision_rate"],
+                "num_episodes_first": g["num_episodes"],
+                "num_episodes_extra": e["num_episodes"],
+                "test_goal_rate_1000": e["goal_rate"],
+                "test_goal_rate_1000_ci95": e["goal_rate_ci95"],
+                "test_collision_rate_1000": e["collision_rate"],
+                "test_timeout_rate_1000": e["timeout_rate"],
+                "spl_1000": e.get("spl"),
+                **(
+                    {
+                        "test_goal_rate_1000_sampled": x["goal_rate"],
+                        "test_goal_rate_1000_sampled_ci95": x["goal_rate_ci95"],
+                    }
+                    if x
+                    else {}
+                ),
+            }
+            for s, g, e, x in zip(training["per_seed"], first, extra, sampled_extra, strict=True)
+        ],
+        "test_goal_rate_1000_mean": sum(e["goal_rate"] for e in extra) / len(extra),
+        "test_collision_rate_1000_mean": sum(e["collision_rate"] for e in extra) / len(extra),
+        "log": lines,
+    }
+
+
+# --------------------------------------------------------------------------- the paper's table
+
+
+def interval(ci) -> str:
+    """A (lo, hi) interval as `[0.123, 0.456]`."""
+    return f"[{ci[0]:.3f}, {ci[1]:.3f}]"
+
+
+def reproduction_table(result: dict) -> str:
+    """Markdown: the paper's numbers beside ours, per preset and baseline, of a
+    `reproduce_paper.py` result."""
+    paper = result["paper"]
+    rows = [
+        "| run | seeds | iterations to stop | env steps to stop | train s (all seeds) "
+        "| test goals, first 100 | test goals, 1,000 more (pooled, 95% CI) | collisions (1,000) "
+        "| SPL | sampled policy, 1,000 (pooled, 95% CI) |",
+        "|---|---:|---|---|---:|---|---|---|---:|---|",
+        f"| paper (Kim et al.) | 1 | {paper['iterations_to_stop']} | "
+        f"{paper['iterations_to_stop'] * paper['train_batch_size']:,} (>=) | hours (real time) "
+        f"| {paper['test_goals_of_100']}/100 | - | - | - | - |",
+    ]
+    for name, rec in result["presets"].items():
+        s = rec["summary"]
+        iters = s["iterations_to_stop"]
+        rule = sum(s["stopped_by_goal_rule"])
+        g100, g1k, c1k = (
+            s["test_goal_rate_100"],
+            s["test_goal_rate_1000"],
+            s["test_collision_rate_1000"],
+        )
+        steps = np.array(s["env_steps_to_stop"]) / 1e6
+        smp = s.get("test_goal_rate_1000_sampled")
+        sampled = f"{smp['pooled']:.3f} {interval(smp['pooled_ci95'])}" if smp else "-"
+        rows.append(
+            f"| ours, {name} | {len(iters)} | {' / '.join(map(str, iters))} "
+            f"({rule}/{len(iters)} by the goal rule) | {steps.mean():.2f} M "
+            f"({steps.min():.2f}-{steps.max():.2f}) | {rec['train_wall_s']:.0f} "
+            f"| {g100['mean_over_seeds'] * 100:.1f}/100 mean "
+            f"({g100['min_over_seeds'] * 100:.0f}-{g100['max_over_seeds'] * 100:.0f}) "
+            f"| {g1k['pooled']:.3f} {interval(g1k['pooled_ci95'])}, seeds "
+            f"{g1k['min_over_seeds']:.3f}-{g1k['max_over_seeds']:.3f} "
+            f"| {c1k['pooled']:.3f} | {s['spl_1000_mean_over_seeds']:.3f} | {sampled} |"
+        )
+    for name, b in result.get("baselines", {}).items():
+        first, extra = b["first"], b["extra"]
+        rows.append(
+            f"| {name} baseline | - | - | - | - | {first['goal_rate'] * 100:.0f}/100 "
+            f"| {extra['goal_rate']:.3f} {interval(extra['goal_rate_ci95'])} "
+            f"| {extra['collision_rate']:.3f} | {extra['spl']:.3f} | - |"
+        )
+    return "\n".join(rows)
+
+
+def curves_figure(result: dict, path: pathlib.Path) -> pathlib.Path:
+    """Mean return (the paper's Fig. 3) and goal rate (Fig. 4) per iteration for each preset of
+    a `reproduce_paper.py` result: the mean over seeds with the min-max band of the seeds still
+    training at that iteration. Returns `path`."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    presets = list(result["presets"])
+    fig, axes = plt.subplots(2, len(presets), figsize=(5.5 * len(presets), 6.5), squeeze=False)
+    for col, name in enumerate(presets):
+        curves = result["presets"][name]["curves"]
+        n_iter = max(len(c["iteration"]) for c in curves.values())
+        for row, key in enumerate(("mean_return", "goal_rate")):
+            ax = axes[row, col]
+            table = np.full((len(curves), n_iter), np.nan)
+            for i, c in enumerate(curves.values()):
+                vals = [np.nan if v is None else float(v) for v in c[key]]
+                table[i, : len(vals)] = vals
+            it = np.arange(1, n_iter + 1)
+            for i in range(len(table)):
+                ax.plot(it, table[i], lw=0.6, alpha=0.35, color="tab:blue")
+            # columns past every seed's end are all-NaN: numpy's warnings about them are noise
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                ax.fill_between(
+                    it, np.nanmin(table, 0), np.nanmax(table, 0), color="tab:blue", alpha=0.15
+                )
+                ax.plot(it, np.nanmean(table, 0), color="tab:blue", lw=1.8, label="mean of seeds")
+            if key == "goal_rate":
+                cfg = result["presets"][name]["config"]
+                thr = cfg["stop_goal_rate"]
+                ax.axhline(
+                    thr,
+                    color="k",
+                    ls=":",
+                    lw=1,
+                    label=f"stop: > {thr} in {cfg['stop_patience']} consecutive iterations",
+                )
+                ax.set_ylim(-0.02, 1.02)
+            if name == "paper":
+                ax.axvline(54, color="tab:red", ls="--", lw=1, label="paper: stopped at 54")
+            ax.set_xlabel("iteration")
+            ax.set_ylabel({"mean_return": "mean return", "goal_rate": "goal rate"}[key])
+            ax.set_title(f"{name} preset, {len(curves)} seeds")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
