@@ -33,7 +33,7 @@ import json
 import jax
 import jax.numpy as jp
 import numpy as np
-from common import provenance, result_path, timeit, write_result
+from common import bench_full, bench_sensor, provenance, result_path, timeit, write_result
 from mujoco import mjx
 
 import uav_rl
@@ -72,27 +72,6 @@ WORLDS = {
 # enough that 200 fit the arena
 SWEEP_OBSTACLES = (10, 25, 50, 100, 200)
 SWEEP_SIZES = {"box_half_m": (0.2, 0.6), "pillar_radius_m": (0.15, 0.4)}
-
-
-def bench_full(env, n, steps, reps, final_obs=True, with_obstacles=False):
-    """Env steps per second; with `with_obstacles`, (that, the mean valid obstacle count of the
-    worlds of the N reset states the scan starts from)."""
-    wrapped = uav_rl.AutoReset(env, final_obs=final_obs)
-    state = jax.jit(jax.vmap(wrapped.reset))(jax.random.split(jax.random.PRNGKey(0), n))
-
-    @jax.jit
-    def run(state, key):
-        def body(s, k):
-            a = jax.random.randint(k, (n,), 0, env.num_actions)
-            return jax.vmap(wrapped.step)(s, a), None
-
-        s, _ = jax.lax.scan(body, state, jax.random.split(key, steps))
-        return s  # the whole state, so XLA cannot drop the sensor as dead code
-
-    t = timeit(run, state, jax.random.PRNGKey(1), reps=reps)
-    if with_obstacles:
-        return n * steps / t, float(jp.mean(state.info["world"].num_obstacles))
-    return n * steps / t
 
 
 def bench_physics(env, n, steps, reps):
@@ -142,33 +121,10 @@ def copy_bandwidth(reps) -> float:
     return 2 * x.size * 4 / timeit(f, x, reps=reps)
 
 
-def _poses(env, n):
-    s = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), n))
-    return s.data
-
-
-def bench_sensor(env, n, steps, reps):
-    data = _poses(env, n)
-
-    @jax.jit
-    def run(data):
-        def body(c, i):
-            # shift the poses each iteration so no work can be hoisted out of the loop
-            q = data.qpos.at[:, 0].add(0.01 * i)
-            img = jax.vmap(
-                lambda qp: sensor.depth_image(env.geometry, env.camera, qp[:3], qp[3:7])
-            )(q)
-            return c + img.sum(), None
-
-        return jax.lax.scan(body, 0.0, jp.arange(steps))[0]
-
-    return n * steps / timeit(run, data, reps=reps)
-
-
 def bench_mjx_ray(env, n, steps, reps):
     """The same image through `mjx.ray` (unit directions, converted to z-depth)."""
     m = env.mjx_model
-    data = _poses(env, n)
+    data = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), n)).data
     data = jax.jit(jax.vmap(mjx.kinematics, in_axes=(None, 0)))(m, data)
     quad = env.mj_model.body(scene.QUAD_BODY).id
     rays = env.camera.rays.reshape(-1, 3)

@@ -23,7 +23,7 @@ import sys
 import tempfile
 import time
 
-from uav_rl import provenance
+from common import provenance, result_path, timeit, write_result
 
 # label -> (train flags, extra XLA flags)
 VARIANTS = {
@@ -91,30 +91,32 @@ def split(num_seeds: int, reps: int) -> dict:
     and SGD."""
     import jax
     import numpy as np
-    from bench_env import timeit  # this folder's
 
     import uav_rl
-    from uav_rl.ppo import runner
+    from uav_rl.ppo import programs
     from uav_rl.ppo.config import preset
+    from uav_rl.ppo.train import make_trainer
 
     config = preset("paper").replace(num_seeds=num_seeds, stop_patience=0)
-    trainer = runner.make_trainer(config, uav_rl.make_env())
-    init, step = runner._seed_fns(trainer, num_seeds)
-    ts = init(runner._seed_keys(config))
+    trainer = make_trainer(config, uav_rl.make_env())
+    init, step = programs.seed_fns(trainer, num_seeds)
+    ts = init(programs.seed_keys(config))
     iteration = jax.jit(jax.vmap(trainer.iteration))
     rollout = jax.jit(jax.vmap(trainer.rollout))
     keys = jax.random.split(jax.random.PRNGKey(0), num_seeds)
 
     it_s = timeit(iteration, ts, reps=reps)
     roll_s = timeit(rollout, ts, keys, reps=reps)
-    # the CLI's step (guarded for stopped seeds, with the params' finite flags) and its checks
+    # the CLI's step (guarded for stopped seeds, with the params' finite flags), its outputs
+    # brought to the host and checked
     state = jax.tree.map(lambda x: x.copy(), ts)
     times = []
     for _ in range(reps + 1):
         t = time.perf_counter()
         state, m, finite = step(state)
         m, finite = jax.device_get((m, finite))
-        runner.check_finite(m, finite, config.seed)
+        if not all(np.all(f) for f in jax.tree.leaves(finite)):
+            raise SystemExit("non-finite params in the paper preset's step")
         times.append(time.perf_counter() - t)
     return {
         "iteration_s": it_s,
@@ -133,26 +135,22 @@ def main():
     p.add_argument("--out", default=None)
     args = p.parse_args()
     result = {
-        **provenance.provenance(),
+        **provenance(),
         "num_seeds": args.num_seeds,
         "iterations": args.iterations,
         "variants": [],
     }
-    out = args.out or os.path.join(
-        os.path.dirname(__file__),
-        "results",
-        f"bench_paper_iteration_{provenance.device_slug()}.json",
-    )
+    out = result_path("bench_paper_iteration", args.out)
     with tempfile.TemporaryDirectory() as root:
         for label in args.variants:
             rec = run_variant(label, args.num_seeds, args.iterations, root)
             result["variants"].append(rec)
             print(json.dumps(rec), flush=True)
-            provenance.write_result(out, result)  # after each variant: a cut-off run keeps the rest
+            write_result(out, result)  # after each variant: a cut-off run keeps the rest
     if args.split_reps:
         result["split"] = split(args.num_seeds, args.split_reps)
         print(json.dumps(result["split"]))
-        provenance.write_result(out, result)
+        write_result(out, result)
     print(f"\nwrote {out}")
     for r in result["variants"]:
         if "error" in r:

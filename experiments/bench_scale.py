@@ -28,17 +28,17 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import time
 
 import jax
 import numpy as np
+from common import provenance, result_path, write_result
 from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
+from uav_rl.runs.files import json_value
 
 import uav_rl
-from uav_rl import provenance
-from uav_rl.ppo import distributed, runner
+from uav_rl.ppo import distributed, programs
 from uav_rl.ppo.config import PPOConfig, TrainConfig, preset
 from uav_rl.ppo.train import STOP_REASONS, make_trainer
 
@@ -120,8 +120,8 @@ def bench_train(env, name: str, devices: int, overrides: dict, args) -> dict:
     )
     mesh = distributed.make_mesh(cfg)
     trainer = make_trainer(cfg, env, mesh)
-    init, step = runner._seed_fns(trainer, 1)
-    ts = init(distributed.place(runner._seed_keys(cfg), distributed.replicated(mesh)))
+    init, step = programs.seed_fns(trainer, 1)
+    ts = init(distributed.place(programs.seed_keys(cfg), distributed.replicated(mesh)))
     t = time.perf_counter()
     compiled = step.lower(ts).compile()
     compile_s = time.perf_counter() - t
@@ -130,7 +130,7 @@ def bench_train(env, name: str, devices: int, overrides: dict, args) -> dict:
     while stop is None:
         t = time.perf_counter()
         ts, m, _ = compiled(ts)
-        m = jax.tree.map(lambda x: runner._json_value(x[0]), jax.device_get(m))
+        m = jax.tree.map(lambda x: json_value(x[0]), jax.device_get(m))
         now = time.perf_counter()
         keys = ("iteration", "env_steps", "iteration_env_steps", "episodes", "goal_rate")
         history.append({**{k: m[k] for k in keys}, "iter_s": now - t, "wall_s": now - t_start})
@@ -181,10 +181,6 @@ def add_time_efficiency(rows: list[dict], rule: str) -> None:
             r[rule] = {**r[rule], "speedup": speedup, "efficiency": speedup / r["devices"]}
 
 
-def write(result: dict, out: str) -> None:
-    provenance.write_result(out, result)
-
-
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--devices", type=int, nargs="+", default=None)
@@ -210,12 +206,9 @@ def main():
     if args.max_iterations is not None:
         overrides["max_iterations"] = args.max_iterations
 
-    out = args.out or os.path.join(
-        os.path.dirname(__file__), "results", f"bench_scale_{provenance.device_slug()}.json"
-    )
-    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
+    out = result_path("bench_scale", args.out)
     result = {
-        **provenance.provenance(),
+        **provenance(),
         "devices_used": [str(d) for d in jax.local_devices()[: max(counts)]],
         "device_kinds": sorted({d.device_kind for d in jax.local_devices()}),
         "args": vars(args),
@@ -232,7 +225,7 @@ def main():
             result["env"].append(row)
             add_efficiency(result["env"], "env_steps_per_s")
             print(f"[env x{d}] {row['num_envs']} envs: {row['env_steps_per_s']:,.0f} steps/s")
-            write(result, out)
+            write_result(out, result)
     for name in args.presets:
         rows = []
         for d in counts:
@@ -241,7 +234,7 @@ def main():
             for rule in RULES:
                 add_time_efficiency(rows, rule)
             result["train"] = [r for r in result["train"] if r["preset"] != name] + rows
-            write(result, out)
+            write_result(out, result)
     print(f"\nwrote {out}\ndevice: {result['device']} x {counts}")
     _table(result)
 

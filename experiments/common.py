@@ -1,6 +1,7 @@
 """What the benchmark scripts of this folder share: where a result file goes and how it is
 written (`uav_rl.provenance`: device, versions, command and commit inside, written atomically),
-timing a jitted function, training one preset into a run directory and summarising it per seed
+timing a jitted function and the env step and sensor with it (`bench_env.py`,
+`compare_simulators.py`), training one preset into a run directory and summarising it per seed
 (`bench_train.py`, `reproduce_paper.py`), and the paper reproduction's table and curve figure
 (`reproduce_paper.py`, `report.py`).
 
@@ -18,8 +19,11 @@ import time
 import warnings
 
 import jax
+import jax.numpy as jp
 import numpy as np
 
+import uav_rl
+from uav_rl import sensor
 from uav_rl.ppo import runner
 from uav_rl.ppo.config import preset
 from uav_rl.provenance import device_slug, provenance, versions, write_result
@@ -27,6 +31,8 @@ from uav_rl.provenance import device_slug, provenance, versions, write_result
 __all__ = [
     "HERE",
     "RESULTS",
+    "bench_full",
+    "bench_sensor",
     "curves_figure",
     "device_slug",
     "interval",
@@ -59,6 +65,48 @@ def timeit(fn, *args, reps: int) -> float:
         jax.block_until_ready(fn(*args))
         times.append(time.perf_counter() - t)
     return float(np.median(times))
+
+
+def bench_full(env, n, steps, reps, final_obs=True, with_obstacles=False):
+    """Env steps per second of `AutoReset(env, final_obs).step` vmapped over `n` envs, random
+    actions, `steps` per timed scan; with `with_obstacles`, (that, the mean valid obstacle count
+    of the worlds of the N reset states the scan starts from)."""
+    wrapped = uav_rl.AutoReset(env, final_obs=final_obs)
+    state = jax.jit(jax.vmap(wrapped.reset))(jax.random.split(jax.random.PRNGKey(0), n))
+
+    @jax.jit
+    def run(state, key):
+        def body(s, k):
+            a = jax.random.randint(k, (n,), 0, env.num_actions)
+            return jax.vmap(wrapped.step)(s, a), None
+
+        s, _ = jax.lax.scan(body, state, jax.random.split(key, steps))
+        return s  # the whole state, so XLA cannot drop the sensor as dead code
+
+    t = timeit(run, state, jax.random.PRNGKey(1), reps=reps)
+    if with_obstacles:
+        return n * steps / t, float(jp.mean(state.info["world"].num_obstacles))
+    return n * steps / t
+
+
+def bench_sensor(env, n, steps, reps):
+    """Images/s of our analytic depth caster alone (`sensor.depth_image`) at the start poses of
+    `n` envs, shifted every step."""
+    data = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), n)).data
+
+    @jax.jit
+    def run(data):
+        def body(c, i):
+            # shift the poses each iteration so no work can be hoisted out of the loop
+            q = data.qpos.at[:, 0].add(0.01 * i)
+            img = jax.vmap(
+                lambda qp: sensor.depth_image(env.geometry, env.camera, qp[:3], qp[3:7])
+            )(q)
+            return c + img.sum(), None
+
+        return jax.lax.scan(body, 0.0, jp.arange(steps))[0]
+
+    return n * steps / timeit(run, data, reps=reps)
 
 
 def train_preset(

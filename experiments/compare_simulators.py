@@ -7,7 +7,8 @@ counts, same obstacles, a 9x12 depth image on both.
 Every number is one 0.1 s control step (our env's action period) of every env, timed as a jitted
 `lax.scan` of --steps control steps, median of --reps runs after a compile-and-warm-up run.
 
-ours (`uav_rl`):
+ours (`uav_rl`; `common.bench_full` and `common.bench_sensor`, bench_env.py's `full` and
+`sensor` rows):
   ours_full     `AutoReset(env).step` vmapped, random actions: 10 substeps x (cascaded controller
                 + `mjx.step` + analytic collision), the 9x12 depth image, reward, termination and
                 auto-reset (with a second render for the reset observation).
@@ -51,25 +52,20 @@ import xml.etree.ElementTree as ET  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jp  # noqa: E402
 import numpy as np  # noqa: E402
+from common import (  # noqa: E402
+    RESULTS,
+    bench_full,
+    bench_sensor,
+    device_slug,
+    provenance,
+    timeit,
+    write_result,
+)
 
 import uav_rl  # noqa: E402
-from uav_rl import provenance  # noqa: E402
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import bench_env  # noqa: E402
-from bench_env import timeit  # noqa: E402
-
-RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 CF_PHYSICS_HZ = 500
 CF_STATE_HZ = 100
-
-
-# --------------------------------------------------------------------------- ours
-
-
-# bench_env.py's measurements: the same functions as its `full` and `sensor` rows
-bench_ours_full = bench_env.bench_full
-bench_ours_depth = bench_env.bench_sensor
 
 
 # --------------------------------------------------------------------------- crazyflow
@@ -230,17 +226,19 @@ def main(argv: list[str] | None = None) -> None:
         default=["ours_full", "ours_depth", "cf_physics", "cf_depth", "cf_step_depth"],
     )
     p.add_argument("--out", default=None)
-    p.add_argument("--out-dir", default=RESULTS, help="where compare_simulators_<device>.json goes")
+    p.add_argument(
+        "--out-dir", default=str(RESULTS), help="where compare_simulators_<device>.json goes"
+    )
     args = p.parse_args(argv)
 
     env = uav_rl.make_env()
-    result = {**provenance.provenance(), "args": vars(args), "rows": []}
+    result = {**provenance(), "args": vars(args), "rows": []}
     cf_sections = [s for s in args.sections if s.startswith("cf_")]
     scene_path = None
     if cf_sections:
         try:
             _, result["casadi_stub"] = import_crazyflow()
-            scene_path = crazyflow_scene(env.config.layout)
+            scene_path = crazyflow_scene(env.config.world.layout)
         except Exception as e:  # e.g. an old scipy: our rows are still measured
             result["crazyflow_error"] = f"{type(e).__name__}: {str(e)[:500]}"
             print(f"crazyflow unavailable: {result['crazyflow_error']}", flush=True)
@@ -250,7 +248,7 @@ def main(argv: list[str] | None = None) -> None:
             result["versions"][name] = importlib.metadata.version(name)
         except importlib.metadata.PackageNotFoundError:
             pass
-    name = f"compare_simulators_{provenance.device_slug()}.json"
+    name = f"compare_simulators_{device_slug()}.json"
     out = args.out or os.path.join(args.out_dir, name)
     os.makedirs(os.path.dirname(out), exist_ok=True)
     try:
@@ -261,15 +259,15 @@ def main(argv: list[str] | None = None) -> None:
                 t0 = time.perf_counter()
                 try:
                     if section == "ours_full":
-                        rate = bench_ours_full(env, n, args.steps, args.reps)
+                        rate = bench_full(env, n, args.steps, args.reps)
                     elif section == "ours_depth":
-                        rate = bench_ours_depth(env, n, args.steps, args.reps)
+                        rate = bench_sensor(env, n, args.steps, args.reps)
                     else:
                         if sim is None:
                             sim = crazyflow_sim(
                                 n,
                                 scene_path,
-                                env.config.layout.half_extent_m,
+                                env.config.half_extent_m,
                                 env.config.flight_altitude_m,
                             )
                         rate = bench_crazyflow(sim, section, n, args.steps, args.reps)
@@ -280,7 +278,7 @@ def main(argv: list[str] | None = None) -> None:
                 row[f"{section}_wall_s"] = round(time.perf_counter() - t0, 1)
                 print(f"N={n:>6} {section:<14} {_fmt(row[section])}", flush=True)
             result["rows"].append(row)
-            provenance.write_result(out, result)
+            write_result(out, result)
     finally:
         if scene_path:
             os.unlink(scene_path)

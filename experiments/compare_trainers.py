@@ -10,7 +10,7 @@ the depth image raveled, the heading (rad) and the distance / 30 m, `uav_rl.brax
   0.9 threshold is replaced by the common rule below).
 - brax: `brax.training.agents.ppo.train` on `uav_rl.brax_env.BraxEnv` (2 continuous actions,
   each rounded to the nearest command of the paper's grid) wrapped by `wrap_for_training`, with
-  ours-fast's sampling and SGD shape (2048 envs x 32 steps, 32 minibatches x 4 epochs).
+  the `fast` preset's sampling, SGD shape and hyperparameters (`brax_hparams`).
 - rllib: RLlib PPO (old API stack, torch) with its defaults, which equal Ray 1.x's, and the
   paper's two changes (train_batch_size 10,000, batch_mode complete_episodes), stepping
   `uav_rl.gym_env.OpenSpaceEnv` one env per env runner.
@@ -22,7 +22,7 @@ in 5 consecutive iterations; iterations that end no episode neither count nor br
 streak. Otherwise a trainer stops at --budget-s of wall-clock, measured from the call that builds
 it (env, compile, worker start-up included). Then its deterministic policy (argmax; brax: the
 tanh-Gaussian's mode) and its sampling policy play 1,000 test-split episodes through
-`uav_rl.evaluation.run_episodes` with the key of `uav_rl.ppo.runner.EVAL_KEY`: the same starts and
+`uav_rl.evaluation.run_episodes` with the key of `uav_rl.evaluation.EVAL_KEY`: the same starts and
 goals for every trainer (torch policies run inside the JAX rollout through `jax.pure_callback`).
 
 Writes experiments/results/compare_trainers_<device>.json (or --out) after each trainer, merged
@@ -51,16 +51,17 @@ from typing import Any  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jp  # noqa: E402
 import numpy as np  # noqa: E402
+from common import RESULTS, device_slug, provenance, versions, write_result  # noqa: E402
 
-from uav_rl import evaluation, planner, provenance  # noqa: E402
+from uav_rl import evaluation  # noqa: E402
 from uav_rl.config import EnvConfig  # noqa: E402
 from uav_rl.env import Env, make_env  # noqa: E402
+from uav_rl.evaluation import EVAL_KEY  # noqa: E402  (the test episodes of every uav_rl run)
 from uav_rl.ppo import networks  # noqa: E402
-from uav_rl.ppo.runner import EVAL_KEY  # noqa: E402  (the test episodes of every uav_rl run)
+from uav_rl.ppo.config import TrainConfig, fast  # noqa: E402
 
 TRAINERS = ("ours-paper", "ours-fast", "brax", "rllib", "sb3")
 PEER_PACKAGES = ("brax", "gymnasium", "torch", "ray", "stable-baselines3")
-RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 
 
 # --------------------------------------------------------------------------- common parts
@@ -179,18 +180,12 @@ def evaluate(act_fn, num_episodes: int, batch_size: int) -> dict[str, Any]:
     """Outcome rates (Wilson 95 % intervals) and SPL of `act_fn(state, key) -> action` over the
     first `num_episodes` test episodes of `uav_rl.ppo.runner.evaluate_params`."""
     env = make_env(split="test")
-    cfg = env.config
     t0 = time.perf_counter()
     eps = evaluation.run_episodes(
         env, act_fn, jax.random.key(EVAL_KEY), num_episodes, batch_size=batch_size
     )
     wall = time.perf_counter() - t0
-    shortest = (
-        planner.shortest_path_length(
-            cfg.layout, eps["start"][:, :2], eps["goal"][:, :2], cfg.quad_radius_m
-        )
-        - cfg.goal_radius_m
-    )
+    shortest = evaluation.shortest_paths(env, eps)
     return {**evaluation.summarize(eps, shortest), "eval_wall_s": wall}
 
 
@@ -215,7 +210,7 @@ def make_flat_gym_env(split: str = "train"):
         def __init__(self, env):
             super().__init__(env)
             cfg = env.unwrapped.config
-            self._scale = np.float32(2 * cfg.layout.half_extent_m)
+            self._scale = np.float32(2 * cfg.half_extent_m)
             self.observation_space = flat_obs_space(cfg)
 
         def observation(self, obs):
@@ -231,7 +226,7 @@ def host_act_fn(logits_fn: Callable[[np.ndarray], np.ndarray], env: Env, determi
     `logits_fn(obs (B, D) float32) -> logits (B, A)`, called through `jax.pure_callback`. The
     sampled action is the inverse CDF of the softmax at a uniform drawn from `key`, so it is
     reproducible."""
-    scale_m = 2 * env.config.layout.half_extent_m  # = brax_env.flatten_obs, without brax
+    scale_m = 2 * env.config.half_extent_m  # = brax_env.flatten_obs, without brax
 
     def host(obs, u):
         obs = np.asarray(obs, np.float32)
@@ -310,27 +305,28 @@ def run_ours(preset_name: str, args, progress: Progress) -> dict[str, Any]:
     }
 
 
-BRAX_HPARAMS = dict(
-    # ours-fast's sampling and update shape: 2048 envs x 32 steps = 65,536 steps a training
-    # step, minibatches of 64 unrolls x 32 steps = 2,048 steps, 32 of them x 4 epochs.
-    num_envs=2048,
-    unroll_length=32,
-    batch_size=64,
-    num_minibatches=32,
-    num_updates_per_batch=4,
-    learning_rate=3e-4,
-    entropy_cost=1e-2,
-    discounting=0.995,
-    gae_lambda=0.95,
-    clipping_epsilon=0.3,
-    reward_scaling=0.01,
-    max_grad_norm=0.5,
-    normalize_observations=True,
-)
-"""brax PPO settings: ours-fast's where brax has the same knob, brax's defaults elsewhere
-(normalised advantages, value loss 0.5, no value clipping, swish MLPs)."""
-
-BRAX_HIDDEN = (256, 256)
+def brax_hparams(config: TrainConfig) -> dict[str, Any]:
+    """brax PPO's settings for `config` (the `fast` preset's): its sampling and update shape
+    (`num_envs` envs x `rollout_length` steps a training step, minibatches of
+    `minibatch_size` steps as unrolls of that length, `num_sgd_epochs` passes) and every
+    hyperparameter brax has a knob for; brax's defaults elsewhere (normalised advantages, value
+    loss 0.5, no value clipping, swish MLPs), and brax's observation normalisation on."""
+    ppo, unroll = config.ppo, config.rollout_length
+    return dict(
+        num_envs=config.num_envs,
+        unroll_length=unroll,
+        batch_size=ppo.minibatch_size // unroll,
+        num_minibatches=config.train_batch_size // ppo.minibatch_size,
+        num_updates_per_batch=ppo.num_sgd_epochs,
+        learning_rate=ppo.lr,
+        entropy_cost=ppo.entropy_coeff,
+        discounting=ppo.gamma,
+        gae_lambda=ppo.gae_lambda,
+        clipping_epsilon=ppo.clip_param,
+        reward_scaling=ppo.reward_scale,
+        max_grad_norm=ppo.grad_clip,
+        normalize_observations=True,
+    )
 
 
 class _StopBrax(Exception):
@@ -344,15 +340,17 @@ def run_brax(args, progress: Progress) -> dict[str, Any]:
     from uav_rl.brax_env import BraxEnv, flatten_obs, jax_compat, wrap_for_training
 
     env = BraxEnv(split="train")
-    hp = dict(BRAX_HPARAMS)
+    config = fast()
+    hp = brax_hparams(config)
+    hidden = config.ppo.hidden_sizes
     if args.smoke:
         hp.update(num_envs=64, unroll_length=8, batch_size=16, num_minibatches=4)
     steps_per_iteration = hp["batch_size"] * hp["num_minibatches"] * hp["unroll_length"]
     max_iterations = args.brax_max_iterations
     networks = functools.partial(
         brax_networks.make_ppo_networks,
-        policy_hidden_layer_sizes=BRAX_HIDDEN,
-        value_hidden_layer_sizes=BRAX_HIDDEN,
+        policy_hidden_layer_sizes=hidden,
+        value_hidden_layer_sizes=hidden,
     )
     held: dict[str, Any] = {}
 
@@ -408,7 +406,7 @@ def run_brax(args, progress: Progress) -> dict[str, Any]:
         "library": f"brax {importlib.metadata.version('brax')} ppo.train",
         "config": {
             **hp,
-            "hidden": BRAX_HIDDEN,
+            "hidden": hidden,
             "action_mode": env.action_mode.value,
             "steps_per_iteration": steps_per_iteration,
             "goal_rate_source": "brax training metrics (last 100 ended episodes per step)",
@@ -604,17 +602,9 @@ RUNNERS = {
 
 
 def peer_versions() -> dict[str, str]:
-    out = provenance.versions(PEER_PACKAGES)
+    out = versions(PEER_PACKAGES)
     del out["python"]
     return out
-
-
-def write_json(path: str, record: dict[str, Any]) -> None:
-    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    with open(path + ".tmp", "w") as f:
-        json.dump(record, f, indent=2, default=str)
-        f.write("\n")
-    os.replace(path + ".tmp", path)
 
 
 def _fmt(v, spec: str, none: str = "-") -> str:
@@ -683,7 +673,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--sb3-num-envs", type=int, default=1, help="SB3's default: one env")
     p.add_argument("--smoke", action="store_true", help="tiny batches: checks the code paths")
     p.add_argument("--out", default=None)
-    p.add_argument("--out-dir", default=RESULTS, help="where compare_trainers_<device>.json goes")
+    p.add_argument(
+        "--out-dir", default=str(RESULTS), help="where compare_trainers_<device>.json goes"
+    )
     p.add_argument("--table", action="store_true", help="print the table of all result files")
     args = p.parse_args(argv)
     budgets = {name: args.budget_s for name in TRAINERS}
@@ -693,17 +685,15 @@ def main(argv: list[str] | None = None) -> None:
             p.error(f"--budget takes TRAINER=SECONDS with TRAINER in {TRAINERS}; got {item!r}")
         budgets[name] = float(sec)
     if args.table:
-        print(table(sorted(glob.glob(os.path.join(RESULTS, "compare_trainers_*.json")))))
+        print(table(sorted(glob.glob(str(RESULTS / "compare_trainers_*.json")))))
         return
 
-    out = args.out or os.path.join(
-        args.out_dir, f"compare_trainers_{provenance.device_slug()}.json"
-    )
+    out = args.out or os.path.join(args.out_dir, f"compare_trainers_{device_slug()}.json")
     result = {"trainers": {}}
     if os.path.exists(out):
         with open(out) as f:
             result = json.load(f)
-    result.update(provenance.provenance())
+    result.update(provenance())
     result["peer_versions"] = peer_versions()
     result["stop_rule"] = {"goal_rate_above": args.stop_goal_rate, "patience": args.stop_patience}
     for name in args.trainers:
@@ -717,13 +707,13 @@ def main(argv: list[str] | None = None) -> None:
         record["budget_s"] = budgets[name]
         record["smoke"] = args.smoke
         record["provenance"] = {
-            **provenance.provenance(),
+            **provenance(),
             "peer_versions": peer_versions(),
             "process_start_s": round(progress.t0 - PROCESS_START, 1),
             "cpu_count": os.cpu_count(),
         }
         result["trainers"][name] = record
-        write_json(out, result)
+        write_result(out, result)
         test = record.get("test", {})
         log(
             f"stopped by {record.get('stopped_by')} after {record.get('wall_to_stop_s', 0):.0f} s,"

@@ -16,9 +16,8 @@ Runs b and c load a's compiled programs from a persistent cache, so the comparis
 executions of the same programs (`--recompile` compiles each run afresh, in this process).
 `--fresh-process` runs b instead as `python -m uav_rl.train --config-file A/config.json` in a
 new process with no compilation cache: a compile of its own, with XLA's GPU autotuning run
-again, as when a user runs the same command twice (on the H100 such runs differed from
-iteration 3: docs/robustness.md). `--autotune-level N` sets `--xla_gpu_autotune_level=N`
-(0: no autotuning) for every run.
+again, as when a user runs the same command twice (docs/robustness.md). `--autotune-level N`
+sets `--xla_gpu_autotune_level=N` (0: no autotuning) for every run.
 """
 
 from __future__ import annotations
@@ -164,7 +163,9 @@ def main(argv: list[str] | None = None) -> dict:
         os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
         os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
-    from uav_rl import provenance
+    from common import provenance, result_path, write_result
+    from uav_rl.runs.files import read_jsonl
+
     from uav_rl.ppo import checkpoint, runner
     from uav_rl.ppo.config import preset
 
@@ -204,7 +205,7 @@ def main(argv: list[str] | None = None) -> dict:
         (runs["c"] / "eval.json").unlink()
         runner.train_run(config, runs["c"], preset_name=args.preset, resume=True, log=log)
 
-        read = {n: runner.read_jsonl(d / "metrics.jsonl") for n, d in runs.items()}
+        read = {n: read_jsonl(d / "metrics.jsonl") for n, d in runs.items()}
         state = {n: checkpoint.restore_arrays(d / "checkpoints") for n, d in runs.items()}
         evals = {n: json.loads((d / "eval.json").read_text()) for n, d in runs.items()}
 
@@ -216,7 +217,7 @@ def main(argv: list[str] | None = None) -> dict:
         "recompiled": args.recompile,
         "b_in_fresh_process": args.fresh_process,
         "volatile_keys_ignored": list(VOLATILE),
-        "provenance": provenance.provenance(),
+        "provenance": provenance(),
     }
     for pair, (x, y) in {"repeat": ("a", "b"), "resume": ("a", "c")}.items():
         metrics = compare_metrics(read[x], read[y])
@@ -237,15 +238,8 @@ def main(argv: list[str] | None = None) -> dict:
             f"params max |diff| {states['params_max_abs_diff']}, eval {same_eval})"
         )
 
-    out = args.out or os.path.join(
-        os.path.dirname(os.path.abspath(__file__)),
-        "results",
-        f"determinism_{provenance.device_slug()}.json",
-    )
-    os.makedirs(os.path.dirname(out), exist_ok=True)
-    with open(out, "w") as f:
-        json.dump(result, f, indent=2, default=str)
-        f.write("\n")
+    out = result_path("determinism", args.out)
+    write_result(out, result)
     print(f"wrote {out}")
     return result
 

@@ -3,8 +3,9 @@
     python experiments/eval_baselines.py                     # 1,000 episodes per split and policy
     python experiments/eval_baselines.py --num-episodes 100 --out /tmp/b.json
 
-Prints a table and writes a JSON file with each (policy, split)'s outcome rates, 95 % Wilson
-intervals, SPL and mean episode/path lengths, plus the device, versions, command and git commit.
+Prints a table and writes a JSON file (default experiments/results/baselines_<device>.json) with
+each (policy, split)'s outcome rates, 95 % Wilson intervals, SPL and mean episode/path lengths,
+with provenance (device, versions, command and commit) inside.
 SPL's reference l_i is the geometric shortest path from the start to the goal's disk (quad
 radius inflation, `planner.shortest_path_length` minus the goal radius).
 """
@@ -12,18 +13,13 @@ radius inflation, `planner.shortest_path_length` minus the goal radius).
 from __future__ import annotations
 
 import dataclasses
-import json
-import os
 import pathlib
-import platform
-import subprocess
-import sys
 import time
 
 import jax
-import mujoco
 import numpy as np
 import tyro
+from common import provenance, result_path, write_result
 
 import uav_rl
 from uav_rl import baselines, evaluation, planner
@@ -37,36 +33,11 @@ class Args:
     """Episode i of a split uses the i-th key of split(PRNGKey(seed)); both policies see the same
     starts and goals."""
     batch_size: int = 250
-    """Episodes run in parallel (bounds memory; 250-500 ran fastest on a 2-core CPU)."""
+    """Episodes run in parallel (bounds memory)."""
     splits: tuple[str, ...] = ("test", "train")
     """Which start/goal splits to evaluate."""
-    out: pathlib.Path = pathlib.Path(__file__).parent / "results" / "baselines_cpu.json"
-    """Where to write the results (JSON)."""
-
-
-def _device() -> str:
-    """The JAX device kind, and on CPU the processor model and core count."""
-    kind = jax.devices()[0].device_kind
-    if jax.default_backend() != "cpu":
-        return kind
-    model = platform.processor() or platform.machine()
-    try:
-        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{kind}: {model}, {os.cpu_count()} cores"
-
-
-def _git_commit() -> str:
-    try:
-        return subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+    out: pathlib.Path | None = None
+    """Where to write the results (JSON); default experiments/results/baselines_<device>.json."""
 
 
 def evaluate(args: Args) -> dict:
@@ -94,7 +65,7 @@ def evaluate(args: Args) -> dict:
             walls[name] = time.perf_counter() - t0
             print(f"{name}/{split}: {args.num_episodes} episodes in {walls[name]:.1f} s")
         start, goal = runs["greedy"]["start"][:, :2], runs["greedy"]["goal"][:, :2]
-        to_goal = planner.shortest_path_length(cfg.layout, start, goal, cfg.quad_radius_m)
+        to_goal = planner.shortest_path_length(cfg.world.layout, start, goal, cfg.quad_radius_m)
         shortest = to_goal - cfg.goal_radius_m  # to the goal's disk: the episode ends there
         for name, eps in runs.items():
             results[f"{name}/{split}"] = {
@@ -139,20 +110,16 @@ def main(args: Args) -> None:
     print(_table(results))
     print(f"total wall time {total:.1f} s")
     record = {
+        **provenance(),
         "results": results,
         "num_episodes": args.num_episodes,
         "seed": args.seed,
         "batch_size": args.batch_size,
         "total_wall_s": total,
-        "device": _device(),
-        "jax_version": jax.__version__,
-        "mujoco_version": mujoco.__version__,
-        "command": " ".join([pathlib.Path(sys.argv[0]).name, *sys.argv[1:]]),
-        "git_commit": _git_commit(),
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(record, indent=2) + "\n")
-    print(f"wrote {args.out}")
+    out = result_path("baselines", args.out)
+    write_result(out, record)
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":

@@ -33,15 +33,15 @@ import time
 import jax
 import numpy as np
 import tyro
+from common import HERE, RESULTS, device_slug, provenance, write_result
+from uav_rl.runs.files import read_jsonl
 
 import uav_rl
-from uav_rl import baselines, evaluation, provenance
-from uav_rl.ppo import checkpoint, preset
-from uav_rl.ppo.runner import EVAL_KEY, read_jsonl
-from uav_rl.ppo.train import make_trainer
+from uav_rl import baselines, evaluation
+from uav_rl.evaluation import EVAL_KEY
+from uav_rl.ppo import checkpoint, networks, preset
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "experiments" / "results"
+ROOT = HERE.parent
 
 POLICIES = {  # name -> flags of `python -m uav_rl.train`, or the env of a worlds-preset config
     "paper-fast": ["--preset", "fast"],
@@ -232,9 +232,10 @@ def evaluate(args: Args, save=lambda results: None) -> dict:
             row[base] = _summary(eps, shortest)
         for name, run in runs.items():
             penv = _env(uav_rl.policy.load_env_config(run).replace(**held_out))
-            trainer = make_trainer(uav_rl.policy.load_config(run), penv)
+            ppo = uav_rl.policy.load_config(run).ppo
+            nets = networks.make_networks(penv.num_actions, ppo.hidden_sizes)
             params, _ = checkpoint.restore_params(run / "checkpoints")
-            act = uav_rl.policy.act_fn(trainer.networks, trainer.config.ppo, True)
+            act = uav_rl.policy.act_fn(nets, ppo, True)
             seeds, pooled = [], []
             for s in range(jax.tree.leaves(params)[0].shape[0]):
                 p = jax.tree.map(lambda x, s=s: x[s], params)
@@ -281,14 +282,14 @@ def main(argv: list[str] | None = None) -> None:
     unknown = [p for p in args.policies if p not in POLICIES]
     if unknown or args.phase not in ("train", "eval", "all"):
         raise SystemExit(f"--policies must be some of {tuple(POLICIES)} and --phase train|eval|all")
-    out = args.out or RESULTS / f"generalize_{provenance.device_slug()}.json"
+    out = args.out or RESULTS / f"generalize_{device_slug()}.json"
     t0 = time.perf_counter()
     if args.phase in ("train", "all"):
         train(args)
     if args.phase == "train":
         return
     result = {
-        "provenance": provenance.provenance(),
+        "provenance": provenance(),
         "episodes": args.episodes,
         "eval_key": EVAL_KEY,
         "policies": {name: _training(args.runs_dir / name) for name in args.policies},
@@ -296,13 +297,10 @@ def main(argv: list[str] | None = None) -> None:
         "complete": False,
         "smoke": args.smoke,
     }
-    out.parent.mkdir(parents=True, exist_ok=True)
 
     def save(results: dict) -> None:  # after every family, so a cut-off run keeps what it did
         result.update(results=results, wall_s=time.perf_counter() - t0)
-        tmp = out.with_suffix(".tmp")
-        tmp.write_text(json.dumps(result, indent=2) + "\n")
-        tmp.replace(out)
+        write_result(str(out), result)
 
     evaluate(args, save)
     result["complete"] = True

@@ -41,7 +41,7 @@ def test_flat_gym_obs_is_the_trainers_input():
     assert obs in env.observation_space and obs.shape == (9 * 12 + 2,)
     jax_env = env.unwrapped.jax_env
     state = jax.jit(jax_env.reset)(jax.random.PRNGKey(3))
-    expect = networks.flatten_obs(state.obs, 2 * jax_env.config.layout.half_extent_m)
+    expect = networks.flatten_obs(state.obs, 2 * jax_env.config.half_extent_m)
     np.testing.assert_allclose(obs, np.asarray(expect), atol=1e-6)
 
 

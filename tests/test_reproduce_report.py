@@ -1,5 +1,6 @@
-"""experiments/reproduce_paper.py's merge of protocol parts and report.py's reproduction table:
-pure functions over result dicts, no training."""
+"""experiments/reproduce_paper.py's merge of protocol parts and the reproduction table of
+experiments/common.py (reproduce_paper.py and report.py print it): pure functions over result
+dicts, no training."""
 
 import argparse
 import os
@@ -9,7 +10,7 @@ import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir, "experiments"))
 
-import report  # noqa: E402
+import common  # noqa: E402
 import reproduce_paper as rp  # noqa: E402
 
 
@@ -101,7 +102,7 @@ def test_merge_refuses_parts_of_different_runs(key, value):
 def test_reproduction_table_rows_and_columns():
     result = _result("abc", {"paper": _preset([_seed(0, 0.9, 0.85), _seed(1, 0.5, 0.55)])})
     result["baselines"] = {}
-    table = report.reproduction_table(result).splitlines()
+    table = common.reproduction_table(result).splitlines()
     widths = {line.count("|") for line in table}
     assert len(widths) == 1  # every row has the header's columns
     assert table[2].startswith("| paper (Kim et al.) | 1 | 54 |")
