@@ -29,28 +29,16 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
-import time
 
 import jax
 import jax.numpy as jp
 import numpy as np
+from common import bench_full, bench_sensor, provenance, result_path, timeit, write_result
 from mujoco import mjx
 
 import uav_rl
-from uav_rl import provenance, rigid_body, scene, sensor, worlds
+from uav_rl import rigid_body, scene, sensor, worlds
 from uav_rl.layout import DEFAULT_LAYOUT, Box, Pillar
-
-
-def timeit(fn, *args, reps):
-    out = fn(*args)
-    jax.block_until_ready(out)  # compile + warm-up
-    times = []
-    for _ in range(reps):
-        t = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t)
-    return float(np.median(times))
 
 
 def random_layout(n: int, seed: int = 0):
@@ -84,27 +72,6 @@ WORLDS = {
 # enough that 200 fit the arena
 SWEEP_OBSTACLES = (10, 25, 50, 100, 200)
 SWEEP_SIZES = {"box_half_m": (0.2, 0.6), "pillar_radius_m": (0.15, 0.4)}
-
-
-def bench_full(env, n, steps, reps, final_obs=True, with_obstacles=False):
-    """Env steps per second; with `with_obstacles`, (that, the mean valid obstacle count of the
-    worlds of the N reset states the scan starts from)."""
-    wrapped = uav_rl.AutoReset(env, final_obs=final_obs)
-    state = jax.jit(jax.vmap(wrapped.reset))(jax.random.split(jax.random.PRNGKey(0), n))
-
-    @jax.jit
-    def run(state, key):
-        def body(s, k):
-            a = jax.random.randint(k, (n,), 0, env.num_actions)
-            return jax.vmap(wrapped.step)(s, a), None
-
-        s, _ = jax.lax.scan(body, state, jax.random.split(key, steps))
-        return s  # the whole state, so XLA cannot drop the sensor as dead code
-
-    t = timeit(run, state, jax.random.PRNGKey(1), reps=reps)
-    if with_obstacles:
-        return n * steps / t, float(jp.mean(state.info["world"].num_obstacles))
-    return n * steps / t
 
 
 def bench_physics(env, n, steps, reps):
@@ -154,33 +121,10 @@ def copy_bandwidth(reps) -> float:
     return 2 * x.size * 4 / timeit(f, x, reps=reps)
 
 
-def _poses(env, n):
-    s = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), n))
-    return s.data
-
-
-def bench_sensor(env, n, steps, reps):
-    data = _poses(env, n)
-
-    @jax.jit
-    def run(data):
-        def body(c, i):
-            # shift the poses each iteration so no work can be hoisted out of the loop
-            q = data.qpos.at[:, 0].add(0.01 * i)
-            img = jax.vmap(
-                lambda qp: sensor.depth_image(env.geometry, env.camera, qp[:3], qp[3:7])
-            )(q)
-            return c + img.sum(), None
-
-        return jax.lax.scan(body, 0.0, jp.arange(steps))[0]
-
-    return n * steps / timeit(run, data, reps=reps)
-
-
 def bench_mjx_ray(env, n, steps, reps):
     """The same image through `mjx.ray` (unit directions, converted to z-depth)."""
     m = env.mjx_model
-    data = _poses(env, n)
+    data = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), n)).data
     data = jax.jit(jax.vmap(mjx.kinematics, in_axes=(None, 0)))(m, data)
     quad = env.mj_model.body(scene.QUAD_BODY).id
     rays = env.camera.rays.reshape(-1, 3)
@@ -209,7 +153,7 @@ def world_rows(env, world_envs, fixed, n, steps, reps):
     for label, e in {"paper": env, **world_envs}.items():
         for final_obs in (True, False):
             if e is env:
-                rate, valid = fixed[final_obs], env.config.layout.num_obstacles
+                rate, valid = fixed[final_obs], env.config.world.layout.num_obstacles
             else:
                 rate, valid = bench_full(e, n, steps, reps, final_obs, with_obstacles=True)
             yield {
@@ -274,7 +218,7 @@ def main():
     args = p.parse_args()
 
     env = uav_rl.make_env()
-    prov = provenance.provenance()
+    prov = provenance()
     print(
         f"device: {prov['device']}  jax {prov['versions'].get('jax')}  "
         f"mujoco-mjx {prov['versions'].get('mujoco-mjx')}",
@@ -283,10 +227,9 @@ def main():
     result = {
         **prov,
         "substeps": env.config.substeps,
-        "substep_unroll": env.substep_unroll,
-        "final_render": uav_rl.env.FINAL_RENDER,  # AutoReset's, for the terminal observation
+        "substep_unroll": env.config.substep_unroll,
         "steps_per_scan": args.steps,
-        "num_obstacles": env.config.layout.num_obstacles,
+        "num_obstacles": env.config.world.layout.num_obstacles,
         "primitives": env.geometry.num_primitives,
         "rows": [],
     }
@@ -350,7 +293,7 @@ def main():
     if "scaling" in args.sections:
         n = args.scaling_envs
         for k in (10, 50, 200):
-            e = uav_rl.make_env(layout=random_layout(k))
+            e = uav_rl.make_env(world=worlds.WorldConfig(layout=random_layout(k)))
             record(
                 section="obstacles",
                 num_envs=n,
@@ -428,10 +371,8 @@ def main():
             print(key, {k: round(v, 3) for k, v in result[key].items()})
         print(f"memory bound: {bound:,.0f} env steps/s ({nbytes} B/env, {bw / 1e12:.2f} TB/s)")
 
-    out = args.out or os.path.join(
-        os.path.dirname(__file__), "results", f"bench_env_{provenance.device_slug()}.json"
-    )
-    provenance.write_result(out, result)
+    out = result_path("bench_env", args.out)
+    write_result(out, result)
     print(f"\nwrote {out}")
     print(f"{'section':<20}{'N':>8}  {'what':<40}{'per s':>14}  note")
     for r in result["rows"]:
