@@ -156,18 +156,18 @@ def test_render_modes(short_env):
 
 
 # Run in a fresh process with a GL backend that starts (MUJOCO_GL is read when mujoco is first
-# imported): frames of the fixed map and of two sampled worlds, each as `uav_rl.render` draws
+# imported): frames of the fixed map and of two sampled worlds, each as `uav_rl.rendering` draws
 # the same state over the episode's own scene, and not as over another world's.
 RGB_ARRAY = """
 import gymnasium as gym, jax, numpy as np
 import uav_rl
-from uav_rl import render
+from uav_rl import rendering
 
 def frame_of(env, scene):
     s = env.unwrapped._state
     depth = np.asarray(s.obs["depth"])[None] * env.unwrapped.config.max_range_m
     q = np.asarray(s.data.qpos)[None]
-    return render.render_frames(scene, q, depth, np.asarray(s.info["goal"]), 96, 64)[0]
+    return rendering.render_frames(scene, q, depth, np.asarray(s.info["goal"]), 96, 64)[0]
 
 cfg = uav_rl.EnvConfig(max_episode_steps=3)
 fixed = gym.make("uav_rl/OpenSpace-v0", config=cfg, render_mode="rgb_array", width=96, height=64)
@@ -188,7 +188,8 @@ for seed in (0, 1):  # two worlds: the second render builds the second world's s
     world = jax.device_get(sampled.unwrapped._state.info["world"])
     assert int(world.id) == info["world_id"] >= 0
     frame = sampled.render()
-    scene = render.scene_env(sampled.unwrapped.jax_env, world)
+    jax_env = sampled.unwrapped.jax_env
+    scene = rendering.world_scene(jax_env, jax_env.worlds.layout(world))
     np.testing.assert_array_equal(frame, frame_of(sampled, scene))
     assert not np.array_equal(frame, frame_of(sampled, sampled.unwrapped.jax_env))
 sampled.close()

@@ -10,7 +10,7 @@ from uav_rl.config import EnvConfig
 from uav_rl.env import AutoReset, Env, State, make_env
 from uav_rl.evaluation import run_episodes, spl, summarize, wilson_interval
 from uav_rl.planner import shortest_path_length
-from uav_rl.policy import load_policy, make_env_for
+from uav_rl.runs.policies import load_policy, make_env_for
 from uav_rl.worlds import FAMILIES, World, WorldConfig
 
 __all__ = [

@@ -216,8 +216,9 @@ class EnvConfig:
     """A compile option, not a change of results: rigid-body substeps per iteration of the
     control step's substep loop (a scan's unroll: the same operations in the same order for any
     value). More cut kernel launches where a step is short (few envs); fewer compile faster.
-    The "mjx" physics runs its loop unrolled once. Run configs written before this field take
-    the default (their `train.substep_unroll` is the trainer's, applied to its env)."""
+    The "mjx" physics runs its loop unrolled once. The fast and worlds presets use 1
+    (`ppo.config.PRESET_ENV`). A run config written when this was a trainer field has it at
+    `train.substep_unroll` (`runs.files.read_config` reads it here)."""
     physics_dt_s: float = 0.01
     """MuJoCo timestep (s)."""
     control_dt_s: float = 0.1
@@ -348,11 +349,6 @@ class EnvConfig:
     def half_extent_m(self) -> float:
         """The arena is |x|, |y| <= this (m): the layout's for "paper", else the world's."""
         return self.world.arena_half_extent_m
-
-    @property
-    def layout(self) -> Layout:  # renovation: remove once callers move
-        """`world.layout`."""
-        return self.world.layout
 
     @property
     def obs_size(self) -> int:

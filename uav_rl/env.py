@@ -27,7 +27,6 @@ from mujoco import mjx
 
 from uav_rl import physics, scene, sensor, task, worlds
 from uav_rl.config import EnvConfig
-from uav_rl.layout import Layout
 from uav_rl.quadrotor import GRAVITY_M_S2, MASS_KG, quat_to_mat, yaw_of
 
 OUTCOME_FLAGS = tuple(task.OUTCOMES.values())
@@ -87,16 +86,6 @@ class Env:
             np.stack([fwd.ravel(), yaw.ravel()], -1, dtype=np.float32)
         )
         self.physics = physics.make(cfg, self.mj_model, self.mjx_model)
-
-    @property
-    def substep_unroll(self) -> int:  # renovation: remove once callers move
-        """`EnvConfig.substep_unroll` of this env."""
-        return self.config.substep_unroll
-
-    def with_substep_unroll(self, n: int) -> Env:  # renovation: remove once callers move
-        """This env with `EnvConfig.substep_unroll` = `n` (the same scene models, shared)."""
-        cfg = self.config.replace(substep_unroll=n)
-        return self if cfg == self.config else Env(cfg)
 
     # An env is a pure function of its config: two of the same config are equal, so that
     # jitted functions taking an env as a static argument compile once for both.
@@ -234,8 +223,6 @@ class Env:
 
 
 _EPISODE_KEYS = ("goal", "start", "world", "steps", "prev_action", "return", "path_length")
-FINAL_RENDER = "separate"  # renovation: remove once callers move
-"""How `AutoReset` renders the terminal and the next observation: two `observe` calls."""
 
 
 class AutoReset:
@@ -319,16 +306,10 @@ def make_env(
     *,
     split: str | None = None,
     world: str | worlds.WorldConfig | None = None,
-    layout: Layout | None = None,  # renovation: remove once callers move
     **overrides,
 ) -> Env:
     """The env with the paper's defaults; `split="test"` for the test rectangles (or held-out
     worlds), `world="random"` (a family of `worlds.FAMILIES` or a `WorldConfig`, e.g.
     `worlds.of_layout(layout)` for a fixed world of another map) for a new world every
-    episode, any other `EnvConfig` field as a keyword, or a whole `EnvConfig`. `layout=` is
-    `world=worlds.of_layout(layout)`."""
-    if layout is not None:
-        world = (worlds.family(world) if world is not None else worlds.FAMILIES["paper"]).replace(
-            layout=layout
-        )
+    episode, any other `EnvConfig` field as a keyword, or a whole `EnvConfig`."""
     return Env(make_config(config, split=split, world=world, **overrides))

@@ -26,7 +26,7 @@ import sys
 from uav_rl import compile_cache
 from uav_rl.cli import flight
 from uav_rl.cli.parsing import fail
-from uav_rl.ppo import runner
+from uav_rl.runs.evaluate import evaluate_run
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,7 +56,7 @@ def parse(argv: list[str]) -> Args:
 def main(argv: list[str] | None = None) -> None:
     args = parse(sys.argv[1:] if argv is None else list(argv))
     compile_cache.enable()
-    runner.evaluate_run(
+    evaluate_run(
         args.run_dir,
         episodes=args.episodes,
         split=args.split,

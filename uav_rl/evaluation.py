@@ -36,6 +36,12 @@ OUTCOME_KEYS = {EPISODE_NAMES[name]: flag for name, flag in task.OUTCOMES.items(
 """Outcome key in the episode arrays -> the env's info flag."""
 
 
+def outcome_name(key: str) -> str:
+    """The report name (`task.OUTCOMES`: goal, collision, timeout, nonfinite) of an outcome key
+    of the episode arrays."""
+    return next(name for name, k in EPISODE_NAMES.items() if k == key)
+
+
 def _select(done: jax.Array, old, new):
     """Per-slot pick: `old` where done (B,), else `new`, for pytrees with leading axis B."""
 
@@ -54,25 +60,31 @@ def _reset_episodes(env: Env, key: jax.Array, idx: jax.Array) -> tuple[State, ja
     return jax.vmap(env.reset)(reset_keys), act_keys
 
 
+RECORDABLE = ("qpos", "depth")
+"""What `_rollout` can record of every state: the quad's qpos (7,) and the depth image (H, W)."""
+
+
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
 def _rollout(
     env: Env,
     act_fn: ActFn,
-    record: bool,
+    record: tuple[str, ...],
     state: State,
     act_keys: jax.Array,
     params: Any,
     shared: Any,
-) -> tuple[State, jax.Array]:
-    """Runs the batch (B,) to the end of every episode. Returns the frozen final states and, when
-    `record`, the xy positions (T + 1, B, 2) after each step (zeros (0, B, 2) otherwise)."""
+) -> tuple[State, dict[str, jax.Array]]:
+    """Runs the batch (B,) to the end of every episode. Returns the frozen final states and
+    {name: (T + 1, B, ...)} of each of `record` (names of `RECORDABLE`) in the reset states and
+    after each step."""
     if shared is not None:  # one pytree for every episode: not batched
         one = lambda s, k, _: act_fn(s, k, shared)
     else:
         one = act_fn if params is not None else lambda s, k, _: act_fn(s, k)
     batched_act = jax.vmap(one)
     step = jax.vmap(env.step)
-    xy = lambda s: jax.vmap(lambda d: env.quad_pose(d)[0][:2])(s.data)  # (B, 2)
+    seen = {"qpos": lambda s: s.data.qpos, "depth": lambda s: s.obs["depth"]}
+    recorded = lambda s: {name: seen[name](s) for name in record}
 
     def advance(state, t):
         keys = jax.vmap(jax.random.fold_in, (0, None))(act_keys, t)
@@ -81,11 +93,11 @@ def _rollout(
 
     def body(state, t):
         state = jax.lax.cond(jp.all(state.done > 0), lambda s, _: s, advance, state, t)
-        return state, (xy(state) if record else None)
+        return state, recorded(state)
 
     final, path = jax.lax.scan(body, state, jp.arange(env.config.max_episode_steps))
-    first = xy(state)[None]
-    return final, (jp.concatenate([first, path]) if record else jp.zeros((0,) + first.shape[1:]))
+    first = recorded(state)
+    return final, {k: jp.concatenate([first[k][None], path[k]]) for k in record}
 
 
 def _batches(env: Env, key: jax.Array, num_episodes: int, batch_size: int):
@@ -105,6 +117,7 @@ def run_episodes(
     num_episodes: int,
     record_trajectory: bool = False,
     *,
+    record_depth: bool = False,
     act_params: Any = None,
     policy_params: Any = None,
     batch_size: int = 2048,
@@ -126,9 +139,15 @@ def run_episodes(
     `timeout`, `nonfinite` (bool, the outcome of the ending step), `length` (int, control steps),
     `return`, `path_length` (m, horizontal), `start`, `goal` (N, 3) m, `world_id` (N,) int
     (`worlds.world_from_id`; -1 for the fixed layout); with `record_trajectory`
-    also `xy` (N, T + 1, 2) m, positions after each step (frozen after the end), and `valid`
-    (N, T + 1) bool, true up to and including the ending step.
+    also `qpos` (N, T + 1, 7), the quad's free joint in the reset state and after each step
+    (frozen after the end), its `xy` (N, T + 1, 2) m, and `valid` (N, T + 1) bool, true up to
+    and including the ending step; with `record_depth` too, `depth` (N, T + 1, H, W), the
+    observed depth images of the same states (in [0, 1]: z-depth / max_range_m), which is what
+    a video of the episodes needs (`uav_rl.render`).
     """
+    if record_depth and not record_trajectory:
+        raise ValueError("record_depth records along the trajectory: give record_trajectory too")
+    record = ("qpos", "depth") if record_depth else ("qpos",) if record_trajectory else ()
     if act_params is not None and policy_params is not None:
         raise ValueError("give act_params (per episode) or policy_params (shared), not both")
     if num_episodes < 1 or batch_size < 1:
@@ -147,9 +166,7 @@ def run_episodes(
             params = jax.tree.map(lambda x, idx=idx: jp.asarray(x)[idx], act_params)
         else:
             params = None
-        final, xy = _rollout(
-            env, act_fn, record_trajectory, state, batch_act_keys, params, policy_params
-        )
+        final, path = _rollout(env, act_fn, record, state, batch_act_keys, params, policy_params)
         info = jax.device_get(final.info)
         out = {name: info[flag] > 0 for name, flag in OUTCOME_KEYS.items()}
         out.update(
@@ -160,8 +177,10 @@ def run_episodes(
             goal=info["goal"],
             world_id=info["world"].id,
         )
+        for name, values in jax.device_get(path).items():  # (T + 1, B, ...) -> (B, T + 1, ...)
+            out[name] = np.swapaxes(values, 0, 1)
         if record_trajectory:
-            out["xy"] = np.swapaxes(np.asarray(xy), 0, 1)
+            out["xy"] = out["qpos"][..., :2]
             t = np.arange(out["xy"].shape[1])
             out["valid"] = t[None] <= out["length"][:, None]
         chunks.append({k: v[: num_episodes - first] for k, v in out.items()})
@@ -194,7 +213,7 @@ def warm_up(
     episodes = {k: np.concatenate([c[k] for c in out]) for k in out[0]}
     if on_episodes is not None:
         on_episodes(episodes)
-    final, _ = _rollout(env, act_fn, False, *last, None, policy_params)
+    final, _ = _rollout(env, act_fn, (), *last, None, policy_params)
     jax.block_until_ready(final.done)
     return episodes
 

@@ -5,7 +5,7 @@ onboard runtime).
 RUN_OR_NAME is a run directory written by `python -m uav_rl.train` or a shipped policy
 (`pretrained:fast`, `pretrained:random`). The model maps the flat float32 observation
 `obs` (batch, D) to the action logits `logits` (batch, A), the batch dimension dynamic; the
-deterministic policy is their argmax (as `uav_rl.policy.load_policy`). The conversion is
+deterministic policy is their argmax (as `uav_rl.runs.policies.load_policy`). The conversion is
 jax2onnx's trace of the policy network's own `apply` (`uav_rl/ppo/networks.py`: tanh hidden
 layers, linear output), so the graph is that function, not a re-implementation of it.
 
@@ -33,7 +33,6 @@ from __future__ import annotations
 import dataclasses
 import importlib.metadata
 import json
-import os
 import pathlib
 import sys
 from typing import Annotated, Any
@@ -41,14 +40,13 @@ from typing import Annotated, Any
 import numpy as np
 import tyro
 
-from uav_rl import policy
 from uav_rl.cli.parsing import fail, flags_of, parse_or_exit
 from uav_rl.cli.runs import check_run
 from uav_rl.config import EnvConfig
-from uav_rl.ppo import checkpoint
 from uav_rl.ppo import networks as nets
 from uav_rl.ppo.config import PPOConfig
 from uav_rl.provenance import commit
+from uav_rl.runs import checkpoint, files, policies
 
 OPSET = 17
 """ONNX opset of the exported graph: the MLP needs only Gemm and Tanh, and an opset (and IR
@@ -154,11 +152,11 @@ def export_model(source: str, seed_index: int = 0, step: int | None = None):
     import jax2onnx
     import onnx
 
-    run = policy.resolve_run(source)
-    config = policy.load_config(run)
-    env_config = policy.load_env_config(run)
+    run = policies.resolve_run(source)
+    config = policies.load_config(run)
+    env_config = policies.load_env_config(run)
     step = checkpoint.latest_step(run / "checkpoints") if step is None else step
-    params = policy.load_params(run, seed_index, step)
+    params = policies.load_params(run, seed_index, step)
     sizes = config.ppo.hidden_sizes
     kernels = [params["policy"][f"Dense_{i}"]["kernel"] for i in range(len(sizes) + 1)]
     obs_size, num_actions = kernels[0].shape[0], kernels[-1].shape[1]
@@ -209,21 +207,6 @@ def onnx_meta(model) -> dict[str, str]:
     return {p.key: p.value for p in model.metadata_props}
 
 
-def write_atomic(path: pathlib.Path, data: bytes) -> None:
-    """Writes `data` to a temporary file beside `path`, fsyncs it and renames it over `path`:
-    readers see the old file or the new one, never a part; an error leaves no temporary."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        tmp.replace(path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def parse(argv: list[str]) -> Args:
     """Args from the command line; exits 2 with one line on a bad flag, run, seed or step."""
     args = parse_or_exit(
@@ -251,7 +234,7 @@ def main(argv: list[str] | None = None) -> None:
         model = export_model(args.run, args.seed_index, args.step)
     except ValueError as e:
         fail(PROG, f"RUN_OR_NAME: {e}")
-    write_atomic(args.out, model.SerializeToString())
+    files.write_atomic(args.out, model.SerializeToString())
     meta = {k: json.loads(v) for k, v in onnx_meta(model).items()}
     print(
         f"wrote {args.out}: {INPUT} ({BATCH}, {meta['observation_layout']['size']}) -> "

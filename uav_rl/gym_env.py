@@ -107,7 +107,7 @@ class OpenSpaceEnv(gymnasium.Env):
     uint8 frame of MuJoCo's renderer, drawn as `python -m uav_rl.render` draws it (a camera
     following the quad, the goal marked, the depth image inset); in sampled worlds over the
     episode's own world. MuJoCo picks its GL backend (`MUJOCO_GL`: egl, osmesa) when it is first
-    imported, so set it before `import uav_rl`; `render()` raises `uav_rl.render.NoGLBackend`
+    imported, so set it before `import uav_rl`; `render()` raises `uav_rl.rendering.NoGLBackend`
     where none starts.
 
     Args:
@@ -173,7 +173,7 @@ class OpenSpaceEnv(gymnasium.Env):
             return None
         if self._state is None:
             raise gymnasium.error.ResetNeeded("call reset() before render()")
-        from uav_rl import render as video  # MuJoCo's renderer only where frames are drawn
+        from uav_rl import rendering  # MuJoCo's renderer only where frames are drawn
 
         s = self._state
         qpos, depth, goal, world = jax.device_get(
@@ -181,12 +181,12 @@ class OpenSpaceEnv(gymnasium.Env):
         )
         if self._renderer is None or self._renderer[0] != int(world.id):
             self.close()  # a new sampled world: its own scene
-            model = video.scene_env(self.jax_env, world).mj_model
-            renderer = video.make_renderer(model, self.width, self.height)
+            model = rendering.world_scene(self.jax_env, self.jax_env.worlds.layout(world)).mj_model
+            renderer = rendering.make_renderer(model, self.width, self.height)
             self._renderer = (int(world.id), renderer, mujoco.MjData(model))
         _, renderer, data = self._renderer
         depth_m = np.asarray(depth) * self.config.max_range_m
-        return video.draw_frame(renderer, data, self.config, np.asarray(qpos), depth_m, goal)
+        return rendering.draw_frame(renderer, data, self.config, np.asarray(qpos), depth_m, goal)
 
     def close(self):
         if self._renderer is not None:

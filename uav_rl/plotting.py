@@ -129,18 +129,15 @@ def policy_episodes(
     import jax
 
     from uav_rl import evaluation
-    from uav_rl.cli.flight import BASELINES, flight_env, policy_source, run_of
+    from uav_rl.runs import policies
 
-    env = flight_env(policy, split=split, world=world)
-    act, act_params = policy_source(policy, env, deterministic=deterministic, seed_index=seed_index)
-    if policy in BASELINES:
-        title = f"{policy} baseline"
-    else:
-        title = f"{run_of(policy).name} (seed index {seed_index})"
+    env = policies.source_env(policy, split=split, world=world)
+    source = policies.policy_source(policy, env, deterministic=deterministic, seed_index=seed_index)
     key = jax.random.key(evaluation.EVAL_KEY if eval_key is None else eval_key)
     eps = evaluation.run_episodes(
-        env, act, key, episodes, record_trajectory=True, act_params=act_params
+        env, source.act, key, episodes, record_trajectory=True, **source.episode_kwargs
     )
+    title = source.title
     rate = float(np.mean(eps["goal_reached"]))
     family = env.config.world.family
     where = f"{split} split" if family == "paper" else f"held-out {family} worlds"
@@ -151,18 +148,16 @@ def policy_episodes(
 
 def worlds_figure(env, episodes: dict[str, np.ndarray], title: str | None = None, panels: int = 9):
     """The first `panels` episodes of a sampled-world env, each over its own world."""
-    from uav_rl import worlds
-
     n = min(panels, len(episodes["goal_reached"]))
     cols = int(np.ceil(np.sqrt(n)))
     rows = int(np.ceil(n / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(3.3 * cols, 3.3 * rows + 0.6), squeeze=False)
-    ws = worlds.from_ids(episodes["world_id"][:n], env.config.world)
+    layouts = env.worlds.layouts(episodes["world_id"][:n])
     for i, ax in enumerate(axes.ravel()):
         if i >= n:
             ax.axis("off")
             continue
-        draw_arena(worlds.to_layout(worlds.index(ws, i)), ax, show_rects=False)
+        draw_arena(layouts[i], ax, show_rects=False)
         draw_trajectories(ax, {k: v[i : i + 1] for k, v in episodes.items()})
         ax.set_title(f"world {int(episodes['world_id'][i])}", fontsize=8)
         ax.set_xlabel("")
@@ -198,8 +193,10 @@ def trajectories_figure(
         world=world,
         eval_key=eval_key,
     )
-    if env.worlds.fixed:
-        fig = arena_figure(env.config.layout, eps, title=title, path=None, max_episodes=episodes)
+    ids = eps["world_id"]
+    if np.all(ids == ids[0]):  # one world for every episode (the fixed map): one arena
+        layout = env.worlds.layouts(ids[:1])[0]
+        fig = arena_figure(layout, eps, title=title, path=None, max_episodes=episodes)
     else:
         fig = worlds_figure(env, eps, title=title)
     if path is not None:

@@ -35,20 +35,11 @@ import sys
 
 import numpy as np
 
-from uav_rl import rendering
+from uav_rl import evaluation, rendering
 from uav_rl.cli import flight
 from uav_rl.cli.parsing import fail
-from uav_rl.rendering import (  # noqa: F401  renovation: remove once callers move
-    NoGLBackend,
-    draw_frame,
-    make_renderer,
-    record_episode,
-    render_frames,
-    write_video,
-)
+from uav_rl.runs import policies
 from uav_rl.validation import check, is_int
-
-scene_env = rendering.world_scene  # renovation: remove once callers move
 
 PROG = "python -m uav_rl.render"
 
@@ -114,7 +105,7 @@ def run(args: RenderArgs) -> None:
     """Flies and renders the episodes of parsed `args`, and writes the video."""
     import jax
 
-    env = flight.flight_env(args.source, split=args.split, world=args.world)
+    env = policies.source_env(args.source, split=args.split, world=args.world)
     try:  # before any episode is flown
         rendering.make_renderer(env.mj_model, args.width, args.height).close()
     except ValueError as e:
@@ -122,26 +113,36 @@ def run(args: RenderArgs) -> None:
     except rendering.NoGLBackend as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         raise SystemExit(1) from None
-    act, plan = flight.policy_source(
+    source = policies.policy_source(
         args.source, env, deterministic=args.deterministic, seed_index=args.seed_index or 0
     )
+    # episode i is episode i of `python -m uav_rl.evaluate` and `uav_rl.plot` (the same keys)
+    eps = evaluation.run_episodes(
+        env,
+        source.act,
+        jax.random.key(args.eval_key),
+        args.episodes,
+        record_trajectory=True,
+        record_depth=True,
+        **source.episode_kwargs,
+    )
+    layouts = env.worlds.layouts(eps["world_id"])
     frames = []
     for i in range(args.episodes):
-        key = jax.random.fold_in(jax.random.key(args.eval_key), i)  # as evaluation.run_episodes
-        params = None
-        first = env.reset(jax.random.split(key)[0])  # the state record_episode starts from
-        world = jax.device_get(first.info["world"])
-        if plan is not None:  # the oracle plans on the map for this episode's start and goal
-            start, goal = (
-                np.asarray(first.info["start"])[None],
-                np.asarray(first.info["goal"])[None],
+        n = int(eps["length"][i]) + 1  # the reset state and each step's, to the ending one
+        outcome = next(k for k in evaluation.OUTCOME_KEYS if eps[k][i])
+        print(f"episode {i}: {evaluation.outcome_name(outcome)} after {n - 1} steps")
+        depth_m = eps["depth"][i, :n] * env.config.max_range_m
+        frames.append(
+            rendering.render_frames(
+                rendering.world_scene(env, layouts[i]),
+                eps["qpos"][i, :n],
+                depth_m,
+                eps["goal"][i],
+                args.width,
+                args.height,
             )
-            batch = jax.tree.map(lambda x: x[None], world)
-            params = jax.tree.map(lambda x: x[0], plan(start, goal, batch))
-        qpos, depth, outcome, goal = rendering.record_episode(env, act, key, params)
-        print(f"episode {i}: {outcome} after {len(qpos) - 1} steps")
-        scene = rendering.world_scene(env, world)
-        frames.append(rendering.render_frames(scene, qpos, depth, goal, args.width, args.height))
+        )
     path = rendering.write_video(np.concatenate(frames), str(args.out), args.fps)
     print(f"wrote {path}")
 

@@ -31,49 +31,14 @@ class Scene(NamedTuple):
     config: EnvConfig
 
 
-def world_scene(env, world) -> Scene:
-    """The scene of `world` (a `worlds.World` of one env, host arrays) in `env`: the env's own
-    model for the fixed map; for a sampled world, the MuJoCo model of the world's layout alone
-    (`scene.build_model`: MuJoCo draws a model, and a sampled world has none of its own)."""
+def world_scene(env, layout) -> Scene:
+    """The scene of `layout` (a host `Layout`, e.g. `env.worlds.layouts(ids)[i]`) with `env`'s
+    config: the MuJoCo model of that layout (`scene.build_model`; a sampled world has no model
+    of its own, and the fixed map's is the env's)."""
     from uav_rl import scene
-    from uav_rl.env import make_config
 
-    if env.worlds.fixed:
-        return Scene(env.mj_model, env.config)
-    config = make_config(env.config, layout=worlds.to_layout(world))  # a fixed world of it
+    config = env.config.replace(world=worlds.of_layout(layout))  # a fixed world of it
     return Scene(scene.build_model(config), config)
-
-
-def record_episode(env, act_fn, key, act_params=None):
-    """One episode of `act_fn(state, key[, act_params])` from key `key` (reset and act keys
-    split from it, as `evaluation.run_episodes`' episode): qpos (T + 1, 7), depth (T + 1, H, W)
-    in metres, the outcome name and the goal (3,) m."""
-    import jax
-
-    step = jax.jit(env.step)
-    act = jax.jit(act_fn)
-    k_reset, k_act = jax.random.split(key)
-    state = jax.jit(env.reset)(k_reset)
-    qpos, depth = [np.asarray(state.data.qpos)], [np.asarray(state.obs["depth"])]
-    for t in range(env.config.max_episode_steps):
-        a = act(state, jax.random.fold_in(k_act, t), *([] if act_params is None else [act_params]))
-        state = step(state, a)
-        qpos.append(np.asarray(state.data.qpos))
-        depth.append(np.asarray(state.obs["depth"]))
-        if state.done:
-            break
-    info = state.info
-    outcome = (
-        "goal"
-        if info["goal_reached"]
-        else "collision"
-        if info["collision"]
-        else "timeout"
-        if info["truncated"]
-        else "nonfinite"
-    )
-    scale = env.config.max_range_m
-    return np.stack(qpos), np.stack(depth) * scale, outcome, np.asarray(info["goal"])
 
 
 def depth_inset(
@@ -148,9 +113,9 @@ def draw_frame(renderer, data, config, qpos, depth_m, goal, inset_scale: int = 1
 
 
 def render_frames(scene, qpos, depth, goal, width=640, height=480, inset_scale=12):
-    """RGB frames (T, height, width, 3) uint8 of a recorded episode (`record_episode`: qpos
-    (T, 7), depth (T, rows, cols) m, goal (3,) m) in `scene` (a `Scene`, or an `Env` for its
-    fixed map)."""
+    """RGB frames (T, height, width, 3) uint8 of a recorded episode (qpos (T, 7), depth (T, rows,
+    cols) m, goal (3,) m; `evaluation.run_episodes(..., record_depth=True)`) in `scene` (a
+    `Scene`, or an `Env` for its fixed map)."""
     import mujoco
 
     renderer = make_renderer(scene.mj_model, width, height)

@@ -20,7 +20,7 @@ limits; any other flag given must match the run's config.
 Each iteration prints one line (iteration / max_iterations, env steps, return, goal rate,
 steps/s, elapsed training time, estimated time left to the cap); the run directory holds
 metrics.jsonl and the same rows as progress.csv, curves.png (per iteration) and
-curves_env_steps.png, eval.json and evaluations.jsonl (`uav_rl/ppo/runner.py`).
+curves_env_steps.png, eval.json and evaluations.jsonl (`uav_rl/runs/`).
 
 A bad flag, config file or run directory exits with status 2 and one line naming it; a
 non-finite loss or parameter stops the run with status 1 and one line naming the iteration.
@@ -39,8 +39,15 @@ from uav_rl import compile_cache, worlds
 from uav_rl.cli import parsing as cli
 from uav_rl.cli.runs import read_config_or_exit
 from uav_rl.config import EnvConfig
-from uav_rl.ppo import checkpoint, runner
-from uav_rl.ppo.config import PRESETS, PROCESS_FIELDS, ConfigError, TrainConfig, preset
+from uav_rl.ppo.config import (
+    PRESETS,
+    PROCESS_FIELDS,
+    ConfigError,
+    TrainConfig,
+    preset,
+    preset_env,
+)
+from uav_rl.runs import checkpoint, loop, sinks
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,6 +75,10 @@ class Args:
     compile_cache: bool = True
     """Keep compiled programs on disk (`uav_rl/compile_cache.py`, ~/.cache/uav_rl/jax), so
     that the same run again skips its compile; --no-compile-cache turns it off."""
+    substep_unroll: int | None = None
+    """The env's compile option `EnvConfig.substep_unroll` (rigid-body substeps per iteration
+    of the step's substep loop; the same results for any value): default the preset's (1 for
+    fast and worlds, 2 for paper) or the --config-file's env's."""
 
 
 PROG = "python -m uav_rl.train"
@@ -94,19 +105,13 @@ def _defaults(argv: list[str]) -> tuple[str, TrainConfig, EnvConfig]:
         cli.fail(PROG, f"--preset must be one of {PRESETS}; got {name!r}")
     file = cli.flag_value(PROG, argv, "--config-file", "a JSON config file")
     if file is None:
-        env = EnvConfig()
+        env = preset_env(name)
         config = preset(name)
     else:
         if cli.given(argv, "--preset"):
             cli.fail(PROG, "--preset and --config-file both supply the defaults; give one of them")
-        config, record = read_config_or_exit(PROG, file, "--config-file")
-        name = record.get("preset") or name
-        try:
-            env = EnvConfig.from_dict(record.get("env", {}))
-        except ConfigError as e:
-            cli.fail(
-                PROG, f"--config-file: {file}: env.{e.field} must be {e.allowed}; got {e.value!r}"
-            )
+        config, env, saved_preset, _ = read_config_or_exit(PROG, file, "--config-file")
+        name = saved_preset or name
     if world is not None:
         env = env.replace(world=world)
     return name, config, env
@@ -135,16 +140,17 @@ def parse(argv: list[str]) -> Args:
             "--tensorboard",
             "--compile-cache",
             "--no-compile-cache",
+            "--substep-unroll",
         ],
     )
     if args.tensorboard:
         try:
-            runner.tensorboard_writer_class()
+            sinks.tensorboard_writer_class()
         except ImportError:
             cli.fail(
                 PROG,
                 f"--tensorboard needs tensorboardX, which is not installed: "
-                f"{runner.TENSORBOARD_INSTALL}",
+                f"{sinks.TENSORBOARD_INSTALL}",
             )
     return args
 
@@ -165,7 +171,7 @@ def _resumed(args: Args, argv: list[str]) -> tuple[TrainConfig, str | None]:
             f"--resume must be a run directory with config.json; {run} has none "
             "(not a run, or one killed before it started: train it afresh with --out)",
         )
-    saved, record = read_config_or_exit(PROG, run / "config.json", "--resume")
+    saved, _, _, record = read_config_or_exit(PROG, run / "config.json", "--resume")
     run_fields = checkpoint.fingerprint(saved)  # not the limits, nor a process's place
     for a, field in cli.config_flags().items():
         if field.split(".")[0] not in run_fields or not cli.given(argv, a):
@@ -182,6 +188,11 @@ def _resumed(args: Args, argv: list[str]) -> tuple[TrainConfig, str | None]:
         args.config
     ) != checkpoint.fingerprint(saved):
         cli.fail(PROG, f"--config-file does not match the run in {run}; give one of them")
+    if args.substep_unroll is not None:
+        cli.fail(
+            PROG,
+            f"--substep-unroll: a resumed run compiles as it started ({run}/config.json's env)",
+        )
     if cli.given(argv, "--world"):
         have = record.get("env", {}).get("world", {}).get("family", "paper")
         if args.world != have:
@@ -233,13 +244,18 @@ def main(argv: list[str] | None = None) -> None:
     args = parse(argv)
     compile_cache.enable(args.compile_cache)
     env_config = _defaults(argv)[2]
+    if args.substep_unroll is not None:
+        try:
+            env_config = env_config.replace(substep_unroll=args.substep_unroll)
+        except ConfigError as e:
+            cli.fail(PROG, f"--substep-unroll must be {e.allowed}; got {e.value!r}")
     if args.resume is not None:
         (config, preset_name), out = _resumed(args, argv), args.resume
     else:
         config, preset_name, out = args.config, args.preset, _fresh_out(args)
     print(f"run directory: {out}", flush=True)
     try:
-        runner.train_run(
+        loop.train_run(
             config,
             out,
             env_config=env_config,
@@ -251,7 +267,7 @@ def main(argv: list[str] | None = None) -> None:
         cli.fail(PROG, f"--resume {out}: {e}")
     except ConfigError as e:  # found at start-up against the machine, e.g. --devices 2 on 1
         cli.fail(PROG, f"{cli.flag(e.field)} must be {e.allowed}; got {e.value!r}")
-    except runner.NonFiniteError as e:
+    except loop.NonFiniteError as e:
         last = checkpoint.latest_step(out / "checkpoints")
         good = f"checkpoint {last} is the last good one" if last else "no checkpoint was written"
         print(f"{PROG}: error: {e}; stopped ({good}, in {out / 'checkpoints'})", file=sys.stderr)

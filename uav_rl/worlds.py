@@ -286,11 +286,10 @@ class Worlds(abc.ABC):
     """The worlds an env's episodes fly in: its `EnvConfig.world` on its split (`make_worlds`).
 
     `sample(key)` draws an episode's `World`; `geometry(world)` is what the depth sensor and
-    the collision test see of it; `layout(world)` is one world as a host `Layout`; `plan` finds
-    shortest paths in each episode's own world (the oracle's and SPL's reference).
+    the collision test see of it; `layout(world)` is one world as a host `Layout`, and
+    `layouts(ids)` those of episodes by their world ids; `plan` finds shortest paths in each
+    episode's own world (the oracle's and SPL's reference).
     """
-
-    fixed: bool  # renovation: remove once callers move (render.py, plotting.py)
 
     @abc.abstractmethod
     def sample(self, key: jax.Array) -> World:
@@ -304,6 +303,11 @@ class Worlds(abc.ABC):
     @abc.abstractmethod
     def layout(self, world: World | None) -> Layout:
         """`world` (no batch axes) as a host `Layout`."""
+
+    @abc.abstractmethod
+    def layouts(self, ids: np.ndarray) -> list[Layout]:
+        """The host `Layout` of each episode's world, by world id (N,) (`run_episodes(...)
+        ["world_id"]`: -1 for the fixed layout)."""
 
     @abc.abstractmethod
     def plan(
@@ -323,8 +327,6 @@ class Worlds(abc.ABC):
 class FixedWorlds(Worlds):
     """The fixed family: one layout, start and goal drawn from the split's rectangles. Its
     obstacles are the model's own geoms (constants to XLA)."""
-
-    fixed = True
 
     def __init__(self, config: WorldConfig, split: str, altitude_m: float, model: mujoco.MjModel):
         self.config = config
@@ -348,6 +350,10 @@ class FixedWorlds(Worlds):
         """The fixed layout; `world` may be None."""
         return self._layout
 
+    def layouts(self, ids: np.ndarray) -> list[Layout]:
+        """The one layout for every episode."""
+        return [self._layout] * len(ids)
+
     def plan(self, start_xy, goal_xy, world, clearance_m, border_m=0.0, workers=None):
         """`Worlds.plan` on the one layout's visibility graph (`world` may be None): every path
         exists (start and goal rectangles are clear of the obstacles), else ValueError."""
@@ -357,8 +363,6 @@ class FixedWorlds(Worlds):
 
 class SampledWorlds(Worlds):
     """A sampled family: a new world per episode, drawn by id, the id's lowest bit its split."""
-
-    fixed = False
 
     def __init__(self, config: WorldConfig, split: str, model: mujoco.MjModel):
         self.config = config
@@ -385,6 +389,11 @@ class SampledWorlds(Worlds):
         if world is None:
             raise ValueError(f"a {self.config.family!r} env has a layout per world")
         return to_layout(world)
+
+    def layouts(self, ids: np.ndarray) -> list[Layout]:
+        """`to_layout` of the world of each id (`from_ids`)."""
+        ws = from_ids(ids, self.config)
+        return [to_layout(index(ws, i)) for i in range(len(ids))]
 
     def plan(self, start_xy, goal_xy, world, clearance_m, border_m=0.0, workers=None):
         """`Worlds.plan`, one world at a time (over `workers` processes when there are many);

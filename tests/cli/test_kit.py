@@ -1,6 +1,6 @@
 """The CLI kit (`uav_rl/cli/`): the flight commands' shared fields checked once, the typed
-`--world`, the one policy-source dispatch and the scene of a sampled world built without an
-env. No compiles: envs are built, never stepped."""
+`--world` and the scene of a sampled world built without an env. No compiles: envs are built,
+never stepped."""
 
 import typing
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import uav_rl
-from uav_rl import baselines, evaluate, plot, render, rendering, worlds
+from uav_rl import evaluate, plot, render, rendering, worlds
 from uav_rl import train as train_cli
 from uav_rl.cli import flight
 from uav_rl.config import SPLITS
@@ -62,35 +62,28 @@ def test_evaluate_needs_a_run_dir(capsys):
     assert line == "RUN_DIR is required with --policy trained (or use greedy|oracle)"
 
 
-def test_one_policy_source_for_baselines_and_runs():
-    env = flight.flight_env("greedy", split="test", world="forest")
-    assert env.config.world.family == "forest" and env.config.split == "test"
-    assert flight.policy_source("greedy", env) == (baselines.greedy_policy(env), None)
-    act, plan = flight.policy_source("oracle", env)
-    assert (act, plan) == baselines.oracle_policy(env) and callable(plan)
-    run_env = flight.flight_env("pretrained:random", split="train")
-    assert run_env.config.world.family == "random" and run_env.config.split == "train"
-    act, params = flight.policy_source("pretrained:fast", uav_rl.make_env(), seed_index=2)
-    assert params is None and act.func is flight.acts_on_obs
-    with pytest.raises(ValueError, match="policy must be 'greedy', 'oracle' or a run directory"):
-        flight.policy_source("no/such/run", env)
-
-
 def test_a_sampled_worlds_scene_is_its_model_alone(monkeypatch):
-    """The scene of a sampled world is the MuJoCo model `make_env(layout=...)` would build for
-    it (the same obstacles), built without an `Env` (no MJX model, nothing cached)."""
+    """The scene of a sampled world is the MuJoCo model a fixed-world env of its layout would
+    build (the same obstacles), built without an `Env` (no MJX model, nothing cached); the fixed
+    map's scene is the env's own model."""
     env = uav_rl.make_env(world="random")
+    (layout,) = env.worlds.layouts(np.array([3]))
     world = worlds.index(worlds.from_ids(np.array([3]), env.config.world), 0)
-    want = uav_rl.make_env(env.config, layout=worlds.to_layout(world))
+    assert layout == env.worlds.layout(world)
+    want = uav_rl.make_env(env.config, world=worlds.of_layout(layout))
     fixed = uav_rl.make_env()
+    (fixed_layout,) = fixed.worlds.layouts(np.array([-1]))
 
     def no_env(*args, **kwargs):
         raise AssertionError("world_scene built an Env")
 
     monkeypatch.setattr(uav_rl.env.Env, "__init__", no_env)
-    scene = rendering.world_scene(env, world)
+    scene = rendering.world_scene(env, layout)
     assert scene.config == want.config
     assert scene.mj_model.ngeom == want.mj_model.ngeom
     np.testing.assert_array_equal(scene.mj_model.geom_size, want.mj_model.geom_size)
     np.testing.assert_array_equal(scene.mj_model.geom_pos, want.mj_model.geom_pos)
-    assert rendering.world_scene(fixed, None) == (fixed.mj_model, fixed.config)
+    own = rendering.world_scene(fixed, fixed_layout)
+    assert own.config == fixed.config
+    np.testing.assert_array_equal(own.mj_model.geom_size, fixed.mj_model.geom_size)
+    np.testing.assert_array_equal(own.mj_model.geom_pos, fixed.mj_model.geom_pos)

@@ -41,3 +41,12 @@ def test_an_env_for_a_run_keeps_its_observation():
     with pytest.raises(ValueError, match="keeps the run's image_rows"):
         policies.env_for(cfg, image_rows=3)
     assert uav_rl.make_env_for is policies.make_env_for
+
+
+def test_the_env_a_source_flies():
+    env = policies.source_env("greedy", split="test", world="forest")
+    assert env.config.world.family == "forest" and env.config.split == "test"
+    run_env = policies.source_env("pretrained:random", split="train")
+    assert run_env.config.world.family == "random" and run_env.config.split == "train"
+    with pytest.raises(ValueError, match="policy must be 'greedy', 'oracle' or a run directory"):
+        policies.source_env("no/such/run", split="test")

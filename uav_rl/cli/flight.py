@@ -1,14 +1,14 @@
 """What evaluate, render and plot share: the fields that say which policy flies which episodes
 and where the output goes (`FlightArgs`; `PolicyArgs` adds the baselines), declared and checked
-once, and the env and act function a policy source flies (`flight_env`, `policy_source`)."""
+once. The env and the policy a source flies are `uav_rl.runs.policies.source_env` and
+`policy_source`."""
 
 from __future__ import annotations
 
 import dataclasses
-import functools
 import pathlib
 from collections.abc import Sequence
-from typing import Annotated, Any, Literal, TypeVar
+from typing import Annotated, Literal, TypeVar
 
 import tyro
 
@@ -20,9 +20,6 @@ from uav_rl.validation import check, is_int
 Split = Literal["train", "test"]
 """Start/goal rectangles (`uav_rl.config.SPLITS`), or for sampled worlds training or held-out
 worlds."""
-
-BASELINES = ("greedy", "oracle")
-"""The policy sources that need no run (`uav_rl.baselines`)."""
 
 A = TypeVar("A", bound="FlightArgs")
 
@@ -137,51 +134,3 @@ def default_out(args: FlightArgs, stem: str, ext: str, *, step: int | None = Non
         eval_key=args.eval_key,
     )
     return default_output(args.source, stem, ext, tags, run=args.trained)
-
-
-def run_of(source: str | pathlib.Path) -> pathlib.Path:
-    """The run directory of a policy source that is no baseline; ValueError where it is an
-    unknown shipped name or a path without config.json."""
-    from uav_rl.policy import resolve_run
-
-    run = resolve_run(source)
-    if not (run / "config.json").exists():
-        raise ValueError(
-            f"policy must be 'greedy', 'oracle' or a run directory with config.json; "
-            f"got {str(source)!r}"
-        )
-    return run
-
-
-def flight_env(source: str | pathlib.Path, *, split: str, world: str | None = None):
-    """The env `source` flies: a run's own (`make_env_for`), or the paper's defaults for a
-    baseline (`BASELINES`), on split `split` and, where given, world family `world`."""
-    import uav_rl
-
-    where = {"split": split, **({"world": world} if world else {})}
-    if source in BASELINES:
-        return uav_rl.make_env(**where)
-    return uav_rl.make_env_for(run_of(source), **where)
-
-
-def acts_on_obs(policy, state, key):
-    """`act_fn(state, key)` of a policy of observations (`uav_rl.load_policy`)."""
-    return policy(state.obs, key)
-
-
-def policy_source(
-    source: str | pathlib.Path, env, *, deterministic: bool = True, seed_index: int = 0
-) -> tuple[Any, Any]:
-    """(act_fn, act_params) for `evaluation.run_episodes(env, act_fn, ..., act_params=...)` of a
-    policy source: "greedy" (act_params None), "oracle" (act_params its host planner
-    `(start (B, 3), goal (B, 3), world) -> {"waypoints": ...}`), or a run directory / shipped
-    policy (its `load_policy`, act_params None). ValueError for a source that is none of them."""
-    from uav_rl import baselines
-    from uav_rl.policy import load_policy
-
-    if source == "greedy":
-        return baselines.greedy_policy(env), None
-    if source == "oracle":
-        return baselines.oracle_policy(env)
-    policy = load_policy(run_of(source), deterministic=deterministic, seed_index=seed_index)
-    return functools.partial(acts_on_obs, policy), None

@@ -4,65 +4,20 @@ evaluate, render and plot."""
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import pathlib
 from collections.abc import Sequence
 from typing import Any
 
 from uav_rl.cli.parsing import fail
 from uav_rl.evaluation import EVAL_KEY
+from uav_rl.runs import files
 
 
-class ConfigFileError(ValueError):
-    """A config file that cannot be used; the message names the file and the key."""
-
-
-def read_config_file(path: str | pathlib.Path) -> tuple[Any, dict[str, Any]]:
-    """(TrainConfig, the file's JSON) of a run's config.json (the config under "train") or of a
-    bare `TrainConfig.to_dict()` JSON; fields left out take their defaults. ConfigFileError for
-    a file that is missing, not complete JSON, not an object, or has an unknown key or a bad
-    value, naming the key and what it allows."""
-    from uav_rl.ppo.config import ConfigError, PPOConfig, TrainConfig
-
-    path = pathlib.Path(path)
-    if not path.is_file():
-        raise ConfigFileError(f"{path} is missing")
+def read_config_or_exit(prog: str, path: str | pathlib.Path, what: str) -> files.RunConfig:
+    """`runs.files.read_config(path)`, or exit 2 with one line `WHAT: the file's error`."""
     try:
-        record = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ConfigFileError(f"{path} is not complete JSON (unfinished or corrupt): {e}") from e
-    if not isinstance(record, dict):
-        raise ConfigFileError(f"{path} must hold a JSON object; got {type(record).__name__}")
-    train, where = (record["train"], "train.") if "train" in record else (record, "")
-    ppo = train.get("ppo", {}) if isinstance(train, dict) else None
-    for d, cls, prefix in ((train, TrainConfig, where), (ppo, PPOConfig, f"{where}ppo.")):
-        if not isinstance(d, dict):
-            raise ConfigFileError(f"{path}: {prefix.rstrip('.')} must be a JSON object")
-        names = [f.name for f in dataclasses.fields(cls)]
-        for key in d:
-            if key not in names:
-                raise ConfigFileError(
-                    f"{path}: unknown key {prefix}{key}; allowed: {', '.join(names)}"
-                )
-    ppo = dict(ppo)
-    if isinstance(ppo.get("hidden_sizes"), list):
-        ppo["hidden_sizes"] = tuple(ppo["hidden_sizes"])
-    try:
-        config = TrainConfig(**{**train, "ppo": PPOConfig(**ppo)})
-    except ConfigError as e:
-        inner = f"{where}ppo." if str(e).startswith("PPOConfig.") else where
-        raise ConfigFileError(
-            f"{path}: {inner}{e.field} must be {e.allowed}; got {e.value!r}"
-        ) from e
-    return config, record
-
-
-def read_config_or_exit(prog: str, path: str | pathlib.Path, what: str):
-    """`read_config_file(path)`, or exit 2 with one line `WHAT: the file's error`."""
-    try:
-        return read_config_file(path)
-    except ConfigFileError as e:
+        return files.read_config(path)
+    except files.ConfigFileError as e:
         fail(prog, f"{what}: {e}")
 
 
@@ -78,8 +33,8 @@ def check_run(
     directory or a shipped policy (`pretrained:NAME`); the step is `step`, default the newest.
     Exits 2 with one line where it is unknown, missing or not a run, its config.json unreadable,
     it has no finalized checkpoint, or it lacks seed `seed_index` or checkpoint `step`."""
-    from uav_rl.policy import resolve_run
-    from uav_rl.ppo import checkpoint
+    from uav_rl.runs import checkpoint
+    from uav_rl.runs.policies import resolve_run
 
     try:
         run = resolve_run(run_dir)
@@ -88,7 +43,7 @@ def check_run(
     if not (run / "config.json").is_file():
         what = "has none" if run.is_dir() else "is a file" if run.exists() else "is missing"
         fail(prog, f"{name} must be a run directory with config.json; {run_dir} {what}")
-    config, _ = read_config_or_exit(prog, run / "config.json", name)
+    config = read_config_or_exit(prog, run / "config.json", name).train
     newest = checkpoint.latest_step(run / "checkpoints")
     if newest is None:
         fail(prog, f"{name} must hold a finalized checkpoint; {run_dir} has none")
@@ -137,7 +92,7 @@ def default_output(
     directory `source`; for a shipped policy (`pretrained:NAME`) or a baseline (`run=False`,
     `source` its name) `STEM_NAME_TAGS.EXT` in the working directory, never in the installed
     package. E.g. `RUN/eval_forest_test_argmax_100.json`, `eval_fast_test_argmax_100.json`."""
-    from uav_rl.policy import PRETRAINED
+    from uav_rl.runs.policies import PRETRAINED
 
     if run and not source.startswith(PRETRAINED):
         return pathlib.Path(source) / f"{'_'.join([stem, *tags])}{ext}"

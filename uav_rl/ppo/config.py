@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
+from uav_rl.config import EnvConfig
 from uav_rl.validation import ConfigError, is_real
 
 BATCH_MODES = ("complete_episodes", "truncate_episodes")
@@ -116,11 +117,6 @@ class TrainConfig:
     """Minibatch updates per iteration of the SGD loop: more cuts an accelerator's per-loop
     overhead (many small minibatches, the paper preset) and costs compile time; the updates,
     their order and results are the same for any value."""
-    substep_unroll: int = 2
-    """Rigid-body substeps per iteration of the env step's substep loop (`env.SUBSTEP_UNROLL`):
-    more cuts kernel launches (small env counts, the paper preset), fewer compile faster (the
-    fast preset: its run is seconds long, its compile more); the same operations in the same
-    order for any value."""
     bootstrap_truncated: bool = False
     """At a time-limit truncation, bootstrap the target with the value of the final observation
     (True) or treat it as terminal, as RLlib 1.x did (False)."""
@@ -175,7 +171,6 @@ class TrainConfig:
             "train_batch_size",
             "chunk_steps",
             "sgd_unroll",
-            "substep_unroll",
         ):
             v = getattr(self, name)
             if not (_is_int(v) and v > 0):
@@ -310,9 +305,6 @@ def fast() -> TrainConfig:
         bootstrap_truncated=True,
         max_iterations=150,
         stop_goal_rate=0.9,
-        # compiles in 10.5-12.3 s instead of 13.6-15.4 s from a cold cache, same training time
-        # (one H200, experiments/results/bench_cold_start_h200_28a9be2*.json)
-        substep_unroll=1,
         # a GPU runs the whole preset in seconds: the five saves every 10 iterations cost
         # 0.8-1.0 s of its ~3.5 s of training (the same files, `checkpoints_in_loop`)
         checkpoint_min_interval_s=30.0,
@@ -328,6 +320,24 @@ def worlds() -> TrainConfig:
 
 
 PRESET_FNS = {"paper": paper, "fast": fast, "worlds": worlds}
+
+
+PRESET_ENV = {
+    "paper": {},
+    # compiles in 10.5-12.3 s instead of 13.6-15.4 s from a cold cache, same training time
+    # (one H200, experiments/results/bench_cold_start_h200_28a9be2*.json)
+    "fast": {"substep_unroll": 1},
+    "worlds": {"substep_unroll": 1},
+}
+"""Preset name -> the `EnvConfig` compile options its runs use (`preset_env`): what a preset
+sets of the env besides the learner, never what the env computes."""
+
+
+def preset_env(name: str, env: EnvConfig | None = None) -> EnvConfig:
+    """`env` (default `EnvConfig()`) with the compile options of preset `name` (`PRESET_ENV`)."""
+    if name not in PRESET_ENV:
+        raise ConfigError("train", "preset", f"one of {PRESETS}", name)
+    return (env or EnvConfig()).replace(**PRESET_ENV[name])
 
 
 def preset(name: str) -> TrainConfig:

@@ -221,7 +221,7 @@ def make_learner(config: TrainConfig, env: Any, mesh: Mesh | None = None) -> Lea
 
 def training_env(config: TrainConfig, env: Env | AutoReset | None = None):
     """The auto-resetting env a run of `config` trains on: `env` (default `make_env()`, the
-    train split) compiled with `config.substep_unroll`, in `AutoReset` that keeps the terminal
+    train split) in `AutoReset` that keeps the terminal
     observation only where a truncation bootstraps from it. Anything but an `Env` is taken to
     auto-reset already, with AutoReset's info keys (a test's fake)."""
     base = env if env is not None else make_env()
@@ -229,7 +229,6 @@ def training_env(config: TrainConfig, env: Env | AutoReset | None = None):
         base = base.env
     if not isinstance(base, Env):
         return base
-    base = base.with_substep_unroll(config.substep_unroll)
     return AutoReset(base, final_obs=config.bootstrap_truncated)
 
 

@@ -43,10 +43,13 @@ PACKED, LAYOUT, STATE = "packed", "layout", "state"
 """Item names of the state: packed (one process) with its layout, or flat (several)."""
 RESUMABLE_LIMITS = ("max_iterations", "max_env_steps")
 """Config fields a resumed run may change (`fingerprint` leaves them out)."""
-RESULT_NEUTRAL = ("sgd_unroll", "substep_unroll", "checkpoint_min_interval_s")
+RESULT_NEUTRAL = ("sgd_unroll", "checkpoint_min_interval_s")
 """Config fields that change how a run is compiled or saved, not what it computes: `fingerprint`
 leaves them out too, so a checkpoint written before one of them existed (or with another value)
 resumes."""
+MOVED = ("substep_unroll",)
+"""Fields a `TrainConfig` once had that now live elsewhere (`EnvConfig.substep_unroll`, a
+compile option of the env): a fingerprint that holds them still fits."""
 
 
 class IncompatibleCheckpoint(ValueError):
@@ -65,7 +68,7 @@ def check_fingerprint(meta: dict[str, Any], config: TrainConfig, where: str) -> 
     written under another config than `config`; a meta without a fingerprint passes."""
     if "fingerprint" not in meta:
         return
-    saved = _dotted(meta["fingerprint"])
+    saved = {k: v for k, v in _dotted(meta["fingerprint"]).items() if k not in MOVED}
     want = _dotted(json.loads(json.dumps(fingerprint(config))))
     for key in sorted(set(saved) | set(want)):
         if saved.get(key) != want.get(key):

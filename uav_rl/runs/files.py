@@ -33,16 +33,21 @@ def json_value(v: Any) -> Any:
     return v
 
 
-def write_atomic(path: str | pathlib.Path, text: str) -> None:
-    """Writes `text` to a temporary file beside `path`, fsyncs it and renames it over `path`: a
-    kill leaves the old file or the new one, never a part."""
+def write_atomic(path: str | pathlib.Path, data: str | bytes) -> None:
+    """Writes `data` (text, or bytes such as an ONNX model) to a temporary file beside `path`
+    (PATH.tmp), fsyncs it and renames it over `path`: a kill leaves the old file or the new one,
+    never a part; an error leaves no temporary."""
     path = pathlib.Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    tmp.replace(path)
+    try:
+        with open(tmp, "wb" if isinstance(data, bytes) else "w") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def append_jsonl(path: pathlib.Path, *records: dict[str, Any]) -> None:
@@ -122,7 +127,8 @@ class RunConfig(NamedTuple):
 def read_config(path: str | pathlib.Path) -> RunConfig:
     """The configs of a run's config.json (`train`, `env`, `preset`, `provenance`), or of a bare
     `TrainConfig.to_dict()` JSON (the paper's env then). Fields left out take their defaults, so
-    files written before a field existed load; `EnvConfig.from_dict` reads the env's older forms.
+    files written before a field existed load; `EnvConfig.from_dict` reads the env's older forms,
+    and `train.substep_unroll` (the trainer's once) is read as `env.substep_unroll`.
     ConfigFileError for a file that is missing, not complete JSON, not an object, or has an
     unknown key or a bad value, naming the key and what it allows."""
     path = pathlib.Path(path)
@@ -135,9 +141,14 @@ def read_config(path: str | pathlib.Path) -> RunConfig:
     if not isinstance(record, dict):
         raise ConfigFileError(f"{path} must hold a JSON object; got {type(record).__name__}")
     bare = "train" not in record
-    train = _train_config(path, record if bare else record["train"], "" if bare else "train.")
+    train, env = (record, {}) if bare else (record["train"], record.get("env", {}))
+    if isinstance(train, dict) and "substep_unroll" in train and isinstance(env, dict):
+        # written when the substep unroll was the trainer's: an env compile option now
+        train, env = dict(train), dict(env)
+        env.setdefault("substep_unroll", train.pop("substep_unroll"))
+    train = _train_config(path, train, "" if bare else "train.")
     try:
-        env = EnvConfig.from_dict({} if bare else record.get("env", {}))
+        env = EnvConfig.from_dict(env)
     except ConfigError as e:
         raise ConfigFileError(f"{path}: env.{e.field} must be {e.allowed}; got {e.value!r}") from e
     return RunConfig(train, env, None if bare else record.get("preset"), record)

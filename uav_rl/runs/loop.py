@@ -103,9 +103,9 @@ def seed_records(
 
 
 def test_env(env: Env, config: TrainConfig) -> Env:
-    """The env a run of `config` on `env` is evaluated on: its test split, compiled as the
-    trainer's (its substep unroll)."""
-    return make_env(env.config, split="test").with_substep_unroll(config.substep_unroll)
+    """The env a run of `config` on `env` is evaluated on: its test split (compiled as the
+    training env: the same `EnvConfig` compile options)."""
+    return make_env(env.config, split="test")
 
 
 def train_run(

@@ -198,6 +198,29 @@ class PolicySource(NamedTuple):
         return {}
 
 
+def source_run(name: str | pathlib.Path) -> pathlib.Path:
+    """The run directory of a policy source that is no baseline (a run directory or
+    `pretrained:NAME`); ValueError where it is an unknown shipped name or a path without
+    config.json."""
+    run = resolve_run(name)
+    if not (run / "config.json").is_file():
+        raise ValueError(
+            f"policy must be 'greedy', 'oracle' or a run directory with config.json; "
+            f"got {str(name)!r}"
+        )
+    return run
+
+
+def source_env(name: str | pathlib.Path, *, split: str, world: str | None = None) -> Env:
+    """The env policy source `name` flies: a run's own (`make_env_for`), or the paper's
+    defaults for a baseline (`BASELINES`), on split `split` and, where given, world family
+    `world`."""
+    where = {"split": split, **({"world": world} if world else {})}
+    if name in BASELINES:
+        return make_env(**where)
+    return make_env_for(source_run(name), **where)
+
+
 def policy_source(
     name: str | pathlib.Path,
     env: Env,
@@ -214,12 +237,7 @@ def policy_source(
     if name == "oracle":
         act, plan = baselines.oracle_policy(env)
         return PolicySource(act, "oracle baseline", plan=plan)
-    run = resolve_run(name)
-    if not (run / "config.json").is_file():
-        raise ValueError(
-            f"policy must be one of {BASELINES} or a run directory with config.json; "
-            f"got {str(name)!r}"
-        )
+    run = source_run(name)
     config = load_config(run)
     params = load_params(run, seed_index, step)
     return PolicySource(
