@@ -15,8 +15,8 @@ from uav_rl import export as export_cli
 from uav_rl import plot as plot_cli
 from uav_rl import render as render_cli
 from uav_rl import train as train_cli
-from uav_rl.ppo import checkpoint
 from uav_rl.ppo.config import PPOConfig, TrainConfig
+from uav_rl.runs import checkpoint
 
 SMALL = TrainConfig(ppo=PPOConfig(minibatch_size=64, hidden_sizes=(16,)), num_envs=4)
 

@@ -64,8 +64,8 @@ def test_defaults_and_derived():
 
 def test_old_run_config_loads():
     """A config.json written before the layout moved into `world` and before `substep_unroll`
-    (tests/data/old_run): its top-level layout is read into `world.layout`, the unroll takes
-    its default."""
+    was the env's (tests/data/old_run): its top-level layout is read into `world.layout`; the
+    trainer's unroll of then is read into the env by `runs.files.read_config`."""
     import json
     import pathlib
 
@@ -75,6 +75,12 @@ def test_old_run_config_loads():
     assert cfg.world.family == "random" and cfg.world.layout == DEFAULT_LAYOUT
     assert cfg.substep_unroll == 2
     assert "layout" not in cfg.to_dict() and "layout" in cfg.to_dict()["world"]
+    from uav_rl.runs import files
+
+    path = pathlib.Path(__file__).parent / "data/old_run/config.json"
+    run = files.read_config(path)
+    assert run.env == cfg.replace(substep_unroll=old["train"]["substep_unroll"])
+    assert run.env.substep_unroll != 2  # the old run's was 1: read, not defaulted
 
 
 def test_older_layout_form_reads_into_the_world():

@@ -478,8 +478,6 @@ def test_substep_unroll_is_a_config_field(env):
     three = uav_rl.make_env(substep_unroll=3)
     assert three == uav_rl.make_env(substep_unroll=3) and three != env
     assert hash(three) == hash(uav_rl.make_env(substep_unroll=3))
-    # the learner's way until it sets the field itself
-    assert env.with_substep_unroll(2) is env and env.with_substep_unroll(3) == three
     for bad in (0, -1, 1.0, True, "2"):
         with pytest.raises(ValueError, match=r"EnvConfig\.substep_unroll must be an int >= 1"):
             uav_rl.EnvConfig(substep_unroll=bad)

@@ -7,7 +7,7 @@ import jax
 import numpy as np
 
 from uav_rl import evaluate, plot, plotting
-from uav_rl.ppo import runner
+from uav_rl.runs.evaluate import evaluate_run
 
 
 def test_flag_names_the_default_output():
@@ -25,7 +25,7 @@ def test_evaluate_and_plot_fly_the_keys_episodes(tmp_path):
     starts = jax.vmap(lambda k: env.reset(jax.random.split(k)[0]).info["start"])(keys)
     np.testing.assert_allclose(other["start"], starts, atol=1e-6)
     out = tmp_path / "e.json"
-    runner.evaluate_run("pretrained:fast", episodes=3, seed_index=0, eval_key=3, out=out)
+    evaluate_run("pretrained:fast", episodes=3, seed_index=0, eval_key=3, out=out)
     record = json.loads(out.read_text())
     assert record["eval_key"] == 3
     # the same three episodes as plot's: their outcomes agree

@@ -15,11 +15,12 @@ import pytest
 
 from uav_rl import evaluate, plot, render
 from uav_rl.config import EnvConfig
-from uav_rl.policy import load_params
-from uav_rl.ppo import checkpoint, runner
 from uav_rl.ppo import networks as nets
 from uav_rl.ppo.config import PPOConfig, TrainConfig
 from uav_rl.ppo.train import TrainState
+from uav_rl.runs import checkpoint, loop
+from uav_rl.runs import evaluate as run_evaluation
+from uav_rl.runs.policies import load_params
 
 CONFIG = TrainConfig(seed=7, num_seeds=2, ppo=PPOConfig(hidden_sizes=(8,)))
 STEPS = (1, 2)
@@ -31,7 +32,7 @@ def run_dir(tmp_path_factory):
     run = tmp_path_factory.mktemp("runs") / "tiny"
     run.mkdir()
     env = EnvConfig()
-    runner.write_config(run, CONFIG, None, SimpleNamespace(config=env))
+    loop.write_config(run, CONFIG, None, SimpleNamespace(config=env))
     networks = nets.make_networks(env.num_actions, CONFIG.ppo.hidden_sizes)
     shapes = jax.eval_shape(lambda k: networks.init(k, env.obs_size), jax.random.PRNGKey(0))
     mngr = checkpoint.manager(run / "checkpoints")
@@ -75,16 +76,16 @@ def test_training_eval_json_is_never_the_output(run_dir, out, capsys):
 
 @pytest.fixture
 def fake_episodes(monkeypatch):
-    """runner.evaluate_params replaced by a recorder of what it was given."""
+    """runs.evaluate.evaluate_params replaced by a recorder of what it was given."""
     calls = []
 
-    def evaluate_params(trainer, params, *, num_episodes, deterministic, env, **kwargs):
-        calls.append(SimpleNamespace(trainer=trainer, params=params, env=env))
+    def evaluate_params(networks, ppo, params, env, *, num_episodes, deterministic, seed, **kw):
+        calls.append(SimpleNamespace(params=params, env=env))
         n = jax.tree.leaves(params)[0].shape[0]
-        seeds = [trainer.config.seed + s for s in range(n)]
+        seeds = [seed + s for s in range(n)]
         return {"num_episodes": num_episodes, "deterministic": deterministic, "seeds": seeds}
 
-    monkeypatch.setattr(runner, "evaluate_params", evaluate_params)
+    monkeypatch.setattr(run_evaluation, "evaluate_params", evaluate_params)
     return calls
 
 

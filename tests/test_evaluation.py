@@ -107,14 +107,14 @@ def test_one_compile_serves_every_policy_mode_and_env_instance(test_env):
     rollout, which `warm_up` compiles without flying; each mode's episodes equal those of a
     rollout compiled for that mode alone."""
     from uav_rl import env as env_lib
-    from uav_rl import policy
     from uav_rl.ppo import networks as nets
     from uav_rl.ppo.config import PPOConfig
+    from uav_rl.runs import policies
 
     ppo = PPOConfig(hidden_sizes=(16,))
     networks = nets.make_networks(test_env.num_actions, ppo.hidden_sizes)
     params = [networks.init(jax.random.key(i), test_env.config.obs_size) for i in (0, 1)]
-    act = policy.act_fn(networks, ppo)
+    act = policies.act_fn(networks, ppo)
     key = jax.random.key(5)
     same_config = env_lib.Env(test_env.config)
     assert same_config == test_env and hash(same_config) == hash(test_env)
@@ -127,7 +127,7 @@ def test_one_compile_serves_every_policy_mode_and_env_instance(test_env):
         act,
         key,
         3,
-        policy_params=policy.act_params(params[0], True),
+        policy_params=policies.act_params(params[0], True),
         batch_size=BATCH,
         on_episodes=lambda eps: seen.append((evaluation._rollout._cache_size(), eps)),
     )
@@ -135,7 +135,7 @@ def test_one_compile_serves_every_policy_mode_and_env_instance(test_env):
     assert evaluation._rollout._cache_size() == before + 1
     runs = {
         (i, det): evaluation.run_episodes(
-            e, act, key, 3, policy_params=policy.act_params(p, det), batch_size=BATCH
+            e, act, key, 3, policy_params=policies.act_params(p, det), batch_size=BATCH
         )
         for i, p in enumerate(params)
         for det, e in ((True, test_env), (False, same_config))
@@ -144,7 +144,7 @@ def test_one_compile_serves_every_policy_mode_and_env_instance(test_env):
     for det in (True, False):  # the mode as a compile-time constant, as before
         alone = evaluation.run_episodes(
             test_env,
-            policy.act_fn(networks, ppo, det),
+            policies.act_fn(networks, ppo, det),
             key,
             3,
             policy_params=params[1],

@@ -13,11 +13,11 @@ import pytest
 
 from uav_rl import export
 from uav_rl.config import EnvConfig
-from uav_rl.policy import load_params
-from uav_rl.ppo import checkpoint, runner
 from uav_rl.ppo import networks as nets
 from uav_rl.ppo.config import PPOConfig, TrainConfig
 from uav_rl.ppo.train import TrainState
+from uav_rl.runs import checkpoint, loop
+from uav_rl.runs.policies import load_params
 
 pytest.importorskip("jax2onnx")
 onnx = pytest.importorskip("onnx")
@@ -45,7 +45,7 @@ def _params(seed: int):
 def run_dir(tmp_path_factory):
     run = tmp_path_factory.mktemp("runs") / "tiny"
     run.mkdir()
-    runner.write_config(run, CONFIG, None, SimpleNamespace(config=ENV))
+    loop.write_config(run, CONFIG, None, SimpleNamespace(config=ENV))
     mngr = checkpoint.manager(run / "checkpoints")
     for step in STEPS:
         # export reads only the params; the rest of the state stays empty

@@ -8,7 +8,7 @@ import pytest
 
 from uav_rl import plotting
 from uav_rl.layout import DEFAULT_LAYOUT
-from uav_rl.policy import resolve_run
+from uav_rl.runs.policies import resolve_run
 
 
 def test_arena_figure_with_trajectories(tmp_path):

@@ -14,7 +14,7 @@ import pytest
 
 import uav_rl
 from uav_rl import render, rendering
-from uav_rl.policy import resolve_run
+from uav_rl.runs.policies import resolve_run
 
 # A renderer on an empty model: does this backend start in a fresh process?
 PROBE = "import mujoco; mujoco.Renderer(mujoco.MjModel.from_xml_string('<mujoco/>'), 8, 8).close()"

@@ -17,8 +17,9 @@ import pytest
 from uav_rl import evaluate as eval_cli
 from uav_rl import train as train_cli
 from uav_rl.config import EnvConfig
-from uav_rl.policy import load_params, load_policy, make_env_for
-from uav_rl.ppo import checkpoint, runner
+from uav_rl.runs import checkpoint
+from uav_rl.runs.files import read_jsonl
+from uav_rl.runs.policies import load_params, load_policy, make_env_for
 
 from .conftest import train_in_background
 
@@ -136,7 +137,7 @@ def test_run_directory(run_dir):
     ]
 
     # evaluations.jsonl: one record per seed and mode, each eval.json's per-seed summary
-    logged = runner.read_jsonl(run_dir / "evaluations.jsonl")
+    logged = read_jsonl(run_dir / "evaluations.jsonl")
     assert sorted((r["deterministic"], r["seed"]) for r in logged) == [
         (d, s) for d in (False, True) for s in range(SEEDS)
     ]
@@ -167,7 +168,7 @@ def test_resume_evaluate_and_load(run_dir, cache_env):
     volatile = {"sps", "wall_s"}
     stable = lambda r: {k: v for k, v in r.items() if k not in volatile}
     assert [stable(r) for r in after[SEEDS:]] == [stable(json.loads(x)) for x in before[SEEDS:]]
-    assert len(runner.read_jsonl(run_dir / "evaluations.jsonl")) == 2 * SEEDS
+    assert len(read_jsonl(run_dir / "evaluations.jsonl")) == 2 * SEEDS
 
     trained = (run_dir / "eval.json").read_text()
     proc = run_module("uav_rl.evaluate", run_dir, "--episodes", "5", env=cache_env)
@@ -254,11 +255,11 @@ def test_train_on_random_worlds_and_evaluate_on_a_held_out_family(worlds_run, tm
     assert cfg["preset"] == "worlds" and cfg["env"]["world"]["family"] == "random"
     assert cfg["train"]["max_iterations"] == 1  # the flag over the preset's 400
     env = make_env_for(out)
-    assert env.config == EnvConfig.from_dict(cfg["env"]) and not env.worlds.fixed
+    assert env.config == EnvConfig.from_dict(cfg["env"]) and env.config.world.kind != "fixed"
     own = json.loads((out / "eval.json").read_text())
     assert own["world"] == "random" and own["num_episodes"] == 3 and own["seed"] == 0
     assert "sampled" not in own  # --no-eval-sampled
-    assert [r["deterministic"] for r in runner.read_jsonl(out / "evaluations.jsonl")] == [True]
+    assert [r["deterministic"] for r in read_jsonl(out / "evaluations.jsonl")] == [True]
 
     f = tmp_path / "forest.json"
     proc = run_module(

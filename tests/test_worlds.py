@@ -315,7 +315,9 @@ def test_worlds_interface(family_worlds):
     from uav_rl import planner
 
     cfg, room, drawn = family_worlds
-    assert room.fixed == (cfg.world.family == "paper")
+    fixed = cfg.world.kind == "fixed"
+    ids = np.asarray(drawn.id)
+    assert room.layouts(ids) == [room.layout(worlds.index(drawn, i)) for i in range(len(ids))]
     for i in range(6):
         w = worlds.index(drawn, i)
         lay = room.layout(w)
@@ -329,7 +331,7 @@ def test_worlds_interface(family_worlds):
     paths = room.plan(drawn.start, drawn.goal, drawn, cfg.quad_radius_m)
     assert len(paths) == 6 and all(p is not None for p in paths)
     lengths = np.array([planner.path_length(p) for p in paths])
-    if room.fixed:
+    if fixed:
         want = planner.shortest_path_length(cfg.world.layout, drawn.start, drawn.goal, 0.3)
         np.testing.assert_array_equal(lengths, want)
         with pytest.raises(ValueError, match="geometry per world"):

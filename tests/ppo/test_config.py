@@ -4,6 +4,7 @@ import dataclasses
 
 import pytest
 
+import uav_rl
 from uav_rl.ppo import config as C
 
 BAD_PPO = [
@@ -27,7 +28,6 @@ BAD_TRAIN = [
     ({"num_envs": 0}, "num_envs", "int > 0"),
     ({"checkpoint_min_interval_s": -1.0}, "checkpoint_min_interval_s", ">= 0"),
     ({"checkpoint_min_interval_s": float("inf")}, "checkpoint_min_interval_s", ">= 0"),
-    ({"substep_unroll": 0}, "substep_unroll", "int > 0"),
     ({"num_envs": -3}, "num_envs", "int > 0"),
     ({"num_seeds": 0}, "num_seeds", "int > 0"),
     ({"seed": -1}, "seed", ">= 0"),
@@ -85,23 +85,26 @@ def test_fast_preset_and_lookup():
         C.preset("slow")
 
 
-def test_substep_unroll_reaches_the_trainers_env(env):
-    """The fast preset compiles its env step's substep loop once per substep (`substep_unroll`
-    1), the paper preset two at a time; the trainer's env and the evaluation's carry it."""
+def test_presets_set_the_envs_substep_unroll(env):
+    """The fast and worlds presets compile the env step's substep loop once per substep
+    (`EnvConfig.substep_unroll` 1, `preset_env`), the paper preset two at a time; the trainer's
+    env and the evaluation's are the env they are given, compile options included."""
     from uav_rl.ppo.train import make_trainer
     from uav_rl.runs import loop
 
-    assert (C.fast().substep_unroll, C.worlds().substep_unroll, C.paper().substep_unroll) == (
-        1,
-        1,
-        2,
+    unroll = [C.preset_env(name).substep_unroll for name in ("fast", "worlds", "paper")]
+    assert unroll == [1, 1, 2] and C.preset_env("fast", env.config.replace(split="test")) == (
+        env.config.replace(split="test", substep_unroll=1)
     )
+    with pytest.raises(C.ConfigError, match="preset must be one of"):
+        C.preset_env("slow")
+    fast_env = uav_rl.make_env(C.preset_env("fast"))
     ppo = dataclasses.replace(C.fast().ppo, minibatch_size=64)
-    trainer = make_trainer(C.fast().replace(num_envs=8, train_batch_size=64, ppo=ppo), env)
-    assert trainer.env.substep_unroll == 1 and env.substep_unroll == 2
-    assert loop.test_env(env, trainer.config).substep_unroll == 1
-    with pytest.raises(C.ConfigError, match=r"TrainConfig\.substep_unroll must be an int > 0"):
-        C.TrainConfig(substep_unroll=0)
+    trainer = make_trainer(C.fast().replace(num_envs=8, train_batch_size=64, ppo=ppo), fast_env)
+    assert trainer.env.env == fast_env and env.config.substep_unroll == 2
+    tested = loop.test_env(fast_env, trainer.config)
+    assert tested.config == fast_env.config.replace(split="test")
+    assert "substep_unroll" not in C.TrainConfig().to_dict()
 
 
 def test_dict_round_trip():

@@ -134,13 +134,14 @@ def test_params_restore_is_quiet_but_other_warnings_pass(caplog):
 
 
 def test_compile_only_fields_do_not_block_a_resume():
-    """A checkpoint written before `substep_unroll` / `sgd_unroll` / `checkpoint_min_interval_s`
-    existed, or with other values of them, fits the config (they change how the step compiles
-    or when it saves, not what it computes); any other field still has to match."""
+    """A checkpoint written before `sgd_unroll` / `checkpoint_min_interval_s` existed, or with
+    other values of them, or with the trainer's `substep_unroll` of before it became the env's,
+    fits the config (they change how the step compiles or when it saves, not what it computes);
+    any other field still has to match."""
     from uav_rl.ppo import config as C
 
     config = C.fast()
-    new = ("substep_unroll", "sgd_unroll", "checkpoint_min_interval_s")
+    new = ("sgd_unroll", "checkpoint_min_interval_s")
     old = {k: v for k, v in config.to_dict().items() if k not in new}
     old = {k: v for k, v in old.items() if k not in checkpoint.RESUMABLE_LIMITS}
     old = json.loads(json.dumps(old))  # as a checkpoint's meta holds it
@@ -150,7 +151,7 @@ def test_compile_only_fields_do_not_block_a_resume():
             json.dumps(
                 {
                     "fingerprint": checkpoint.fingerprint(
-                        config.replace(substep_unroll=5, checkpoint_min_interval_s=0.0)
+                        config.replace(sgd_unroll=5, checkpoint_min_interval_s=0.0)
                     )
                 }
             )
@@ -158,5 +159,7 @@ def test_compile_only_fields_do_not_block_a_resume():
         config,
         "checkpoint 10",
     )
+    moved = {**old, "substep_unroll": 1}  # a trainer field once
+    checkpoint.check_fingerprint({"fingerprint": moved}, config, "checkpoint 10")
     with pytest.raises(checkpoint.IncompatibleCheckpoint, match="num_envs=2048"):
         checkpoint.check_fingerprint({"fingerprint": old}, config.replace(num_envs=1024), "ck")
