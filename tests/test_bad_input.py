@@ -78,6 +78,9 @@ CASES = [
     (["--stop-goal-rate", "2"], ["--stop-goal-rate must be a number in [0, 1]"]),
     (["--stop-patience", "-1"], ["--stop-patience must be an int >= 0"]),
     (["--checkpoint-every", "0"], ["--checkpoint-every must be an int > 0"]),
+    # the env's compile option
+    (["--substep-unroll", "0"], ["--substep-unroll must be an int >= 1; got 0"]),
+    (["--substep-unroll", "x"], ["--substep-unroll must be None or an int"]),
     (["--keep-checkpoints", "0"], ["--keep-checkpoints must be an int > 0"]),
     (["--eval-episodes", "-1"], ["--eval-episodes must be an int >= 0"]),
     (["--extra-eval-episodes", "-1"], ["--extra-eval-episodes must be an int >= 0"]),
@@ -102,6 +105,7 @@ CASES = [
     (["--resume", "RUN", "--num-envs", "8"], ["--num-envs 8 does not match", "num_envs=4"]),
     (["--resume", "RUN", "--lr", "1e-3"], ["--lr 0.001 does not match", "ppo.lr=5e-05"]),
     (["--resume", "RUN", "--no-eval-sampled"], ["--eval-sampled False does not match"]),
+    (["--resume", "RUN", "--substep-unroll", "1"], ["--substep-unroll: a resumed run compiles"]),
     (["--resume", "RUN", "--preset", "fast"], ["--preset fast does not match", "(paper)"]),
     (["--resume", "RUN", "--out", "DIR"], ["name different run directories"]),
     (["--resume", "RUN", "--config-file", "GOOD"], ["--config-file does not match the run"]),
@@ -158,7 +162,7 @@ def test_bad_train_input_exits_2_with_one_line(argv, fragments, files, capsys, m
     def train_run(*args, **kwargs):
         raise AssertionError("the bad input was let through")
 
-    monkeypatch.setattr(train_cli.runner, "train_run", train_run)
+    monkeypatch.setattr(train_cli.loop, "train_run", train_run)
     with pytest.raises(SystemExit) as e:
         train_cli.main(substitute(argv, files))
     assert e.value.code == 2
@@ -272,7 +276,7 @@ CLI_CASES = [
     ids=[f"{prog} {' '.join(a)}" for prog, a, _ in CLI_CASES],
 )
 def test_every_cli_exits_2_with_one_line(prog, argv, fragments, files, capsys, monkeypatch):
-    monkeypatch.setattr(train_cli.runner, "train_run", _let_through)
+    monkeypatch.setattr(train_cli.loop, "train_run", _let_through)
     monkeypatch.setattr(render_cli, "run", _let_through)
     monkeypatch.setattr(render_cli.os, "execve", _let_through)
     with pytest.raises(SystemExit) as e:

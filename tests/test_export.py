@@ -1,7 +1,7 @@
 """`python -m uav_rl.export` writes the policy network as ONNX whose logits are the JAX
 network's, with metadata that lays out the observation and names the actions; bad input exits
 2 with one line and writes nothing. The run directory is made, not trained: a config.json and
-two checkpoints of random params, written by the runner's own functions."""
+two checkpoints of random params, written by the run layer's own functions."""
 
 import dataclasses
 import json

@@ -208,7 +208,7 @@ def test_tensorboard_flag_without_tensorboard_x_exits_2_with_one_line(
     def train_run(*args, **kwargs):
         raise AssertionError("training started without tensorboardX")
 
-    monkeypatch.setattr(train_cli.runner, "train_run", train_run)
+    monkeypatch.setattr(train_cli.loop, "train_run", train_run)
     run = tmp_path / "run"
     with pytest.raises(SystemExit) as e:
         train_cli.main(["--tensorboard", "--out", str(run)])
