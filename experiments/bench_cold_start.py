@@ -12,10 +12,11 @@ the evaluator on its own.
    compile, training (to the last iteration's line), evaluation (to the last "eval" line, with
    curves and the SPL planner) and writing (to exit).
    The checkpoints saved inside the loop show as late iteration lines (`checkpoints_in_loop`).
-2. The evaluator (`runner.evaluate_params`, what training and `python -m uav_rl.evaluate` call)
-   on a shipped policy's seeds: argmax then sampled then argmax again over `--episodes` test
-   episodes, each seed's wall-clock, and how many XLA compiles each call ran (one rollout
-   serves every seed and mode, so the later calls should compile nothing).
+2. The evaluator (`uav_rl.runs.evaluate.evaluate_params`, what training and
+   `python -m uav_rl.evaluate` call; no trainer built) on a shipped policy's seeds: argmax then
+   sampled then argmax again over `--episodes` test episodes, each seed's wall-clock, and how
+   many XLA compiles each call ran (one rollout serves every seed and mode, so the later calls
+   should compile nothing).
 Writes experiments/results/bench_cold_start_<device>.json (or --out) with provenance inside.
 """
 
@@ -128,8 +129,8 @@ COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
 def bench_evaluator(policy_name: str, episodes: int) -> dict:
     import jax
 
-    from uav_rl.policy import load_config, make_env_for, resolve_run
-    from uav_rl.ppo import checkpoint, runner
+    from uav_rl.runs import checkpoint, evaluate
+    from uav_rl.runs.policies import load_config, make_env_for, networks_for, resolve_run
 
     compiles = []
     jax.monitoring.register_event_duration_secs_listener(
@@ -140,12 +141,18 @@ def bench_evaluator(policy_name: str, episodes: int) -> dict:
     config = load_config(run)
     params, _ = checkpoint.restore_params(run / "checkpoints")
     env = make_env_for(run, split="test")
-    trainer = runner.make_trainer(config.replace(num_seeds=len(jax.tree.leaves(params)[0])), env)
+    networks = networks_for(config.ppo, env.num_actions)
     calls = []
     for deterministic in (True, False, True):
         before, t0 = len(compiles), time.perf_counter()
-        res = runner.evaluate_params(
-            trainer, params, num_episodes=episodes, deterministic=deterministic, env=env
+        res = evaluate.evaluate_params(
+            networks,
+            config.ppo,
+            params,
+            env,
+            num_episodes=episodes,
+            deterministic=deterministic,
+            seed=config.seed,
         )
         per_seed = res.get("per_seed", [res])
         calls.append(

@@ -293,7 +293,7 @@ def main():
     if "scaling" in args.sections:
         n = args.scaling_envs
         for k in (10, 50, 200):
-            e = uav_rl.make_env(world=worlds.WorldConfig(layout=random_layout(k)))
+            e = uav_rl.make_env(world=worlds.of_layout(random_layout(k)))
             record(
                 section="obstacles",
                 num_envs=n,

@@ -94,11 +94,11 @@ def split(num_seeds: int, reps: int) -> dict:
 
     import uav_rl
     from uav_rl.ppo import programs
-    from uav_rl.ppo.config import preset
+    from uav_rl.ppo.config import preset, preset_env
     from uav_rl.ppo.train import make_trainer
 
     config = preset("paper").replace(num_seeds=num_seeds, stop_patience=0)
-    trainer = make_trainer(config, uav_rl.make_env())
+    trainer = make_trainer(config, uav_rl.make_env(preset_env("paper")))  # as the CLI's env
     init, step = programs.seed_fns(trainer, num_seeds)
     ts = init(programs.seed_keys(config))
     iteration = jax.jit(jax.vmap(trainer.iteration))

@@ -35,12 +35,12 @@ import numpy as np
 from common import provenance, result_path, write_result
 from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
-from uav_rl.runs.files import json_value
 
 import uav_rl
 from uav_rl.ppo import distributed, programs
-from uav_rl.ppo.config import PPOConfig, TrainConfig, preset
+from uav_rl.ppo.config import PPOConfig, TrainConfig, preset, preset_env
 from uav_rl.ppo.train import STOP_REASONS, make_trainer
+from uav_rl.runs.files import json_value
 
 RULES = {"paper_rule": (0.8, 5), "fast_target": (0.9, 5)}
 """Goal-rate rules timed in every run: (threshold, consecutive iterations)."""
@@ -102,7 +102,8 @@ def time_to_rule(history: list[dict], threshold: float, patience: int) -> dict |
 
 
 def bench_train(env, name: str, devices: int, overrides: dict, args) -> dict:
-    """Trains preset `name` on `devices` devices until a stopping rule or the budget."""
+    """Trains preset `name` on `env` (the preset's, `preset_env(name)`) on `devices` devices
+    until a stopping rule or the budget."""
     cfg = preset(name)
     scale = devices if args.scaling == "weak" else 1
     ppo = {k: overrides.pop(k) for k in ("minibatch_size", "num_sgd_epochs") if k in overrides}
@@ -227,9 +228,10 @@ def main():
             print(f"[env x{d}] {row['num_envs']} envs: {row['env_steps_per_s']:,.0f} steps/s")
             write_result(out, result)
     for name in args.presets:
+        train_env = uav_rl.make_env(preset_env(name))  # as `python -m uav_rl.train --preset`
         rows = []
         for d in counts:
-            rows.append(bench_train(env, name, d, dict(overrides), args))
+            rows.append(bench_train(train_env, name, d, dict(overrides), args))
             add_efficiency(rows, "train_env_steps_per_s")
             for rule in RULES:
                 add_time_efficiency(rows, rule)

@@ -3,12 +3,12 @@
     python experiments/bench_train.py                           # paper and fast, 3 seeds each
     python experiments/bench_train.py --presets fast --num-seeds 1 --max-iterations 3  # smoke
 
-For each preset it runs `uav_rl.ppo.runner.train_run` (what `python -m uav_rl.train` runs) into a
-fresh run directory (`common.train_preset`) and records: the compile time of the iteration, the
-training wall-clock to the stopping rule (compile excluded), process start to the end of
-training (as if the preset ran alone in its process), iterations and env steps per seed, the
-stop reason, and the test split's goal / collision rates over the paper's 100 episodes and
-1,000 more (argmax policy). Writes
+For each preset it runs `uav_rl.runs.loop.train_run` on the preset's env (what
+`python -m uav_rl.train --preset NAME` runs) into a fresh run directory (`common.train_preset`)
+and records: the compile time of the iteration, the training wall-clock to the stopping rule
+(compile excluded), process start to the end of training (as if the preset ran alone in its
+process), iterations and env steps per seed, the stop reason, and the test split's goal /
+collision rates over the paper's 100 episodes and 1,000 more (argmax policy). Writes
 experiments/results/bench_train_<device>.json (or --out) with provenance inside.
 """
 

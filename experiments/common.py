@@ -24,9 +24,9 @@ import numpy as np
 
 import uav_rl
 from uav_rl import sensor
-from uav_rl.ppo import runner
-from uav_rl.ppo.config import preset
+from uav_rl.ppo.config import preset, preset_env
 from uav_rl.provenance import device_slug, provenance, versions, write_result
+from uav_rl.runs.loop import train_run
 
 __all__ = [
     "HERE",
@@ -113,7 +113,8 @@ def train_preset(
     name: str, num_seeds: int, overrides: dict, run_root: str, startup_s: float
 ) -> dict:
     """Trains and evaluates preset `name` with `num_seeds` seeds vmapped into run_root/name
-    (`train_run`, what `python -m uav_rl.train` runs) and returns its record: compile time,
+    (`uav_rl.runs.loop.train_run` on the preset's env, `preset_env(name)`: what
+    `python -m uav_rl.train --preset NAME` runs) and returns its record: compile time,
     training wall-clock, process start to trained (`startup_s`, the caller's seconds from
     process start to its imports done, plus this call's time to trained), and per seed the
     iterations, stop reason and test rates over the first `eval_episodes` and the
@@ -122,7 +123,7 @@ def train_preset(
         **{"num_seeds": num_seeds, "extra_eval_episodes": 1000, **overrides}
     )
     lines: list[str] = []
-    trained_at: list[float] = []  # when the runner logged the first "stopped by" line
+    trained_at: list[float] = []  # when train_run logged the first "stopped by" line
 
     def log(line: str) -> None:
         if not trained_at and re.match(r"seed \d+: stopped by", line):
@@ -131,7 +132,13 @@ def train_preset(
         print(f"[{name}] {line}", flush=True)
 
     t0 = time.perf_counter()
-    result = runner.train_run(config, os.path.join(run_root, name), preset_name=name, log=log)
+    result = train_run(
+        config,
+        os.path.join(run_root, name),
+        env_config=preset_env(name),
+        preset_name=name,
+        log=log,
+    )
     total = time.perf_counter() - t0
     compile_s = next(
         float(m.group(1))

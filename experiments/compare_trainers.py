@@ -178,7 +178,7 @@ class Progress:
 
 def evaluate(act_fn, num_episodes: int, batch_size: int) -> dict[str, Any]:
     """Outcome rates (Wilson 95 % intervals) and SPL of `act_fn(state, key) -> action` over the
-    first `num_episodes` test episodes of `uav_rl.ppo.runner.evaluate_params`."""
+    first `num_episodes` test episodes of `uav_rl.runs.evaluate.evaluate_params`."""
     env = make_env(split="test")
     t0 = time.perf_counter()
     eps = evaluation.run_episodes(
@@ -261,9 +261,9 @@ def evaluate_both(make_act: Callable[[bool], Any], args) -> dict[str, Any]:
 
 
 def run_ours(preset_name: str, args, progress: Progress) -> dict[str, Any]:
-    from uav_rl.policy import make_policy
-    from uav_rl.ppo.config import preset
+    from uav_rl.ppo.config import preset, preset_env
     from uav_rl.ppo.train import make_trainer
+    from uav_rl.runs.policies import make_policy
 
     # The common rule is applied here (stop_patience 0 switches the trainer's own off).
     config = preset(preset_name).replace(
@@ -278,7 +278,7 @@ def run_ours(preset_name: str, args, progress: Progress) -> dict[str, Any]:
         config = config.replace(
             ppo=small, num_envs=64, train_batch_size=64 * 8, batch_mode="truncate_episodes"
         )
-    env = make_env()
+    env = make_env(preset_env(preset_name))  # the preset's compile options, as its CLI runs
     trainer = make_trainer(config, env)
     ts = jax.jit(trainer.init)(jax.random.PRNGKey(args.seed))
     compiled = jax.jit(trainer.iteration, donate_argnums=0).lower(ts).compile()

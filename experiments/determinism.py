@@ -4,7 +4,8 @@
     python experiments/determinism.py --deterministic-ops              # XLA's deterministic GPU ops
     python experiments/determinism.py --num-envs 64 --train-batch-size 2048 --minibatch-size 512
 
-Runs (each with `uav_rl.ppo.runner.train_run`, what `python -m uav_rl.train` runs, in one process):
+Runs (each with `uav_rl.runs.loop.train_run` on the preset's env, what
+`python -m uav_rl.train --preset NAME` runs, in one process):
 `a` and `b` train `--iterations` iterations from scratch; `c` does too, then loses every
 checkpoint after the middle one (as if killed there) and resumes to the end (`--resume`). `a` vs
 `b` measures repeatability, `a` vs `c` the exactness of a resume. For each pair: every
@@ -164,10 +165,11 @@ def main(argv: list[str] | None = None) -> dict:
         os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
     from common import provenance, result_path, write_result
-    from uav_rl.runs.files import read_jsonl
 
-    from uav_rl.ppo import checkpoint, runner
-    from uav_rl.ppo.config import preset
+    from uav_rl.ppo.config import preset, preset_env
+    from uav_rl.runs import checkpoint
+    from uav_rl.runs.files import read_jsonl
+    from uav_rl.runs.loop import train_run
 
     changes = {
         "seed": args.seed,
@@ -186,8 +188,10 @@ def main(argv: list[str] | None = None) -> dict:
     if args.minibatch_size is not None:
         changes["ppo"] = dataclasses.replace(base.ppo, minibatch_size=args.minibatch_size)
     config = base.replace(**changes)
+    env_config = preset_env(args.preset)  # the preset's compile options, as its CLI runs
 
     log = lambda line: print(line, flush=True)
+    run_kwargs = dict(env_config=env_config, preset_name=args.preset, log=log)
     with tempfile.TemporaryDirectory() as root:
         runs = {name: pathlib.Path(root) / name for name in "abc"}
         for name in "ab":
@@ -195,15 +199,15 @@ def main(argv: list[str] | None = None) -> dict:
             if name == "b" and args.fresh_process:
                 fresh_process_run(runs["a"] / "config.json", runs["b"])
             else:
-                runner.train_run(config, runs[name], preset_name=args.preset, log=log)
+                train_run(config, runs[name], **run_kwargs)
         half = args.iterations // 2
         print(f"== run c: trained, cut back to checkpoint {half}, resumed", flush=True)
-        runner.train_run(config, runs["c"], preset_name=args.preset, log=log)
+        train_run(config, runs["c"], **run_kwargs)
         for step in runs["c"].joinpath("checkpoints").iterdir():
             if step.name.isdigit() and int(step.name) > half:  # as if killed after `half`
                 shutil.rmtree(step)
         (runs["c"] / "eval.json").unlink()
-        runner.train_run(config, runs["c"], preset_name=args.preset, resume=True, log=log)
+        train_run(config, runs["c"], resume=True, **run_kwargs)
 
         read = {n: read_jsonl(d / "metrics.jsonl") for n, d in runs.items()}
         state = {n: checkpoint.restore_arrays(d / "checkpoints") for n, d in runs.items()}

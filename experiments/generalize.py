@@ -34,12 +34,13 @@ import jax
 import numpy as np
 import tyro
 from common import HERE, RESULTS, device_slug, provenance, write_result
-from uav_rl.runs.files import read_jsonl
 
 import uav_rl
 from uav_rl import baselines, evaluation
 from uav_rl.evaluation import EVAL_KEY
-from uav_rl.ppo import checkpoint, networks, preset
+from uav_rl.ppo.config import preset, preset_env
+from uav_rl.runs import checkpoint, policies
+from uav_rl.runs.files import read_jsonl
 
 ROOT = HERE.parent
 
@@ -85,7 +86,9 @@ def _train_command(name: str, args: Args) -> list[str]:
     flags = POLICIES[name]
     if isinstance(flags, dict):  # an env option no flag sets: a config file of the worlds preset
         path = args.runs_dir / f"{name}.config.json"
-        env_config = uav_rl.EnvConfig(**{**flags, "world": uav_rl.FAMILIES[flags["world"]]})
+        env_config = preset_env(  # with the preset's compile options, as `--preset worlds`
+            "worlds", uav_rl.EnvConfig(**{**flags, "world": uav_rl.FAMILIES[flags["world"]]})
+        )
         record = {
             "preset": "worlds",
             "train": preset("worlds").to_dict(),
@@ -231,11 +234,11 @@ def evaluate(args: Args, save=lambda results: None) -> dict:
                 shortest = evaluation.shortest_paths(env, eps)
             row[base] = _summary(eps, shortest)
         for name, run in runs.items():
-            penv = _env(uav_rl.policy.load_env_config(run).replace(**held_out))
-            ppo = uav_rl.policy.load_config(run).ppo
-            nets = networks.make_networks(penv.num_actions, ppo.hidden_sizes)
+            penv = _env(policies.load_env_config(run).replace(**held_out))
+            ppo = policies.load_config(run).ppo
+            nets = policies.networks_for(ppo, penv.num_actions)
             params, _ = checkpoint.restore_params(run / "checkpoints")
-            act = uav_rl.policy.act_fn(nets, ppo, True)
+            act = policies.act_fn(nets, ppo, True)
             seeds, pooled = [], []
             for s in range(jax.tree.leaves(params)[0].shape[0]):
                 p = jax.tree.map(lambda x, s=s: x[s], params)

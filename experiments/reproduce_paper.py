@@ -57,11 +57,11 @@ from common import (  # noqa: E402
     train_preset,
     write_result,
 )
-from uav_rl.runs.files import read_jsonl  # noqa: E402
 
 import uav_rl  # noqa: E402
 from uav_rl import baselines, evaluation, plotting  # noqa: E402
 from uav_rl.evaluation import EVAL_KEY  # noqa: E402
+from uav_rl.runs.files import read_jsonl  # noqa: E402
 
 PAPER = {  # Kim et al., Sec. 4: what the paper reports
     "iterations_to_stop": 54,

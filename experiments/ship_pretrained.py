@@ -22,7 +22,7 @@ from typing import Annotated
 
 import tyro
 
-from uav_rl.ppo import checkpoint
+from uav_rl.runs import checkpoint
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PRETRAINED = ROOT / "uav_rl" / "pretrained"
