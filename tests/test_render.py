@@ -12,8 +12,8 @@ import sys
 import numpy as np
 import pytest
 
-import uav_rl
 from uav_rl import render, rendering
+from uav_rl.runs import policies
 from uav_rl.runs.policies import resolve_run
 
 # A renderer on an empty model: does this backend start in a fresh process?
@@ -112,7 +112,7 @@ def test_main_never_reexecutes(monkeypatch):
 
     monkeypatch.delenv("MUJOCO_GL", raising=False)
     monkeypatch.setattr(os, "execve", execve)
-    monkeypatch.setattr(uav_rl, "make_env", make_env)
+    monkeypatch.setattr(policies, "make_env", make_env)
     with pytest.raises(Reached):
         render.main(["--policy", "greedy", "--episodes", "1"])
 

@@ -15,13 +15,13 @@ from jax.sharding import PartitionSpec as P
 
 from uav_rl import train as train_cli
 from uav_rl.ppo import config as C
-from uav_rl.ppo import distributed
+from uav_rl.ppo import distributed, programs
 from uav_rl.ppo import train as T
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
-def _run(cfg, devices: int, iterations: int = 2, programs: int = 1):
+def _run(cfg, devices: int, iterations: int = 2, num_programs: int = 1):
     """(final state, metrics per iteration, compiled step) of `iterations` on `devices`, the
     step as one program or as the CLI's two (`programs.seed_halves`)."""
     from tests.ppo.conftest import FAKE_L, FakeAutoResetEnv
@@ -31,7 +31,7 @@ def _run(cfg, devices: int, iterations: int = 2, programs: int = 1):
     trainer = T.make_trainer(cfg, FakeAutoResetEnv(FAKE_L), mesh)
     init, step = programs.seed_fns(trainer, cfg.num_seeds)
     ts = init(distributed.place(programs.seed_keys(cfg), distributed.replicated(mesh)))
-    if programs == 2:
+    if num_programs == 2:
         compiled, _ = programs.compile_halves(*programs.seed_halves(trainer, ts), ts)
     else:
         compiled = step.lower(ts).compile()
@@ -70,7 +70,7 @@ def two_device_worker() -> None:
                 np.testing.assert_allclose(a[k], b[k], rtol=1e-4, atol=1e-6, err_msg=f"{it} {k}")
         np.testing.assert_array_equal(np.asarray(one.env_steps), np.asarray(two.env_steps))
         # the CLI's step as two programs on the 2-device mesh: the same, laid out the same
-        halves, m2h, _ = _run(cfg, 2, programs=2)
+        halves, m2h, _ = _run(cfg, 2, num_programs=2)
         for a, b in zip(jax.tree.leaves(two), jax.tree.leaves(halves), strict=True):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
             assert a.sharding.is_equivalent_to(b.sharding, a.ndim)
