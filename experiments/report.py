@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+import shlex
 from typing import Any
 
 from common import HERE, RESULTS, curves_figure, interval, reproduction_table
@@ -22,12 +23,41 @@ def _load(pattern: str) -> list[tuple[pathlib.Path, dict[str, Any]]]:
     return [(p, json.loads(p.read_text())) for p in sorted(RESULTS.glob(pattern))]
 
 
+SCRATCH = ("/root/out/", "/tmp/")
+"""Where a result's command wrote on the machine it ran on; the report shows commands as a user
+types them: result files at their default place, run directories under runs/."""
+
+
+def as_typed(command: str) -> str:
+    """`command` with the machine's scratch paths taken out: `--out` / `--out-dir` of a script
+    under its default (the results folder) dropped, any other path under `SCRATCH` moved to
+    runs/ (`--runs-dir /tmp/gen` -> `--runs-dir runs/gen`)."""
+    out: list[str] = []
+    words = shlex.split(command)
+    script = any(w.startswith("experiments/") for w in words)
+    skip = False
+    for i, w in enumerate(words):
+        if skip:
+            skip = False
+            continue
+        nxt = words[i + 1] if i + 1 < len(words) else ""
+        if script and w in ("--out", "--out-dir") and nxt.startswith(SCRATCH):
+            skip = True
+            continue
+        for prefix in SCRATCH:
+            if w.startswith(prefix):
+                w = "runs/" + w[len(prefix) :]
+                break
+        out.append(w)
+    return " ".join(shlex.quote(w) if w != ";" else w for w in out)
+
+
 def _prov(r: dict) -> str:
     v = r.get("versions", {})
     commit = str(r.get("commit", "unknown"))[:7]
     return (
         f"{r.get('device', '?')}, jax {v.get('jax', '?')}, mujoco-mjx {v.get('mujoco-mjx', '?')}, "
-        f"commit `{commit}`, command `{r.get('command', '?')}`"
+        f"commit `{commit}`, command `{as_typed(r.get('command', '?'))}`"
     )
 
 
@@ -198,8 +228,9 @@ def _section_generalize() -> list[str]:
                 if t.get("trained_concurrently_with_the_others")
                 else ""
             )
+            typed = as_typed(t["command"])
             out.append(
-                f"| {name} | `{t['command']}` | {t['process_start_to_trained_s']:.0f}{conc} "
+                f"| {name} | `{typed}` | {t['process_start_to_trained_s']:.0f}{conc} "
                 f"| {' / '.join(str(s['iterations']) for s in seeds)} "
                 f"| {' / '.join(str(s['stop_reason']) for s in seeds)} |"
             )

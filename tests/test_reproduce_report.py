@@ -109,3 +109,17 @@ def test_reproduction_table_rows_and_columns():
     row = table[3]
     assert "50 / 51 (1/2 by the goal rule)" in row
     assert "0.700 [" in row and row.rstrip(" |").endswith("]")  # sampled column filled
+
+
+def test_report_shows_commands_as_a_user_types_them():
+    """REPORT.md's commands hold no path of the machine a result ran on: a script's --out under
+    scratch is dropped (its default is the results folder), other scratch paths move to runs/."""
+    import pathlib
+
+    import report
+
+    cmd = "python experiments/generalize.py --runs-dir /tmp/gen --out /root/out/g.json"
+    assert report.as_typed(cmd) == "python experiments/generalize.py --runs-dir runs/gen"
+    assert report.as_typed("-m uav_rl.train --out /tmp/gen/a") == "-m uav_rl.train --out runs/gen/a"
+    text = (pathlib.Path(__file__).parents[1] / "experiments" / "REPORT.md").read_text()
+    assert not any(p in text for p in report.SCRATCH)
