@@ -19,12 +19,10 @@ from typing import Any
 import jax
 import jax.numpy as jp
 
-from uav_rl.env import Env, make_env
 from uav_rl.ppo import distributed
 from uav_rl.ppo.config import TrainConfig
 from uav_rl.ppo.train import (
     Trainer,
-    make_trainer,
     rollout_key,
     rollout_sharding,
     state_sharding,
@@ -35,14 +33,6 @@ from uav_rl.ppo.train import (
 def seed_keys(config: TrainConfig) -> jax.Array:
     """(S, 2) uint32: the PRNG keys of the run's seeds, `config.seed + i`."""
     return jax.vmap(jax.random.PRNGKey)(jp.arange(config.num_seeds) + config.seed)
-
-
-def cli_trainer(config: TrainConfig, env: Env | None = None) -> Trainer:
-    """The trainer `train_run` builds for `config` in one process (default env: the paper's):
-    on the mesh of `config.devices` (`distributed.make_mesh`; one device, a mesh of one), so
-    that benchmarks of the CLI's programs compile what it compiles."""
-    env = env if env is not None else make_env()
-    return make_trainer(config, env, distributed.make_mesh(config))
 
 
 def finite_per_seed(params: Any) -> Any:
@@ -119,18 +109,6 @@ def seed_halves(trainer: Trainer, abstract: Any):
         jax.jit(rollout_step, in_shardings=(shard,), out_shardings=ro_shard),
         jax.jit(learn_step, in_shardings=(shard, ro_shard), out_shardings=(shard, rep, rep)),
     )
-
-
-def compile_step(step, abstract, lowered: threading.Event | None = None) -> tuple[Any, float]:
-    """Jitted `step` compiled for states like `abstract`, and the seconds that took; `lowered`
-    is set once it is traced and lowered (also if that fails)."""
-    t0 = time.perf_counter()
-    try:
-        lowering = step.lower(abstract)
-    finally:
-        if lowered is not None:
-            lowered.set()
-    return lowering.compile(), time.perf_counter() - t0
 
 
 def compile_halves(
