@@ -36,10 +36,10 @@ OUTCOME_KEYS = {EPISODE_NAMES[name]: flag for name, flag in task.OUTCOMES.items(
 """Outcome key in the episode arrays -> the env's info flag."""
 
 
-def outcome_name(key: str) -> str:
-    """The report name (`task.OUTCOMES`: goal, collision, timeout, nonfinite) of an outcome key
-    of the episode arrays."""
-    return next(name for name, k in EPISODE_NAMES.items() if k == key)
+def outcome_name(episodes: dict[str, np.ndarray], i: int) -> str:
+    """The report name (`task.OUTCOMES`: goal, collision, timeout, nonfinite) of the outcome of
+    episode `i` of `run_episodes`' arrays."""
+    return next(name for name, key in EPISODE_NAMES.items() if episodes[key][i])
 
 
 def _select(done: jax.Array, old, new):
@@ -60,8 +60,9 @@ def _reset_episodes(env: Env, key: jax.Array, idx: jax.Array) -> tuple[State, ja
     return jax.vmap(env.reset)(reset_keys), act_keys
 
 
-RECORDABLE = ("qpos", "depth")
-"""What `_rollout` can record of every state: the quad's qpos (7,) and the depth image (H, W)."""
+RECORDABLE = {"qpos": lambda s: s.data.qpos, "depth": lambda s: s.obs["depth"]}
+"""What `_rollout` can record of every state (B,): the quad's qpos (B, 7) and the depth image
+(B, H, W)."""
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
@@ -83,8 +84,7 @@ def _rollout(
         one = act_fn if params is not None else lambda s, k, _: act_fn(s, k)
     batched_act = jax.vmap(one)
     step = jax.vmap(env.step)
-    seen = {"qpos": lambda s: s.data.qpos, "depth": lambda s: s.obs["depth"]}
-    recorded = lambda s: {name: seen[name](s) for name in record}
+    recorded = lambda s: {name: RECORDABLE[name](s) for name in record}
 
     def advance(state, t):
         keys = jax.vmap(jax.random.fold_in, (0, None))(act_keys, t)

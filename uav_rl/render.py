@@ -130,8 +130,7 @@ def run(args: RenderArgs) -> None:
     frames = []
     for i in range(args.episodes):
         n = int(eps["length"][i]) + 1  # the reset state and each step's, to the ending one
-        outcome = next(k for k in evaluation.OUTCOME_KEYS if eps[k][i])
-        print(f"episode {i}: {evaluation.outcome_name(outcome)} after {n - 1} steps")
+        print(f"episode {i}: {evaluation.outcome_name(eps, i)} after {n - 1} steps")
         depth_m = eps["depth"][i, :n] * env.config.max_range_m
         frames.append(
             rendering.render_frames(
