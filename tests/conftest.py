@@ -1,10 +1,22 @@
 """Shared fixtures: one env and one set of compiled functions for the whole session (XLA compiles
 of MJX code are the slow part of this suite on a 2-core CPU)."""
 
+import atexit
 import os
+import shutil
+import tempfile
 
 # in-process CLIs keep no compiled programs in the user's cache (tests/test_compile_cache.py)
 os.environ.setdefault("UAV_RL_COMPILE_CACHE", "0")
+# one persistent XLA cache for the whole session, in-process and in every subprocess it starts:
+# a program that several tests compile (the fast preset's step, an evaluation) compiles once.
+# It lives in a temporary directory removed at exit, never in the user's cache.
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    _XLA_CACHE = tempfile.mkdtemp(prefix="uav_rl-tests-xla-")
+    atexit.register(shutil.rmtree, _XLA_CACHE, ignore_errors=True)
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _XLA_CACHE
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
@@ -39,17 +51,11 @@ def batch_fns(env):
     return jax.jit(jax.vmap(wrapped.reset)), jax.jit(jax.vmap(wrapped.step))
 
 
-@pytest.fixture(scope="module")
-def cache_env(tmp_path_factory):
-    """Environment for subprocesses that share a persistent XLA cache (one per test module),
-    so that only a module's first run compiles."""
-    cache = tmp_path_factory.mktemp("xla_cache")
-    return {
-        **os.environ,
-        "JAX_COMPILATION_CACHE_DIR": str(cache),
-        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
-        "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
-    }
+@pytest.fixture(scope="session")
+def cache_env():
+    """Environment for subprocesses: this process's, whose persistent XLA cache (above) the
+    whole session shares, so that only the first run of a configuration compiles."""
+    return dict(os.environ)
 
 
 def train_in_background(args, env, result):
