@@ -76,6 +76,7 @@ def test_render_cli_writes_an_mp4(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     (steps,) = re.findall(r"episode 0: \w+ after (\d+) steps", res.stdout)
     assert f"wrote {out}" in res.stdout and not list(tmp_path.glob("*.gif"))
+    assert "os.fork()" not in res.stderr  # JAX's at-fork warning when imageio starts ffmpeg
     with imageio.get_reader(out, format="FFMPEG") as reader:
         frames = list(reader.iter_data())  # list(reader) takes its length, inf, as a size hint
     assert int(steps) >= 2 and len(frames) == int(steps) + 1

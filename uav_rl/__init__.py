@@ -35,7 +35,7 @@ __all__ = [
 
 try:  # Gymnasium (>= 1.1) is optional: where it is installed, register "uav_rl/OpenSpace-v0".
     from uav_rl.gym_env import register as _register_gym
-except ImportError as err:
+except ImportError as err:  # the `gym` extra is not installed
     if not (err.name or "").startswith("gymnasium"):
         raise
 else:

@@ -44,12 +44,16 @@ from typing import Any
 import jax
 import jax.numpy as jp
 import numpy as np
-from brax.envs.base import Env as BraxBaseEnv
-from brax.envs.base import State as BraxState
-from brax.envs.base import Wrapper
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from uav_rl import task
+from uav_rl import extras, task
+
+try:
+    from brax.envs.base import Env as BraxBaseEnv
+    from brax.envs.base import State as BraxState
+    from brax.envs.base import Wrapper
+except ImportError as _e:
+    raise extras.missing("brax", "the Brax env (uav_rl.brax_env)", _e) from _e
 from uav_rl.config import EnvConfig
 from uav_rl.env import AutoReset, Env, make_env
 from uav_rl.env import State as UavState

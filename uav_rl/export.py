@@ -40,6 +40,7 @@ from typing import Annotated, Any
 import numpy as np
 import tyro
 
+from uav_rl import extras
 from uav_rl.cli.parsing import fail, flags_of, parse_or_exit
 from uav_rl.cli.runs import check_run
 from uav_rl.config import EnvConfig
@@ -226,10 +227,9 @@ def parse(argv: list[str]) -> Args:
 def main(argv: list[str] | None = None) -> None:
     args = parse(sys.argv[1:] if argv is None else list(argv))
     try:
-        import jax2onnx  # noqa: F401
-        import onnx  # noqa: F401
-    except ImportError:
-        fail(PROG, "needs jax2onnx and onnx (pip install 'uav_rl[export]')")
+        extras.require("export", "writing ONNX", "jax2onnx", "onnx")
+    except extras.MissingExtra as e:
+        fail(PROG, str(e))
     try:
         model = export_model(args.run, args.seed_index, args.step)
     except ValueError as e:

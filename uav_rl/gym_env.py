@@ -17,14 +17,20 @@ from __future__ import annotations
 import functools
 from typing import Any, NamedTuple
 
-import gymnasium
 import jax
 import jax.numpy as jp
 import mujoco
 import numpy as np
-from gymnasium import spaces
-from gymnasium.vector import AutoresetMode
-from gymnasium.vector.utils import batch_space
+
+from uav_rl import extras
+
+try:
+    import gymnasium
+    from gymnasium import spaces
+    from gymnasium.vector import AutoresetMode
+    from gymnasium.vector.utils import batch_space
+except ImportError as _e:
+    raise extras.missing("gym", "the Gymnasium env (uav_rl.gym_env)", _e) from _e
 
 from uav_rl.config import EnvConfig
 from uav_rl.env import OUTCOME_FLAGS, AutoReset, Env, State, make_config

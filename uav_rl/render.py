@@ -20,10 +20,10 @@ Headless: MuJoCo's EGL backend (a GPU, or Mesa's EGL), or OSMesa on a CPU machin
 `libosmesa6`). `MUJOCO_GL` picks the backend when mujoco is first imported; `python -m
 uav_rl.render` with it unset takes EGL where a GPU is visible, else OSMesa where it is installed,
 else EGL, and re-executes itself once with it. Called from Python (`main(argv)`, a notebook)
-nothing is re-executed: set MUJOCO_GL before `import uav_rl`. MP4 needs `imageio-ffmpeg`;
-without it, or for a `.gif` path, the video is written as a GIF. A bad flag or run directory
-exits 2 with one line; a renderer that cannot start exits 1 with one line. The frames are
-drawn by `uav_rl/rendering.py`.
+nothing is re-executed: set MUJOCO_GL before `import uav_rl`. MP4 and GIF need the `render`
+extra (`pip install 'uav_rl[render]'`); without it the command stops with one line first. A
+bad flag or run directory exits 2 with one line; a renderer that cannot start exits 1 with
+one line. The frames are drawn by `uav_rl/rendering.py`.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ import sys
 
 import numpy as np
 
-from uav_rl import evaluation, rendering
+from uav_rl import evaluation, extras, rendering
 from uav_rl.cli import flight
 from uav_rl.cli.parsing import fail
 from uav_rl.runs import policies
@@ -96,9 +96,13 @@ def parse(argv: list[str]) -> RenderArgs:
         ]
     args = flight.parse(PROG, RenderArgs, argv)
     flight.check_flight(PROG, args)
-    if args.out is not None:
-        return args
-    return dataclasses.replace(args, out=flight.default_out(args, "video", ".mp4"))
+    if args.out is None:
+        args = dataclasses.replace(args, out=flight.default_out(args, "video", ".mp4"))
+    try:  # before anything is compiled or flown
+        rendering.check_writer(str(args.out))
+    except extras.MissingExtra as e:
+        fail(PROG, f"--out {args.out}: {e}")
+    return args
 
 
 def run(args: RenderArgs) -> None:

@@ -10,12 +10,12 @@ before `import uav_rl`; `make_renderer` raises `NoGLBackend` where none starts.
 from __future__ import annotations
 
 import os
-import sys
+import warnings
 from typing import Any, NamedTuple
 
 import numpy as np
 
-from uav_rl import worlds
+from uav_rl import extras, worlds
 from uav_rl.config import EnvConfig
 
 
@@ -130,23 +130,31 @@ def render_frames(scene, qpos, depth, goal, width=640, height=480, inset_scale=1
     return np.stack(frames)
 
 
-def write_video(frames: np.ndarray, path: str, fps: int) -> str:
-    """MP4 through imageio-ffmpeg where available, else GIF (Pillow). Returns the path written."""
-    if not path.endswith(".gif"):
-        try:
-            import imageio.v2 as imageio
-            import imageio_ffmpeg  # noqa: F401
+def check_writer(path: str) -> None:
+    """Raises `extras.MissingExtra` where the `render` extra needed to write a video at `path`
+    (MP4: imageio-ffmpeg; GIF: Pillow) is not installed: for a command to say so before it
+    flies anything."""
+    if path.endswith(".gif"):
+        extras.require("render", "writing a GIF", "PIL")
+    else:
+        extras.require("render", "writing an MP4", "imageio", "imageio_ffmpeg")
 
+
+def write_video(frames: np.ndarray, path: str, fps: int) -> str:
+    """MP4 (imageio-ffmpeg) or, for a `.gif` path, GIF (Pillow); both come with the `render`
+    extra, and a missing one is `extras.MissingExtra`. Returns the path written."""
+    check_writer(path)
+    if not path.endswith(".gif"):
+        import imageio.v2 as imageio
+
+        # imageio-ffmpeg starts ffmpeg with subprocess (fork then exec, no Python in the child),
+        # which JAX's at-fork hook warns about as if it were a bare os.fork()
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "os.fork", RuntimeWarning)
             with imageio.get_writer(path, fps=fps, macro_block_size=8) as w:
                 for f in frames:
                     w.append_data(f)
-            return path
-        except ImportError:
-            path = os.path.splitext(path)[0] + ".gif"
-            print(
-                f"no MP4 encoder (pip install imageio imageio-ffmpeg); writing {path}",
-                file=sys.stderr,
-            )
+        return path
     from PIL import Image
 
     images = [Image.fromarray(f) for f in frames]
