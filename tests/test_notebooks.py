@@ -6,8 +6,10 @@ All of them start at once, each in its own kernel process: most of their time is
 on one core, so on a 2-core machine they overlap. Each test waits for its own notebook.
 """
 
+import json
 import os
 import pathlib
+import re
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
@@ -49,3 +51,26 @@ def executions(tmp_path_factory):
 def test_notebook_runs_in_reduced_mode(name, executions):
     nb = executions[name].result()
     assert any("mode: reduced" in o.get("text", "") for o in nb.cells[1].outputs)
+
+
+MACHINE = re.compile(
+    r"(/root|/home/\w+|/tmp|/work|/Users/\w+|[A-Z]:\\)[/\\]|absl::|WARNING: All log"
+)
+"""What a committed output must not hold: a path of the machine that ran it, or a library's
+start-up log line."""
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_committed_outputs_hold_nothing_of_the_machine(name):
+    nb = json.loads((NOTEBOOKS / name).read_text())
+    for i, cell in enumerate(nb["cells"]):
+        for out in cell.get("outputs", []):
+            texts = [out.get("text", "")] + [
+                v for k, v in out.get("data", {}).items() if k.startswith("text/")
+            ]
+            for text in texts:
+                text = "".join(text) if isinstance(text, list) else text
+                found = MACHINE.search(text)
+                assert found is None, (
+                    f"{name} cell {i}: {text[max(0, found.start() - 60) :][:160]!r}"
+                )
