@@ -114,6 +114,9 @@ class Bus(NamedTuple):
         return DataReader(self.participant, self.topics[ros_name], qos=qos)
 
 
+_DOMAINS: dict[int, Domain] = {}
+
+
 def connect(
     domain_id: int = 0,
     *,
@@ -123,19 +126,20 @@ def connect(
 ) -> Bus:
     """A participant on DDS domain `domain_id` with every topic of `messages.TOPICS`: on the
     loopback interface only (`loopback_config`), unless `use_env_config`, where Cyclone reads
-    the user's `CYCLONEDDS_URI` (or its built-in defaults, which use every interface)."""
+    the user's `CYCLONEDDS_URI` (or its built-in defaults, which use every interface). The
+    loopback domain is created once per id and process (`trace_file` applies to that one)."""
     check_domain_id(domain_id)
     domain = None
-    if use_env_config:
-        participant = DomainParticipant(domain_id)
-    else:
+    if not use_env_config:
         if os.environ.get("CYCLONEDDS_URI"):
             print(
                 f"{prog}: ignoring CYCLONEDDS_URI (loopback only; --use-env-dds-config uses it)",
                 file=sys.stderr,
             )
-        domain = Domain(domain_id, loopback_config(trace_file))
-        participant = DomainParticipant(domain_id)
+        domain = _DOMAINS.get(domain_id)
+        if domain is None:  # one per id and process; later participants join it
+            domain = _DOMAINS[domain_id] = Domain(domain_id, loopback_config(trace_file))
+    participant = DomainParticipant(domain_id)
     topics = {
         name: Topic(participant, messages.dds_topic(name), msg_type)
         for name, msg_type in messages.TOPICS.items()
