@@ -178,6 +178,16 @@ def test_sim_publishes_an_episode_and_waits_for_the_answer_to_it(env, bus):
 
     assert s.command_realtime(0.3) == (0.0, 0.0)  # nothing new for 0.3 s: hover
     assert lines[-1] == "sim: no velocity command on /uav/cmd_vel for 0.3 s: hovering"
+    # real time starts its clock on the first command of any stamp
+    thread = threading.Thread(target=lambda: s.first_command(state))
+    thread.start()
+    time.sleep(0.1)
+    assert thread.is_alive()
+    cmd.write(convert.twist(1.0, 0.5))
+    thread.join(5.0)
+    assert not thread.is_alive()
+    assert s.command_realtime(0.3) == (np.float32(1.0), np.float32(0.5))
+    assert lines[-1] == "sim: velocity commands on /uav/cmd_vel again"
 
 
 EPISODES = 2

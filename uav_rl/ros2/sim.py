@@ -11,7 +11,8 @@ per step and one between episodes, from `control_dt_s` (it never repeats a stamp
 Each step flies the newest `geometry_msgs/Twist` on `/uav/cmd_vel` (`command.step_command`,
 clipped to the vehicle's limits):
 - real time (`rate_hz`): a step every 1 / rate_hz s of wall time (10 Hz: the env's own
-  period); no command for `command_timeout_s` -> hover (0, 0), said once.
+  period), from the first command on (until one comes it waits, re-sending the first
+  observation every second); no command for `command_timeout_s` -> hover (0, 0), said once.
 - lock-step (`rate_hz=None`): each step waits for the answer to the observation it published:
   a Twist whose DDS source timestamp is that observation's stamp (the pilot writes its answers
   so); other commands are ignored. While it waits it re-sends the observation every second
@@ -151,17 +152,25 @@ class Sim:
     def command_lockstep(self, state: State, timeout_s: float) -> tuple[np.float32, np.float32]:
         """The answer to the observation published at `now_ns`: waits for it, re-sending the
         observation every `RESEND_S`; NoCommand after `timeout_s` (none for the first)."""
+        stamp = self.now_ns
+        return self._wait(state, lambda s: s.sample_info.source_timestamp == stamp, timeout_s)
+
+    def first_command(self, state: State) -> None:
+        """Real time: waits, without limit, for any first command before the clock starts."""
+        self.latest = (*self._wait(state, lambda s: True, None), time.monotonic())
+
+    def _wait(self, state: State, accept, timeout_s: float | None) -> tuple[np.float32, np.float32]:
         start = time.monotonic()
         resend = start + RESEND_S
         if not self.answered:
-            self.log(f"sim: waiting for a pilot on {m.CMD_VEL} (lock-step)")
+            self.log(f"sim: waiting for a pilot on {m.CMD_VEL}")
         while True:
             for s in self._take_commands():
-                if s.sample_info.source_timestamp == self.now_ns:
+                if accept(s):
                     self.answered = True
                     return command.clip_command(self.env.config, s.linear.x, s.angular.z)
             now = time.monotonic()
-            if self.answered and now - start > timeout_s:
+            if self.answered and timeout_s is not None and now - start > timeout_s:
                 raise NoCommand(
                     f"no answer on {m.CMD_VEL} to the observation at t={self.now_ns / 1e9:.1f} s "
                     f"within {timeout_s:g} s (lock-step); is the pilot running?"
@@ -195,6 +204,9 @@ class Sim:
         for i in range(episodes):
             reset_key, _ = jax.random.split(jax.random.fold_in(key, i))  # evaluation's episode i
             state = self.start_episode(reset_key, i, publish_world=sampled or i == 0)
+            if not lockstep and not self.answered:
+                self.first_command(state)
+                next_t = time.monotonic()
             while True:
                 if lockstep:
                     forward, yaw = self.command_lockstep(state, command_timeout_s)
