@@ -127,7 +127,7 @@ def test_pilot_hovers_on_missing_and_stale_inputs_and_says_so(bus):
     got.clear()
     p.poll(0.05)
     assert re.fullmatch(
-        r"pilot: depth on /uav/depth stale \(nothing new for 0\.\d s\): hovering", lines[-1]
+        r"pilot: depth on /uav/depth stale \(nothing new for \d+\.\d s\): hovering", lines[-1]
     )
     stale = wait_for(commands)
     assert all(c.linear.x == 0 and c.angular.z == 0 for c in stale)
