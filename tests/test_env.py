@@ -211,7 +211,7 @@ def test_same_key_same_rollout_different_key_differs(jit_reset, jit_step):
 
 
 def test_action_decoding(env):
-    fwd, yaw = env.decode_action(jp.arange(15))
+    fwd, yaw = jax.vmap(env.decode_action)(jp.arange(15))  # one action a call
     np.testing.assert_allclose(fwd, np.repeat([0.0, 1.0, 2.0], 5))
     np.testing.assert_allclose(
         yaw, np.tile([-np.pi / 2, -np.pi / 4, 0, np.pi / 4, np.pi / 2], 3), rtol=1e-6

@@ -31,8 +31,31 @@ from uav_rl.quadrotor import GRAVITY_M_S2, MASS_KG, quat_to_mat, yaw_of
 
 OUTCOME_FLAGS = tuple(task.OUTCOMES.values())
 """The info flags of the step that ends an episode (float32 0/1), `task.OUTCOMES`' values."""
+INVALID_ACTION = "invalid_action"
+"""The info flag (float32 0/1) of a step whose action was out of [0, num_actions) and could not be
+refused on the host, being traced (inside jit, vmap or scan): that step flies a hover command
+(forward speed 0, yaw rate 0) and sets `prev_action` to -1 (`Env.advance`)."""
+STEP_FLAGS = (*OUTCOME_FLAGS, INVALID_ACTION)
+"""The info flags (float32 0/1) that describe one step: the outcome flags and `INVALID_ACTION`."""
 OBSERVED_KEYS = ("goal", "world", "prev_action")
 """The info keys an observation reads (`Env.observe`), besides the quad's qpos."""
+
+
+def observation_shapes(config: EnvConfig) -> dict[str, tuple[int, ...]]:
+    """{name: shape} of one env's observation dict (`Env.observe`), in its order: depth
+    (rows, cols), heading (), distance (), and prev_action (A,) where the config observes it."""
+    shapes = {"depth": (config.image_rows, config.image_cols), "heading": (), "distance": ()}
+    if config.obs_prev_action:
+        shapes["prev_action"] = (config.num_actions,)
+    return shapes
+
+
+def _describe(action: Any) -> str:
+    """`action` for an error message, on one line (a traced array's repr may hold its values)."""
+    if isinstance(action, jax.Array | np.ndarray):
+        traced = " (traced)" if isinstance(action, jax.core.Tracer) else ""
+        return f"an array of dtype {action.dtype} and shape {action.shape}{traced}"
+    return repr(action)
 
 
 @struct.dataclass
@@ -43,8 +66,9 @@ class State:
     done: jax.Array  # () float32, 1.0 on the step that ends the episode
     info: dict[str, Any]
     # info: goal (3,), start (3,), world (`worlds.World`, the episode's), goal_reached,
-    # collision, truncated, nonfinite () float32; steps () int32; prev_action () int32 (-1
-    # before the first); return (), path_length () of the episode so far; rng (2,) uint32.
+    # collision, truncated, nonfinite, invalid_action () float32; steps () int32; prev_action
+    # () int32 (-1 before the first and after an invalid one); return (), path_length () of the
+    # episode so far; rng (2,) uint32.
 
 
 _MODELS: dict[tuple[EnvConfig, Any], tuple[mujoco.MjModel, mjx.Model]] = {}
@@ -101,12 +125,66 @@ class Env:
 
     @property
     def num_actions(self) -> int:
+        """The number of discrete actions (forward speeds x yaw rates; 15 by default)."""
         return self.config.num_actions
 
+    @property
+    def action_size(self) -> int:
+        """The number of discrete actions, `num_actions` (Brax / MuJoCo Playground's name). The
+        action space is discrete: `step` takes one integer index in [0, action_size), not a
+        vector of this size as Brax's continuous envs do (`uav_rl.BraxEnv` adapts those)."""
+        return self.num_actions
+
+    @property
+    def observation_size(self) -> dict[str, tuple[int, ...]]:
+        """{key: shape} of one observation dict, MuJoCo Playground's convention for dict
+        observations: depth (rows, cols), heading (), distance (), prev_action (A,) where the
+        config observes it."""
+        return observation_shapes(self.config)
+
+    def _action(self, action: Any) -> tuple[jax.Array, jax.Array]:
+        """(index (), valid () bool) of one action, an integer scalar in [0, num_actions): a
+        Python int, a NumPy integer or an integer array of shape (), of any integer dtype.
+
+        Checked when traced, whatever the value: TypeError for another dtype (float, bool,
+        None, object), ValueError for another shape. A value known on the host (not a tracer)
+        is checked too: ValueError outside [0, num_actions); `valid` is then True. A traced
+        value cannot be: `valid` is False where it is out of range, and `index` then indexes
+        some row of the action table (which the caller must not use)."""
+        n = self.num_actions
+        allowed = f"action must be an integer scalar in [0, {n})"
+        if isinstance(action, int) and not isinstance(action, bool):
+            dtype, shape = np.dtype(np.int64), ()
+        elif isinstance(action, jax.Array | np.ndarray | np.generic):  # tracers included
+            dtype, shape = action.dtype, action.shape
+        else:  # None, float, bool, str, a list, ...
+            dtype = shape = None
+        if dtype is None or not jp.issubdtype(dtype, jp.integer):
+            raise TypeError(f"{allowed}; got {_describe(action)}")
+        if shape != ():
+            raise ValueError(f"{allowed}; got {_describe(action)}")
+        if not isinstance(action, jax.core.Tracer):
+            value = int(action)
+            if not 0 <= value < n:
+                raise ValueError(f"{allowed}; got {value}")
+            return jp.int32(value), jp.bool_(True)
+        valid = action >= 0
+        if n <= jp.iinfo(dtype).max:  # else every value of the dtype is below n
+            valid &= action < n
+        return action, valid
+
+    def _command(self, index: jax.Array, valid: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """(forward speed () m/s, yaw rate () rad/s) of action `index`; hover (0, 0) where not
+        `valid`."""
+        row = jp.where(valid, self._action_table[index], 0.0)
+        return row[0], row[1]
+
     def decode_action(self, action: jax.Array) -> tuple[jax.Array, jax.Array]:
-        """Action index -> (forward speed m/s, yaw rate rad/s)."""
-        row = self._action_table[action]
-        return row[..., 0], row[..., 1]
+        """One action, an integer scalar in [0, num_actions), -> (forward speed () m/s, yaw
+        rate () rad/s); for a batch, `jax.vmap(env.decode_action)`. TypeError for another
+        dtype, ValueError for another shape or for a value out of range known on the host; a
+        traced out-of-range value decodes to the hover command (0, 0), as `advance` flies it."""
+        return self._command(*self._action(action))
 
     def quad_pose(self, data: mjx.Data) -> tuple[jax.Array, jax.Array]:
         """Position (3,) and quaternion (4,) of the quad's free joint."""
@@ -164,7 +242,7 @@ class Env:
             "goal": goal,
             "start": start,
             "world": world,
-            **{k: zero for k in OUTCOME_FLAGS},
+            **{k: zero for k in STEP_FLAGS},
             "steps": jp.zeros((), jp.int32),
             "prev_action": jp.full((), -1, jp.int32),
             "return": zero,
@@ -186,9 +264,19 @@ class Env:
         self, state: State, action: jax.Array
     ) -> tuple[mjx.Data, jax.Array, jax.Array, dict[str, Any]]:
         """Physics, collisions, reward and termination of one control step from `state` under
-        `action` () int32; no render. Returns (data, reward (), done (), info)."""
+        `action`, an integer scalar in [0, num_actions) (any integer dtype); no render. Returns
+        (data, reward (), done (), info).
+
+        A bad action is refused when traced: TypeError for a dtype that is not an integer one
+        (float, bool, None, object), ValueError for a shape other than (); and ValueError for
+        a value out of range known on the host (a Python int, a NumPy integer, an array that
+        is not traced). A traced value out of range (inside jit, vmap or scan, where it cannot
+        be raised on) is flown as a hover command (forward speed 0, yaw rate 0), the step has
+        `info["invalid_action"]` 1.0 (0.0 on every other step) and `prev_action` -1 (observed
+        as no previous action); the step is otherwise a step like any other."""
+        index, valid = self._action(action)
         cfg, geom = self.config, self.worlds.geometry(state.info["world"])
-        forward, yaw_rate = self.decode_action(action)
+        forward, yaw_rate = self._command(index, valid)
         data, hit = self.physics.substeps(state.data, forward, yaw_rate, geom)
         finite = jp.all(jp.isfinite(data.qpos)) & jp.all(jp.isfinite(data.qvel))
         # A non-finite state never reaches an observation: keep the last finite one.
@@ -211,13 +299,16 @@ class Env:
             "truncated": f32(truncated),
             "nonfinite": f32(~finite),
             "steps": steps,
-            "prev_action": jp.asarray(action, jp.int32),
+            INVALID_ACTION: f32(~valid),
+            "prev_action": jp.where(valid, index.astype(jp.int32), -1),
             "return": state.info["return"] + reward,
             "path_length": state.info["path_length"] + jp.linalg.norm(pos[:2] - prev_pos[:2]),
         }
         return data, reward, f32(failed | goal_reached | truncated), info
 
     def step(self, state: State, action: jax.Array) -> State:
+        """One control step under `action`, an integer scalar in [0, num_actions): `advance`
+        (which says what a bad action does), then the observation."""
         data, reward, done, info = self.advance(state, action)
         return State(data, self.observe(data.qpos, info), reward, done, info)
 
@@ -228,7 +319,8 @@ _EPISODE_KEYS = ("goal", "start", "world", "steps", "prev_action", "return", "pa
 class AutoReset:
     """Auto-reset for batched training: on the step that ends an episode the returned state is a
     fresh episode (new start, goal and world drawn from the state's own RNG, not a cached
-    reset), while `reward`, `done` and the outcome flags are those of the ending step. The
+    reset), while `reward`, `done` and the step's flags (`STEP_FLAGS`: the outcome flags and
+    `invalid_action`) are those of the ending step. The
     finished episode's totals are in `info["final_return"]`, `info["final_steps"]`,
     `info["final_path_length"]`.
 
@@ -270,7 +362,7 @@ class AutoReset:
         pick = lambda a, b: jax.tree.map(lambda x, y: jp.where(ended, x, y), a, b)
         info = {
             **pick({k: fresh[k] for k in _EPISODE_KEYS}, {k: nxt[k] for k in _EPISODE_KEYS}),
-            **{k: nxt[k] for k in OUTCOME_FLAGS},
+            **{k: nxt[k] for k in STEP_FLAGS},
             "rng": nxt["rng"],
             "final_return": nxt["return"],
             "final_steps": nxt["steps"],

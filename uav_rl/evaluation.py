@@ -18,7 +18,7 @@ import jax.numpy as jp
 import numpy as np
 
 from uav_rl import planner, task
-from uav_rl.env import Env, State
+from uav_rl.env import INVALID_ACTION, Env, State
 
 EVAL_KEY = 0
 """Evaluation episode i is drawn from fold_in(jax.random.key(EVAL_KEY), i): the same test
@@ -74,10 +74,11 @@ def _rollout(
     act_keys: jax.Array,
     params: Any,
     shared: Any,
-) -> tuple[State, dict[str, jax.Array]]:
-    """Runs the batch (B,) to the end of every episode. Returns the frozen final states and
+) -> tuple[State, dict[str, jax.Array], jax.Array]:
+    """Runs the batch (B,) to the end of every episode. Returns the frozen final states,
     {name: (T + 1, B, ...)} of each of `record` (names of `RECORDABLE`) in the reset states and
-    after each step."""
+    after each step, and the number of steps (B,) int32 of each episode that the env flew as
+    hovers for an invalid action (`INVALID_ACTION`)."""
     if shared is not None:  # one pytree for every episode: not batched
         one = lambda s, k, _: act_fn(s, k, shared)
     else:
@@ -86,18 +87,24 @@ def _rollout(
     step = jax.vmap(env.step)
     recorded = lambda s: {name: RECORDABLE[name](s) for name in record}
 
-    def advance(state, t):
+    def advance(carry, t):
+        state, invalid = carry
         keys = jax.vmap(jax.random.fold_in, (0, None))(act_keys, t)
-        actions = batched_act(state, keys, params)
-        return _select(state.done > 0, state, step(state, actions))
+        nxt = step(state, batched_act(state, keys, params))
+        frozen = state.done > 0
+        invalid = invalid + (~frozen & (nxt.info[INVALID_ACTION] > 0)).astype(jp.int32)
+        return _select(frozen, state, nxt), invalid
 
-    def body(state, t):
-        state = jax.lax.cond(jp.all(state.done > 0), lambda s, _: s, advance, state, t)
-        return state, recorded(state)
+    def body(carry, t):
+        done = jp.all(carry[0].done > 0)
+        carry = jax.lax.cond(done, lambda c, _: c, advance, carry, t)
+        return carry, recorded(carry[0])
 
-    final, path = jax.lax.scan(body, state, jp.arange(env.config.max_episode_steps))
+    invalid = jp.zeros(state.done.shape, jp.int32)
+    steps = jp.arange(env.config.max_episode_steps)
+    (final, invalid), path = jax.lax.scan(body, (state, invalid), steps)
     first = recorded(state)
-    return final, {k: jp.concatenate([first[k][None], path[k]]) for k in record}
+    return final, {k: jp.concatenate([first[k][None], path[k]]) for k in record}, invalid
 
 
 def _batches(env: Env, key: jax.Array, num_episodes: int, batch_size: int):
@@ -138,7 +145,9 @@ def run_episodes(
     Returns NumPy arrays with leading axis N = num_episodes: `goal_reached`, `collision`,
     `timeout`, `nonfinite` (bool, the outcome of the ending step), `length` (int, control steps),
     `return`, `path_length` (m, horizontal), `start`, `goal` (N, 3) m, `world_id` (N,) int
-    (`worlds.world_from_id`; -1 for the fixed layout); with `record_trajectory`
+    (`worlds.world_from_id`; -1 for the fixed layout), `invalid_actions` (N,) int, the steps
+    on which `act_fn` gave an action out of [0, num_actions), which the env flew as hovers
+    (`Env.advance`: 0 for any policy that keeps to the range); with `record_trajectory`
     also `qpos` (N, T + 1, 7), the quad's free joint in the reset state and after each step
     (frozen after the end), its `xy` (N, T + 1, 2) m, and `valid` (N, T + 1) bool, true up to
     and including the ending step; with `record_depth` too, `depth` (N, T + 1, H, W), the
@@ -166,7 +175,9 @@ def run_episodes(
             params = jax.tree.map(lambda x, idx=idx: jp.asarray(x)[idx], act_params)
         else:
             params = None
-        final, path = _rollout(env, act_fn, record, state, batch_act_keys, params, policy_params)
+        final, path, invalid = _rollout(
+            env, act_fn, record, state, batch_act_keys, params, policy_params
+        )
         info = jax.device_get(final.info)
         out = {name: info[flag] > 0 for name, flag in OUTCOME_KEYS.items()}
         out.update(
@@ -176,6 +187,7 @@ def run_episodes(
             start=info["start"],
             goal=info["goal"],
             world_id=info["world"].id,
+            invalid_actions=np.asarray(invalid),
         )
         for name, values in jax.device_get(path).items():  # (T + 1, B, ...) -> (B, T + 1, ...)
             out[name] = np.swapaxes(values, 0, 1)
@@ -213,7 +225,7 @@ def warm_up(
     episodes = {k: np.concatenate([c[k] for c in out]) for k in out[0]}
     if on_episodes is not None:
         on_episodes(episodes)
-    final, _ = _rollout(env, act_fn, (), *last, None, policy_params)
+    final, _, _ = _rollout(env, act_fn, (), *last, None, policy_params)
     jax.block_until_ready(final.done)
     return episodes
 

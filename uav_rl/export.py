@@ -43,6 +43,7 @@ import tyro
 from uav_rl.cli.parsing import fail, flags_of, parse_or_exit
 from uav_rl.cli.runs import check_run
 from uav_rl.config import EnvConfig
+from uav_rl.env import observation_shapes
 from uav_rl.ppo import networks as nets
 from uav_rl.ppo.config import PPOConfig
 from uav_rl.provenance import commit
@@ -78,18 +79,6 @@ class Args:
 
 
 PROG = "python -m uav_rl.export"
-
-
-def observation_shapes(env_config: EnvConfig) -> dict[str, tuple[int, ...]]:
-    """{name: shape} of one env's observation dict (`Env._observe`), in no particular order."""
-    shapes = {
-        "depth": (env_config.image_rows, env_config.image_cols),
-        "heading": (),
-        "distance": (),
-    }
-    if env_config.obs_prev_action:
-        shapes["prev_action"] = (env_config.num_actions,)
-    return shapes
 
 
 def observation_layout(env_config: EnvConfig, ppo: PPOConfig) -> dict[str, Any]:

@@ -3,6 +3,7 @@
 import json
 
 import jax
+import jax.numpy as jp
 import numpy as np
 import pytest
 
@@ -68,6 +69,35 @@ def test_one_process_packs_and_the_flat_layout_still_restores(tmp_path, fake_tru
     b = checkpoint.restore_arrays(tmp_path / "flat")
     assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
     assert all(a[k].dtype == b[k].dtype for k in a)
+
+
+def test_a_leaf_added_since_restores_as_zeros_and_no_other_is_missed(tmp_path, fake_truncate):
+    """A checkpoint written before a leaf of `checkpoint.ADDED` existed (the env's
+    invalid_action flag; the fake env has none, so its checkpoint is such a one) resumes with
+    that leaf zero and every other leaf as saved, in both layouts; a leaf missing from the
+    checkpoint that is not in ADDED is still refused, naming it."""
+    ts, _ = fake_truncate.iteration(fake_truncate.init(jax.random.PRNGKey(3)))
+    abstract = jax.eval_shape(fake_truncate.trainer.init, jax.random.PRNGKey(0))
+
+    def grown(key):
+        info = abstract.env_state.info
+        leaf = jax.ShapeDtypeStruct(info["steps"].shape, jp.float32)
+        return abstract.replace(env_state=abstract.env_state.replace(info={**info, key: leaf}))
+
+    assert checkpoint.ADDED == (".env_state.info['invalid_action']",)
+    for layout, packed in (("packed", True), ("flat", False)):
+        mngr = checkpoint.manager(tmp_path / layout)
+        checkpoint.save(mngr, 1, ts, {"wall_s": 0.0}, packed=packed)
+        mngr.close()
+        restored, _, _ = checkpoint.restore(tmp_path / layout, grown("invalid_action"))
+        flag = restored.env_state.info.pop("invalid_action")
+        assert flag.shape == ts.env_state.info["steps"].shape and flag.dtype == jp.float32
+        assert not np.any(flag)
+        assert leaves_equal(restored, ts) and jax.tree.structure(restored) == jax.tree.structure(ts)
+        with pytest.raises(checkpoint.IncompatibleCheckpoint, match="does not fit") as e:
+            checkpoint.restore(tmp_path / layout, grown("other_flag"))
+        if packed:  # the flat layout's message is orbax's
+            assert "other_flag" in str(e.value)
 
 
 def test_keeps_newest(tmp_path, fake_complete):

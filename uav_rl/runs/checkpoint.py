@@ -51,6 +51,11 @@ MOVED = ("substep_unroll",)
 """Fields a `TrainConfig` once had that now live elsewhere (`EnvConfig.substep_unroll`, a
 compile option of the env): a fingerprint that holds them still fits."""
 
+ADDED = (".env_state.info['invalid_action']",)
+"""Leaves (key paths) the state has gained since checkpoints were first written, each a value
+that the next step overwrites (the env's `INVALID_ACTION` flag of the last step): a checkpoint
+written before one existed lacks it, and resumes with it zero, its value on a reset."""
+
 
 class IncompatibleCheckpoint(ValueError):
     """A checkpoint that does not belong to the config it is restored for."""
@@ -247,6 +252,11 @@ def restore(
         abstract = _flat(abstract_state)
         if _has_item(m, step, PACKED):
             flat, layout = _restore_packed(m, step)
+            saved = {key for key, _, _ in layout}
+        else:
+            saved = set(_local_target(m, step, STATE))
+        added = {k: abstract.pop(k) for k in ADDED if k in abstract and k not in saved}
+        if _has_item(m, step, PACKED):
             _check_layout(layout, abstract, where)
         else:
             try:
@@ -259,6 +269,7 @@ def restore(
                     f"{where} does not fit the run's state: {first}"
                 ) from e
             flat = out[STATE]
+    flat = {**flat, **{k: jax.numpy.zeros(x.shape, x.dtype) for k, x in added.items()}}
     return _unflat(flat, abstract_state), meta, step
 
 
