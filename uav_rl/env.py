@@ -275,8 +275,26 @@ class Env:
         `info["invalid_action"]` 1.0 (0.0 on every other step) and `prev_action` -1 (observed
         as no previous action); the step is otherwise a step like any other."""
         index, valid = self._action(action)
-        cfg, geom = self.config, self.worlds.geometry(state.info["world"])
         forward, yaw_rate = self._command(index, valid)
+        prev_action = jp.where(valid, index.astype(jp.int32), -1)
+        return self.advance_command(state, forward, yaw_rate, prev_action, invalid=~valid)
+
+    def advance_command(
+        self,
+        state: State,
+        forward: jax.Array,
+        yaw_rate: jax.Array,
+        prev_action: jax.Array | int = -1,
+        *,
+        invalid: jax.Array | bool = False,
+    ) -> tuple[mjx.Data, jax.Array, jax.Array, dict[str, Any]]:
+        """`advance` under a velocity command instead of an action index: forward speed ()
+        m/s and yaw rate () rad/s (float32), flown through the same cascaded controller,
+        collision test, reward and termination (a ROS 2 `Twist`, `uav_rl.ros2`). The caller
+        keeps the command within the vehicle's limits. `prev_action` () int32 is recorded as
+        the step's previous action (-1: none of the discrete ones), `invalid` as
+        `info["invalid_action"]`."""
+        cfg, geom = self.config, self.worlds.geometry(state.info["world"])
         data, hit = self.physics.substeps(state.data, forward, yaw_rate, geom)
         finite = jp.all(jp.isfinite(data.qpos)) & jp.all(jp.isfinite(data.qvel))
         # A non-finite state never reaches an observation: keep the last finite one.
@@ -299,8 +317,8 @@ class Env:
             "truncated": f32(truncated),
             "nonfinite": f32(~finite),
             "steps": steps,
-            INVALID_ACTION: f32(~valid),
-            "prev_action": jp.where(valid, index.astype(jp.int32), -1),
+            INVALID_ACTION: f32(jp.asarray(invalid)),
+            "prev_action": jp.asarray(prev_action, jp.int32),
             "return": state.info["return"] + reward,
             "path_length": state.info["path_length"] + jp.linalg.norm(pos[:2] - prev_pos[:2]),
         }

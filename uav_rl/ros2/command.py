@@ -2,9 +2,9 @@
 between the env's state and ROS 2 messages.
 
 `step_command(env, state, forward, yaw_rate, action)` is `env.step` with the command given as
-(forward speed m/s, yaw rate rad/s) instead of an action index: the same `Env.advance` runs,
-with its `decode_action` answering the command, so the command flies through the same cascaded
-controller, collision test, reward and termination. For a discrete action's own pair it is
+(forward speed m/s, yaw rate rad/s) instead of an action index (`Env.advance_command`, the
+body of `Env.advance`), so the command flies through the same cascaded controller, collision
+test, reward and termination. For a discrete action's own pair it is
 bitwise `env.step(state, action)` (tested). `action` is what the step records as
 `prev_action`: the discrete action whose pair the command is, or -1 (`action_of`).
 """
@@ -24,27 +24,13 @@ from uav_rl.env import Env, State
 from uav_rl.quadrotor import quat_to_mat, yaw_of
 
 
-class _Commanded:
-    """`env` whose `decode_action` answers (forward, yaw_rate) whatever the action."""
-
-    def __init__(self, env: Env, forward: jax.Array, yaw_rate: jax.Array):
-        self._env, self._command = env, (forward, yaw_rate)
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._env, name)
-
-    def decode_action(self, action: jax.Array) -> tuple[jax.Array, jax.Array]:
-        del action
-        return self._command
-
-
 def step_command(
     env: Env, state: State, forward: jax.Array, yaw_rate: jax.Array, action: jax.Array
 ) -> State:
     """One control step of `env` from `state` flown at `forward` () m/s and `yaw_rate` () rad/s
     (float32, within the vehicle's limits: `clip_command`); `action` () int32 is recorded as
-    the step's `prev_action`."""
-    data, reward, done, info = Env.advance(_Commanded(env, forward, yaw_rate), state, action)
+    the step's `prev_action` (`Env.advance_command`)."""
+    data, reward, done, info = env.advance_command(state, forward, yaw_rate, action)
     return State(data, env.observe(data.qpos, info), reward, done, info)
 
 
