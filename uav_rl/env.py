@@ -26,7 +26,7 @@ from flax import struct
 from mujoco import mjx
 
 from uav_rl import physics, scene, sensor, task, worlds
-from uav_rl.config import EnvConfig
+from uav_rl.config import ConfigError, EnvConfig
 from uav_rl.quadrotor import GRAVITY_M_S2, MASS_KG, quat_to_mat, yaw_of
 
 OUTCOME_FLAGS = tuple(task.OUTCOMES.values())
@@ -292,13 +292,22 @@ def make_config(
     world: str | worlds.WorldConfig | None = None,
     **overrides,
 ) -> EnvConfig:
-    """The `EnvConfig` that `make_env` with the same arguments builds its env from."""
+    """The `EnvConfig` that `make_env` with the same arguments builds its env from. A world
+    file (`world=PATH`, `uav_rl.world_files`) whose layout the env rejects raises
+    `WorldFileError` naming the file."""
     cfg = config if config is not None else EnvConfig()
     if split is not None:
         overrides["split"] = split
     if world is not None:
         overrides["world"] = worlds.family(world)
-    return cfg.replace(**overrides) if overrides else cfg
+    try:
+        return cfg.replace(**overrides) if overrides else cfg
+    except ConfigError as e:
+        if isinstance(world, worlds.WorldConfig) or world is None or world in worlds.FAMILIES:
+            raise
+        from uav_rl.world_files import WorldFileError
+
+        raise WorldFileError(f"{world}: {e}") from e
 
 
 def make_env(

@@ -34,6 +34,7 @@ fixed-world env of that same world (scene, renderer, planner and plots all work 
 from __future__ import annotations
 
 import abc
+import os
 from typing import TYPE_CHECKING
 
 import jax
@@ -104,16 +105,23 @@ HELD_OUT = ("forest", "city")
 """Families no policy trains on in the reported figures."""
 
 
-def family(name_or_config: str | WorldConfig) -> WorldConfig:
-    """The `WorldConfig` of a family name (its defaults), or the config itself: where a family
-    name is checked (ConfigError naming `EnvConfig.world` for an unknown one)."""
+def family(name_or_config: str | os.PathLike | WorldConfig) -> WorldConfig:
+    """The `WorldConfig` of a family name (its defaults), of a world file (a path: the fixed
+    world of its layout, `world_files.load`), or the config itself: where a family name is
+    checked (ConfigError naming `EnvConfig.world` for an unknown one; `WorldFileError` for a
+    bad file)."""
     if isinstance(name_or_config, WorldConfig):
         return name_or_config
+    if name_or_config not in FAMILIES:
+        from uav_rl import world_files  # only where a file is read
+
+        if world_files.is_world_path(name_or_config):
+            return of_layout(world_files.load(name_or_config))
     check(
         "EnvConfig",
         name_or_config in FAMILIES,
         "world",
-        f"one of {tuple(FAMILIES)} or a WorldConfig",
+        f"one of {tuple(FAMILIES)}, a world file (.json, .yaml, .xml) or a WorldConfig",
         name_or_config,
     )
     return FAMILIES[name_or_config]
