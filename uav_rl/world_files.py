@@ -217,8 +217,14 @@ def from_dict(doc, path="<dict>") -> Layout:
         if h < 2 * r:
             rd.fail(f"{here}.height", f"must be >= 2 x radius = {2 * r} (a capsule); got {h}")
         pillars.append(Pillar(x, y, r, h))
-    return _finish(path, half, boxes, pillars, rd.rects(doc.get("train"), "train"),
-                   rd.rects(doc.get("test"), "test"))
+    return _finish(
+        path,
+        half,
+        boxes,
+        pillars,
+        rd.rects(doc.get("train"), "train"),
+        rd.rects(doc.get("test"), "test"),
+    )
 
 
 def _finish(path, half, boxes, pillars, train=(), test=()) -> Layout:
@@ -226,8 +232,12 @@ def _finish(path, half, boxes, pillars, train=(), test=()) -> Layout:
     are more than `MAX_OBSTACLES` obstacles."""
     n = len(boxes) + len(pillars)
     if n > MAX_OBSTACLES:
-        _fail(path, "", f"{n} obstacles; a world holds at most {MAX_OBSTACLES} "
-              "(world_files.MAX_OBSTACLES: the depth camera casts every ray at each)")
+        _fail(
+            path,
+            "",
+            f"{n} obstacles; a world holds at most {MAX_OBSTACLES} "
+            "(world_files.MAX_OBSTACLES: the depth camera casts every ray at each)",
+        )
     lay = Layout(float(half), tuple(boxes), tuple(pillars), tuple(train), tuple(test))
     if train and test:
         return lay
@@ -246,7 +256,10 @@ def default_rects(layout: Layout, path="<layout>", train: bool = True, test: boo
     grid = np.stack(np.meshgrid(ticks, ticks, indexing="ij"), -1).reshape(-1, 2)
     free = grid[layout.clearance(grid) >= RECT_CLEARANCE_M] if layout.num_obstacles else grid
     sides = {  # name: (axis, sign)
-        "west": (0, -1.0), "east": (0, 1.0), "south": (1, -1.0), "north": (1, 1.0),
+        "west": (0, -1.0),
+        "east": (0, 1.0),
+        "south": (1, -1.0),
+        "north": (1, 1.0),
     }
     taken = list(layout.train_rects) + list(layout.test_rects)
     picked = {}
@@ -265,8 +278,12 @@ def default_rects(layout: Layout, path="<layout>", train: bool = True, test: boo
                 far_y = np.abs(free[:, 1] - cy) >= hy + 3 * RECT_HALF_M
                 ok &= far_x | far_y
             if not ok.any():
-                _fail(path, "", f"no free {2 * RECT_HALF_M:g} m square for a default {split} "
-                      f"rectangle near the {name} edge: give the file's own {split} rectangles")
+                _fail(
+                    path,
+                    "",
+                    f"no free {2 * RECT_HALF_M:g} m square for a default {split} "
+                    f"rectangle near the {name} edge: give the file's own {split} rectangles",
+                )
             x, y = free[ok][np.argmin(np.linalg.norm(free[ok] - target, axis=-1))]
             h = RECT_HALF_M
             rect = Rect(float(x - h), float(x + h), float(y - h), float(y + h))
@@ -304,32 +321,61 @@ def _from_mjcf(path: pathlib.Path) -> Layout:
         vertical = abs(rot[2, 2]) > 1 - _ANGLE_TOL
         if kind == t.mjGEOM_PLANE:
             if not (vertical and rot[2, 2] > 0 and abs(pos[2]) < _FLOOR_TOL_M):
-                _fail(path, name, "a plane that is not the floor (horizontal, facing up, at "
-                      "z = 0); make walls boxes")
+                _fail(
+                    path,
+                    name,
+                    "a plane that is not the floor (horizontal, facing up, at "
+                    "z = 0); make walls boxes",
+                )
             planes.append(size)
             continue
         if kind not in (t.mjGEOM_BOX, t.mjGEOM_CAPSULE, t.mjGEOM_CYLINDER):
-            _fail(path, name, f"type {kind.name[7:].lower()} is not supported "
-                  "(obstacles are boxes, capsules or cylinders)")
+            _fail(
+                path,
+                name,
+                f"type {kind.name[7:].lower()} is not supported "
+                "(obstacles are boxes, capsules or cylinders)",
+            )
         shape = "box" if kind == t.mjGEOM_BOX else "capsule/cylinder"
         if not vertical:
-            _fail(path, name, f"a tilted {shape}: obstacles stand upright (turned about the "
-                  "vertical axis only)")
-        reach = size[2] if kind == t.mjGEOM_BOX else size[1] + (
-            size[0] if kind == t.mjGEOM_CAPSULE else 0.0
+            _fail(
+                path,
+                name,
+                f"a tilted {shape}: obstacles stand upright (turned about the vertical axis only)",
+            )
+        reach = (
+            size[2]
+            if kind == t.mjGEOM_BOX
+            else size[1] + (size[0] if kind == t.mjGEOM_CAPSULE else 0.0)
         )
         bottom, top = pos[2] - reach, pos[2] + reach
         if bottom > _FLOOR_TOL_M or top <= 0:
-            _fail(path, name, f"spans z = {bottom:.3g} .. {top:.3g} m: obstacles stand on the "
-                  "floor (bottom at or below z = 0, top above it)")
+            _fail(
+                path,
+                name,
+                f"spans z = {bottom:.3g} .. {top:.3g} m: obstacles stand on the "
+                "floor (bottom at or below z = 0, top above it)",
+            )
         if kind == t.mjGEOM_BOX:
             yaw = math.atan2(rot[1, 0], rot[0, 0])
-            boxes.append(Box(float(pos[0]), float(pos[1]), float(size[0]), float(size[1]),
-                             float(top), float(yaw)))
+            boxes.append(
+                Box(
+                    float(pos[0]),
+                    float(pos[1]),
+                    float(size[0]),
+                    float(size[1]),
+                    float(top),
+                    float(yaw),
+                )
+            )
         else:
             if top < 2 * size[0]:
-                _fail(path, name, f"top z = {top:.3g} m is below its diameter {2 * size[0]:.3g}"
-                      " m (a pillar is a capsule from the floor)")
+                _fail(
+                    path,
+                    name,
+                    f"top z = {top:.3g} m is below its diameter {2 * size[0]:.3g}"
+                    " m (a pillar is a capsule from the floor)",
+                )
             pillars.append(Pillar(float(pos[0]), float(pos[1]), float(size[0]), float(top)))
     half = _mjcf_half_extent(path, m, planes, boxes, pillars)
     rects = {"train": [], "test": []}
@@ -342,7 +388,10 @@ def _from_mjcf(path: pathlib.Path) -> Layout:
         if np.abs(rot - np.eye(3)).max() > _ANGLE_TOL:
             _fail(path, f"site {name!r}", "a start/goal rectangle must not be turned")
         size = m.site_size[s]
-        two_d = mujoco.mjtGeom(int(m.site_type[s])) in (mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_ELLIPSOID)
+        two_d = mujoco.mjtGeom(int(m.site_type[s])) in (
+            mujoco.mjtGeom.mjGEOM_BOX,
+            mujoco.mjtGeom.mjGEOM_ELLIPSOID,
+        )
         hx, hy = (size[0], size[1]) if two_d else (size[0], size[0])
         x, y = d.site_xpos[s][:2]
         rects[split].append(Rect(float(x - hx), float(x + hx), float(y - hy), float(y + hy)))
@@ -357,8 +406,11 @@ def _mjcf_half_extent(path, m, planes, boxes, pillars) -> float:
             start = m.numeric_adr[i]
             value = float(m.numeric_data[start]) if m.numeric_size[i] else float("nan")
             if not (math.isfinite(value) and value >= MIN_HALF_EXTENT_M):
-                _fail(path, "numeric 'uav_rl_half_extent_m'",
-                      f"must be a number >= {MIN_HALF_EXTENT_M}; got {value}")
+                _fail(
+                    path,
+                    "numeric 'uav_rl_half_extent_m'",
+                    f"must be a number >= {MIN_HALF_EXTENT_M}; got {value}",
+                )
             return value
     finite = [max(s[0], s[1]) for s in planes if s[0] > 0 and s[1] > 0]
     if finite:
@@ -507,8 +559,10 @@ def _from_map(path: pathlib.Path, doc: dict) -> Layout:
     occ_t = rd.number(doc.get("occupied_thresh", 0.65), "occupied_thresh")
     free_t = rd.number(doc.get("free_thresh", 0.196), "free_thresh")
     if not 0 <= free_t <= occ_t <= 1:
-        rd.fail("occupied_thresh", f"need 0 <= free_thresh <= occupied_thresh <= 1; got "
-                f"{free_t}, {occ_t}")
+        rd.fail(
+            "occupied_thresh",
+            f"need 0 <= free_thresh <= occupied_thresh <= 1; got {free_t}, {occ_t}",
+        )
     negate = doc.get("negate", 0)
     if negate not in (0, 1, True, False):
         rd.fail("negate", f"must be 0 or 1; got {negate!r}")
@@ -540,9 +594,12 @@ def _from_map(path: pathlib.Path, doc: dict) -> Layout:
     boxes = []
     rects = merge_cells(occupied)
     if len(rects) > MAX_OBSTACLES:
-        rd.fail("image", f"{len(rects)} occupied rectangles after merging cells; a world "
-                f"holds at most {MAX_OBSTACLES} obstacles (world_files.MAX_OBSTACLES): use a "
-                "coarser map")
+        rd.fail(
+            "image",
+            f"{len(rects)} occupied rectangles after merging cells; a world "
+            f"holds at most {MAX_OBSTACLES} obstacles (world_files.MAX_OBSTACLES): use a "
+            "coarser map",
+        )
     for r0, r1, c0, c1 in rects:  # row 0 is the image's top: the largest y
         x = ox + (c0 + c1) / 2 * res - cx
         y = oy + (rows - (r0 + r1) / 2) * res - cy
@@ -585,8 +642,12 @@ def load(path: str | pathlib.Path) -> Layout:
     path = pathlib.Path(path)
     suffix = path.suffix.lower()
     if suffix == ".sdf":
-        _fail(path, "", "SDF is written for Gazebo, not read: load the .json, .yaml or .xml "
-              "export of the same world")
+        _fail(
+            path,
+            "",
+            "SDF is written for Gazebo, not read: load the .json, .yaml or .xml "
+            "export of the same world",
+        )
     if suffix not in LOADABLE:
         _fail(path, "", f"unknown world file suffix {suffix!r}; one of {', '.join(LOADABLE)}")
     if not path.is_file():
@@ -601,8 +662,12 @@ def load(path: str | pathlib.Path) -> Layout:
     if isinstance(doc, dict) and "format" not in doc and "image" in doc:
         return _from_map(path, doc)
     if not isinstance(doc, dict) or "format" not in doc:
-        _fail(path, "", f"neither a uav_rl world (format: {FORMAT}) nor a map_server map "
-              "(image, resolution, origin)")
+        _fail(
+            path,
+            "",
+            f"neither a uav_rl world (format: {FORMAT}) nor a map_server map "
+            "(image, resolution, origin)",
+        )
     return from_dict(doc, path)
 
 
