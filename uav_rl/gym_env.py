@@ -106,9 +106,9 @@ class OpenSpaceEnv(gymnasium.Env):
     `render_mode="rgb_array"`: `render()` returns the current state as an (height, width, 3)
     uint8 frame of MuJoCo's renderer, drawn as `python -m uav_rl.render` draws it (a camera
     following the quad, the goal marked, the depth image inset); in sampled worlds over the
-    episode's own world. MuJoCo picks its GL backend (`MUJOCO_GL`: egl, osmesa) when it is first
-    imported, so set it before `import uav_rl`; `render()` raises `uav_rl.rendering.NoGLBackend`
-    where none starts.
+    episode's own world. With `MUJOCO_GL` unset a headless GL backend is picked on the first
+    render (`uav_rl.rendering.ensure_gl_backend`: EGL, then OSMesa); `render()` raises
+    `uav_rl.rendering.NoGLBackend`, one line, where none starts.
 
     Args:
         config: a whole `EnvConfig`; or keywords for `uav_rl.make_env` (`split="test"`, any

@@ -17,10 +17,9 @@
     --width, --height, --fps      frame size in pixels (640 x 480), frames per second (10)
 
 Headless: MuJoCo's EGL backend (a GPU, or Mesa's EGL), or OSMesa on a CPU machine (Debian:
-`libosmesa6`). `MUJOCO_GL` picks the backend when mujoco is first imported; `python -m
-uav_rl.render` with it unset takes EGL where a GPU is visible, else OSMesa where it is installed,
-else EGL, and re-executes itself once with it. Called from Python (`main(argv)`, a notebook)
-nothing is re-executed: set MUJOCO_GL before `import uav_rl`. MP4 needs `imageio-ffmpeg`;
+`libosmesa6`). With `MUJOCO_GL` unset the first of them that starts is picked in this process
+(`rendering.ensure_gl_backend`), from the command and from Python (`main(argv)`, a notebook)
+alike; a `MUJOCO_GL` that is set is used as it is. MP4 needs `imageio-ffmpeg`;
 without it, or for a `.gif` path, the video is written as a GIF. A bad flag or run directory
 exits 2 with one line; a renderer that cannot start exits 1 with one line. The frames are
 drawn by `uav_rl/rendering.py`.
@@ -28,9 +27,7 @@ drawn by `uav_rl/rendering.py`.
 
 from __future__ import annotations
 
-import ctypes.util
 import dataclasses
-import os
 import sys
 
 import numpy as np
@@ -42,28 +39,6 @@ from uav_rl.runs import policies
 from uav_rl.validation import check, is_int
 
 PROG = "python -m uav_rl.render"
-
-
-def _ensure_gl_backend(argv: list[str]) -> None:
-    """For `python -m uav_rl.render` only: MuJoCo picks its GL backend when it is first
-    imported, which `import uav_rl` already did; so when MUJOCO_GL is unset, set it (EGL where
-    a GPU is visible, else OSMesa where it is installed, else EGL) and re-execute this command
-    once with it."""
-    if "MUJOCO_GL" in os.environ:
-        return
-    gpu = os.path.exists("/dev/nvidia0") or bool(os.environ.get("CUDA_VISIBLE_DEVICES"))
-    if gpu:
-        gl = "egl"
-    elif ctypes.util.find_library("OSMesa"):
-        gl = "osmesa"
-    elif ctypes.util.find_library("EGL"):
-        gl = "egl"  # Mesa's EGL renders on the CPU too
-    else:
-        gl = "osmesa"  # neither: its error names the package to install
-    env = {**os.environ, "MUJOCO_GL": gl}
-    if gl == "osmesa":
-        env.setdefault("PYOPENGL_PLATFORM", "osmesa")
-    os.execve(sys.executable, [sys.executable, "-m", "uav_rl.render", *argv], env)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,11 +122,10 @@ def run(args: RenderArgs) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """The command, in this process: never re-executed (set MUJOCO_GL before `import uav_rl`)."""
+    """The command, in this process (never re-executed: `rendering.ensure_gl_backend` picks a
+    GL backend here where MUJOCO_GL is unset)."""
     run(parse(sys.argv[1:] if argv is None else list(argv)))
 
 
 if __name__ == "__main__":
-    _args = parse(sys.argv[1:])  # bad input: one line, before any re-execution
-    _ensure_gl_backend(sys.argv[1:])
-    run(_args)
+    main()

@@ -3,14 +3,19 @@ green marker and the depth image inset; the MuJoCo model of a world (`world_scen
 video file. `python -m uav_rl.render` is the command over it; `uav_rl.gym_env` draws its
 `render()` frames with it.
 
-MuJoCo picks its OpenGL backend (`MUJOCO_GL`: egl, osmesa) when it is first imported, so set it
-before `import uav_rl`; `make_renderer` raises `NoGLBackend` where none starts.
+Headless rendering needs no setup: where `MUJOCO_GL` is unset, `make_renderer` first picks a
+backend with `ensure_gl_backend` (EGL, then OSMesa; glfw first where a display is set) and
+switches MuJoCo to it, also after `import mujoco`; it raises `NoGLBackend`, one line, where none
+starts. A `MUJOCO_GL` set by the user is left alone.
 """
 
 from __future__ import annotations
 
+import importlib
 import os
+import subprocess
 import sys
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -55,10 +60,83 @@ def depth_inset(
     return out
 
 
+GL_BACKENDS = ("egl", "osmesa")
+"""The headless backends `ensure_gl_backend` tries, in order: EGL (a GPU, or Mesa's EGL on the
+CPU), then OSMesa (Mesa's software renderer; Debian: libosmesa6)."""
+
+# a renderer on an empty model: does a backend start in a fresh process?
+_PROBE = "import mujoco; mujoco.Renderer(mujoco.MjModel.from_xml_string('<mujoco/>'), 8, 8).close()"
+
+
+def _backend_env(gl: str) -> dict[str, str]:
+    env = {**os.environ, "MUJOCO_GL": gl}
+    if gl in ("egl", "osmesa"):  # PyOpenGL's platform must agree with MuJoCo's context
+        env.setdefault("PYOPENGL_PLATFORM", gl)
+    return env
+
+
+def _switch_to(gl: str) -> None:
+    """Makes `gl` MuJoCo's backend in this process: the environment for an `import mujoco` still
+    to come, and the context class its renderer reads when it is made for one already done
+    (`mujoco.Renderer` looks up `gl_context.GLContext` at construction)."""
+    os.environ["MUJOCO_GL"] = gl
+    if gl in ("egl", "osmesa"):
+        os.environ.setdefault("PYOPENGL_PLATFORM", gl)
+    if "mujoco" not in sys.modules:
+        return
+    context = importlib.import_module(f"mujoco.{gl}").GLContext
+    for name in ("mujoco.rendering.classic.gl_context", "mujoco.gl_context", "mujoco"):
+        if name in sys.modules:
+            sys.modules[name].GLContext = context
+
+
+def ensure_gl_backend(candidates: Sequence[str] | None = None) -> str:
+    """The OpenGL backend MuJoCo's renderer uses in this process, chosen where the user did not
+    set `MUJOCO_GL`: the first of `candidates` (default: glfw where a display is set, then
+    `GL_BACKENDS`) whose renderer starts in a fresh process (~1 s each, once per process), made
+    this process's (`MUJOCO_GL`, and MuJoCo's context class if mujoco is already imported).
+    A `MUJOCO_GL` already set is returned as it is; off Linux MuJoCo's own default stands ("").
+    NoGLBackend, one line naming what each candidate said, where none starts."""
+    if "MUJOCO_GL" in os.environ:
+        return os.environ["MUJOCO_GL"]
+    if candidates is None:
+        if not sys.platform.startswith("linux"):
+            return ""  # macOS and Windows: MuJoCo's default (cgl, wgl) needs no choice
+        display = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+        candidates = (("glfw",) if display else ()) + GL_BACKENDS
+    why = []
+    for gl in candidates:
+        try:
+            proc = subprocess.run(
+                [sys.executable, "-c", _PROBE],
+                env=_backend_env(gl),
+                capture_output=True,
+                text=True,
+                timeout=120,
+            )
+        except subprocess.TimeoutExpired:
+            why.append(f"{gl}: no answer in 120 s")
+            continue
+        if proc.returncode == 0:
+            try:
+                _switch_to(gl)
+            except ImportError as e:  # e.g. PYOPENGL_PLATFORM set to another platform
+                why.append(f"{gl}: {str(e).splitlines()[0] if str(e) else type(e).__name__}")
+                continue
+            return gl
+        lines = proc.stderr.strip().splitlines()
+        why.append(f"{gl}: {lines[-1] if lines else f'exit status {proc.returncode}'}")
+    raise NoGLBackend(
+        "no OpenGL backend starts for MuJoCo's renderer (MUJOCO_GL unset; tried "
+        f"{'; '.join(why) or 'none'}): install EGL (a GPU driver, or libegl1 with Mesa) or "
+        "OSMesa (apt-get install libosmesa6), or set MUJOCO_GL to one that works"
+    )
+
+
 def make_renderer(model, width: int, height: int):
     """A `mujoco.Renderer` of `model` for width x height frames; ValueError if they do not fit
     the model's offscreen buffer, NoGLBackend (one line naming MUJOCO_GL) if no OpenGL backend
-    starts."""
+    starts (with MUJOCO_GL unset, `ensure_gl_backend` picks one first)."""
     import mujoco
 
     buffer = model.vis.global_  # the largest frame MuJoCo draws offscreen
@@ -67,15 +145,16 @@ def make_renderer(model, width: int, height: int):
             f"a frame must fit the scene's offscreen buffer, {buffer.offwidth} x "
             f"{buffer.offheight}; got {width} x {height}"
         )
+    ensure_gl_backend()
     try:
         return mujoco.Renderer(model, height, width)
     except Exception as e:  # noqa: BLE001 - every GL failure means the same to the user
         reason = f"{type(e).__name__}: {e}".splitlines()[0]
         raise NoGLBackend(
             f"MuJoCo's renderer could not start with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r} "
-            f"({reason}). Set MUJOCO_GL before mujoco is first imported (before `import uav_rl`):"
-            " egl (a GPU, or Mesa's EGL), or osmesa on a CPU machine (apt-get install "
-            "libosmesa6)."
+            f"({reason}). Set MUJOCO_GL to a backend that starts here, or unset it to let "
+            "uav_rl pick one: egl (a GPU, or Mesa's EGL), or osmesa on a CPU machine (apt-get "
+            "install libosmesa6)."
         ) from e
 
 
