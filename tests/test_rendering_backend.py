@@ -1,4 +1,4 @@
-"""A GL backend for MuJoCo's renderer picked where the user set none (`rendering.ensure_gl_backend`):
+"""A GL backend for MuJoCo's renderer picked where the user set none (`ensure_gl_backend`):
 the Gymnasium env renders headless with MUJOCO_GL unset, and no backend is one line."""
 
 import os

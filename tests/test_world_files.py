@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+import uav_rl
 from uav_rl import baselines, evaluation, planner, scene, sensor, world_export, world_files, worlds
 from uav_rl.config import EnvConfig
 from uav_rl.env import make_config
@@ -150,9 +151,18 @@ def test_examples_load_and_every_split_has_a_path():
 def test_oracle_flies_the_json_example_to_its_goals():
     """The oracle reaches the goal in a world read from a file: its start and goal rectangles
     are clear and joined (the same env and episodes as tests/test_record.py: one compile)."""
-    env = __import__("uav_rl").make_env(world=str(EXAMPLES / "slalom.json"), split="test")
+    env = uav_rl.make_env(world=str(EXAMPLES / "slalom.json"), split="test")
     act, plan = baselines.oracle_policy(env)
-    eps = evaluation.run_episodes(env, act, jax.random.key(0), 2, True, act_params=plan)
+    eps = evaluation.run_episodes(  # as `uav_rl.record` flies them (tests/test_record.py)
+        env,
+        act,
+        jax.random.key(0),
+        2,
+        True,
+        record_depth=True,
+        record_actions=True,
+        act_params=plan,
+    )
     assert eps["goal_reached"].all(), {k: eps[k] for k in ("collision", "timeout", "length")}
     clear = env.config.world.layout.clearance(eps["xy"][eps["valid"]])
     assert clear.min() > env.config.quad_radius_m

@@ -60,9 +60,13 @@ def _reset_episodes(env: Env, key: jax.Array, idx: jax.Array) -> tuple[State, ja
     return jax.vmap(env.reset)(reset_keys), act_keys
 
 
-RECORDABLE = {"qpos": lambda s: s.data.qpos, "depth": lambda s: s.obs["depth"]}
-"""What `_rollout` can record of every state (B,): the quad's qpos (B, 7) and the depth image
-(B, H, W)."""
+RECORDABLE = {
+    "qpos": lambda s: s.data.qpos,
+    "depth": lambda s: s.obs["depth"],
+    "action": lambda s: s.info["prev_action"],
+}
+"""What `_rollout` can record of every state (B,): the quad's qpos (B, 7), the depth image
+(B, H, W) and the action (B,) that led to it (-1 in a reset state)."""
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
@@ -118,6 +122,7 @@ def run_episodes(
     record_trajectory: bool = False,
     *,
     record_depth: bool = False,
+    record_actions: bool = False,
     act_params: Any = None,
     policy_params: Any = None,
     batch_size: int = 2048,
@@ -143,11 +148,17 @@ def run_episodes(
     (frozen after the end), its `xy` (N, T + 1, 2) m, and `valid` (N, T + 1) bool, true up to
     and including the ending step; with `record_depth` too, `depth` (N, T + 1, H, W), the
     observed depth images of the same states (in [0, 1]: z-depth / max_range_m), which is what
-    a video of the episodes needs (`uav_rl.render`).
+    a video of the episodes needs (`uav_rl.render`); with `record_actions` too, `action`
+    (N, T + 1) int32, the action that led to each of those states (-1 in the reset state;
+    what a flight log needs, `uav_rl.record`).
     """
-    if record_depth and not record_trajectory:
-        raise ValueError("record_depth records along the trajectory: give record_trajectory too")
+    if (record_depth or record_actions) and not record_trajectory:
+        raise ValueError(
+            "record_depth and record_actions record along the trajectory: give "
+            "record_trajectory too"
+        )
     record = ("qpos", "depth") if record_depth else ("qpos",) if record_trajectory else ()
+    record += ("action",) if record_actions else ()
     if act_params is not None and policy_params is not None:
         raise ValueError("give act_params (per episode) or policy_params (shared), not both")
     if num_episodes < 1 or batch_size < 1:
