@@ -108,13 +108,15 @@ def ensure_gl_backend(candidates: Sequence[str] | None = None) -> str:
     why = []
     for gl in candidates:
         try:
-            proc = subprocess.run(
-                [sys.executable, "-c", _PROBE],
-                env=_backend_env(gl),
-                capture_output=True,
-                text=True,
-                timeout=120,
-            )
+            with warnings.catch_warnings():  # fork then exec: JAX's at-fork warning does not apply
+                warnings.filterwarnings("ignore", "os.fork", RuntimeWarning)
+                proc = subprocess.run(
+                    [sys.executable, "-c", _PROBE],
+                    env=_backend_env(gl),
+                    capture_output=True,
+                    text=True,
+                    timeout=120,
+                )
         except subprocess.TimeoutExpired:
             why.append(f"{gl}: no answer in 120 s")
             continue
