@@ -39,9 +39,10 @@ TOPICS = {
     "obstacles": "/uav/obstacles",
 }
 """The topics of a flight bag, by what they carry."""
-WORLD_FRAME = "world"
-BODY_FRAME = "uav/base_link"
-CAMERA_FRAME = "uav/depth_camera"
+# the frames of the live bridge (`uav_rl.ros2.messages`), so a bag and the live topics agree
+WORLD_FRAME = "map"
+BODY_FRAME = "base_link"
+CAMERA_FRAME = "depth_camera_optical_frame"
 
 _SEP = "=" * 80
 _DEFS = {
