@@ -1,5 +1,5 @@
 """Flown episodes as a ROS 2 bag: MCAP with ROS 2 (CDR) messages that Foxglove and `ros2 bag`
-open (`mcap` and `mcap-ros2-support`: `pip install mcap mcap-ros2-support`).
+open (`mcap` and `mcap-ros2-support`, the `ros2` extra).
 
 Topics (the names the DDS bridge in `uav_rl/ros2/` publishes too), one message per recorded
 state unless said otherwise:

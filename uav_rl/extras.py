@@ -8,6 +8,7 @@
 | `render` | imageio, imageio-ffmpeg, pillow | `python -m uav_rl.render` videos (MP4, GIF) |
 | `export` | jax2onnx, onnx, onnxruntime | `python -m uav_rl.export` (ONNX) |
 | `tensorboard` | tensorboardX | `python -m uav_rl.train --tensorboard` |
+| `ros2` | cyclonedds, mcap, mcap-ros2-support | `python -m uav_rl.ros2`, `uav_rl.record` |
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "render": ("imageio", "imageio_ffmpeg", "PIL"),
     "export": ("jax2onnx", "onnx", "onnxruntime"),
     "tensorboard": ("tensorboardX",),
+    "ros2": ("cyclonedds", "mcap", "mcap_ros2"),
 }
 """{extra: the modules it installs}, as pyproject.toml's optional dependencies."""
 

@@ -8,7 +8,7 @@ POLICY is a run directory, a shipped policy (`pretrained:NAME`) or a baseline (g
 default the run's own (the paper's for a baseline). Episode i is episode i of `python -m
 uav_rl.evaluate` with the same `--eval-key`. The topics are `uav_rl.bags.TOPICS` (/uav/depth,
 /uav/odom, /uav/cmd_vel, /uav/goal, /uav/obstacles; `uav_rl/bags.py` documents each). Needs
-`pip install mcap mcap-ros2-support`. A bad flag, policy or world exits 2 with one line.
+the `ros2` extra (`pip install 'uav_rl[ros2]'`). A bad flag, policy or world exits 2 with one line.
 """
 
 from __future__ import annotations
@@ -76,17 +76,14 @@ def run(args: RecordArgs) -> dict[str, int]:
     import jax.numpy as jp
     import numpy as np
 
-    from uav_rl import bags, evaluation, world_files
+    from uav_rl import bags, evaluation, extras, world_files
     from uav_rl.runs import policies
     from uav_rl.validation import ConfigError
 
     try:
-        import mcap_ros2.writer  # noqa: F401
-    except ImportError:
-        fail(
-            PROG,
-            "writing MCAP needs mcap and mcap-ros2-support: pip install mcap mcap-ros2-support",
-        )
+        extras.require("ros2", "writing MCAP", "mcap", "mcap_ros2.writer")
+    except extras.MissingExtra as e:
+        fail(PROG, str(e))
     try:
         env = policies.source_env(args.policy, split=args.split, world=args.world)
         source = policies.policy_source(

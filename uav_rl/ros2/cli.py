@@ -19,6 +19,7 @@ from typing import Annotated
 
 import tyro
 
+from uav_rl import extras
 from uav_rl.cli.flight import Split
 from uav_rl.cli.parsing import WorldName, fail, flags_of, parse_or_exit
 from uav_rl.evaluation import EVAL_KEY
@@ -232,6 +233,10 @@ def main(argv: list[str] | None = None) -> None:
         got = repr(argv[0]) if argv else "nothing"
         fail(PROG, f"the command must be one of {', '.join(COMMANDS)}; got {got}")
     cmd, rest = argv[0], argv[1:]
+    try:
+        extras.require("ros2", "the ROS 2 bridge", "cyclonedds")
+    except extras.MissingExtra as e:
+        fail(f"{PROG} {cmd}", str(e))
     if cmd == "dds-config":
         if rest:
             fail(f"{PROG} dds-config", f"takes no arguments; got {' '.join(rest)}")
