@@ -58,7 +58,13 @@ class WorldConfig:
 
     def __post_init__(self):
         own = "WorldConfig"
-        check(own, self.family in KINDS, "family", f"one of {tuple(KINDS)}", self.family)
+        check(
+            own,
+            isinstance(self.family, str) and self.family in KINDS,
+            "family",
+            f"one of {tuple(KINDS)}",
+            self.family,
+        )
         check(own, isinstance(self.layout, Layout), "layout", "a Layout", self.layout)
         check(
             own,
@@ -327,7 +333,9 @@ class EnvConfig:
         for name in ("goal_reward", "collision_reward", "step_reward"):
             _check(is_real(getattr(self, name)), name, "a finite number", getattr(self, name))
         _check(
-            len(self.camera_offset_m) == 3 and all(is_real(x) for x in self.camera_offset_m),
+            isinstance(self.camera_offset_m, tuple)
+            and len(self.camera_offset_m) == 3
+            and all(is_real(x) for x in self.camera_offset_m),
             "camera_offset_m",
             "3 finite numbers (m)",
             self.camera_offset_m,
@@ -424,11 +432,28 @@ def _known(cls, d, prefix: str, legacy: tuple[str, ...] = ()) -> dict:
 def _layout_from_dict(lay, prefix: str) -> Layout:
     """The `Layout` of its `dataclasses.asdict` form; keys left out take `DEFAULT_LAYOUT`'s."""
     lay = dict(_known(Layout, lay, prefix))
-    for key, kind in (("boxes", Box), ("pillars", Pillar)):
-        lay[key] = tuple(kind(**_known(kind, x, f"{prefix}{key}.")) for x in lay.get(key, ()))
-    for key in ("train_rects", "test_rects"):
-        lay[key] = tuple(Rect(**_known(Rect, x, f"{prefix}{key}.")) for x in lay.get(key, ()))
+    for key, kind in (
+        ("boxes", Box),
+        ("pillars", Pillar),
+        ("train_rects", Rect),
+        ("test_rects", Rect),
+    ):
+        lay[key] = _items(kind, lay.get(key, ()), f"{prefix}{key}")
     return dataclasses.replace(DEFAULT_LAYOUT, **lay)
+
+
+def _items(kind, items, name: str) -> tuple:
+    """The `kind` objects (Box, Pillar, Rect) of a JSON list of their dicts, else ConfigError."""
+    fields = ", ".join(f.name for f in dataclasses.fields(kind))
+    if not isinstance(items, list | tuple):
+        raise ConfigError("EnvConfig", name, f"a list of objects with {fields}", items)
+    out = []
+    for x in items:
+        try:
+            out.append(kind(**_known(kind, x, f"{name}.")))
+        except TypeError:  # a required key left out
+            raise ConfigError("EnvConfig", name, f"objects with {fields}", x) from None
+    return tuple(out)
 
 
 def _check(ok: bool, field: str, allowed: str, value) -> None:

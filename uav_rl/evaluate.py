@@ -1,4 +1,4 @@
-"""Evaluate a trained run: `python -m uav_rl.evaluate RUN_DIR [flags]`. Writes the outcome
+"""Evaluate a trained run: `python -m uav_rl.evaluate RUN [flags]`. Writes the outcome
 rates with 95 % Wilson intervals and SPL (JSON) of a checkpoint's policy, on the env the run
 trained on or on another world family; episode i's start, goal and world are the same for
 every run (key fold_in(key(EVAL_KEY), i), as `uav_rl.render`'s default `--eval-key 0` and
@@ -8,31 +8,46 @@ every run (key fold_in(key(EVAL_KEY), i), as `uav_rl.render`'s default `--eval-k
     --split test|train            start/goal rectangles, or training / held-out worlds (test)
     --world FAMILY                paper, random, forest or city; default the run's own
     --deterministic|--stochastic  argmax actions (default) or sampled ones
-    --seed-index K                evaluate seed K of the run only; default every seed
+    --seed-index K                evaluate seed K of the run only; default every seed (a shipped
+                                  policy has 3)
     --step N                      checkpoint step; default the newest
-    --out FILE.json               default RUN_DIR/eval_[WORLD_]SPLIT_MODE_N[_seedK][_stepN].json,
-                                  e.g. RUN_DIR/eval_test_argmax_100.json; for a shipped policy
-                                  (pretrained:NAME) eval_NAME_... in the working directory
+    --out FILE.json               default RUN/eval_[world-WORLD_]SPLIT_MODE_N[_seedK][_stepN].json,
+                                  e.g. RUN/eval_world-forest_test_argmax_100.json; for a shipped
+                                  policy eval_pretrained-NAME_... in the working directory
 
-The run's own eval.json (written by training) is never overwritten. A bad flag or run
-directory exits 2 with one line.
+RUN is a run directory written by `python -m uav_rl.train` or a shipped policy,
+pretrained:NAME. The run's own eval.json (written by training) is never overwritten. A bad
+flag, run or --out exits 2 with one line, before any episode is flown.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import sys
+from typing import Annotated
+
+import tyro
 
 from uav_rl import compile_cache
 from uav_rl.cli import flight
 from uav_rl.cli.parsing import fail
+from uav_rl.cli.runs import check_output
 from uav_rl.runs.evaluate import evaluate_run
 
 
 @dataclasses.dataclass(frozen=True)
 class Args(flight.FlightArgs):
-    """Evaluate a checkpoint of a trained run: outcome rates, their 95 % intervals and SPL."""
+    """Evaluate a checkpoint of a trained run on test episodes: outcome rates with 95 %
+    intervals and SPL, of every seed of the run (a shipped policy has 3) unless --seed-index
+    picks one. Writes JSON (default into RUN)."""
 
+    run_dir: Annotated[str | None, tyro.conf.Positional, flight.run_arg("(required)")] = None
+    """A run directory written by `python -m uav_rl.train`, or a shipped policy, pretrained:NAME
+    (pretrained:fast, pretrained:random); every seed of it flies unless --seed-index picks
+    one."""
+    seed_index: int | None = None
+    """Evaluate this seed of the run only (0 .. num_seeds - 1); default every seed, each
+    summarised and their mean at the top."""
     step: int | None = None
     """Checkpoint step to evaluate; default the newest."""
 
@@ -48,6 +63,7 @@ def parse(argv: list[str]) -> Args:
     out = args.out
     if out is None:
         out = flight.default_out(args, "eval", ".json", step=args.step)
+        check_output(PROG, out, "the default output")
     if out.resolve() == (run / "eval.json").resolve():
         fail(PROG, f"--out {out} is the evaluation training wrote; give another path")
     return dataclasses.replace(args, out=out, step=step)

@@ -1,8 +1,7 @@
-"""Export a trained policy network as ONNX: `python -m uav_rl.export RUN_OR_NAME
-[--out policy.onnx] [--seed-index 0] [--step N]`, for flying it outside JAX (onnxruntime, an
-onboard runtime).
+"""Export a trained policy network as ONNX: `python -m uav_rl.export RUN [--out policy.onnx]
+[--seed-index 0] [--step N]`, for flying it outside JAX (onnxruntime, an onboard runtime).
 
-RUN_OR_NAME is a run directory written by `python -m uav_rl.train` or a shipped policy
+RUN is a run directory written by `python -m uav_rl.train` or a shipped policy
 (`pretrained:fast`, `pretrained:random`). The model maps the flat float32 observation
 `obs` (batch, D) to the action logits `logits` (batch, A), the batch dimension dynamic; the
 deterministic policy is their argmax (as `uav_rl.runs.policies.load_policy`). The conversion is
@@ -24,7 +23,8 @@ The flat observation is `ppo.networks.flatten_obs` of the env's observation dict
                         provenance from its config.json
 
 A bad argument (a missing run, one without checkpoints, an unknown shipped name, a seed index
-or step the run does not have) exits with status 2 and one line; nothing is written then. The
+or step the run does not have, an --out that cannot be written) exits with status 2 and one
+line before anything is compiled; nothing is written then. The
 file is written atomically (a temporary file beside --out, renamed over it).
 """
 
@@ -40,8 +40,8 @@ from typing import Annotated, Any
 import numpy as np
 import tyro
 
-from uav_rl.cli.parsing import fail, flags_of, parse_or_exit
-from uav_rl.cli.runs import check_run
+from uav_rl.cli.parsing import fail, flags_of, parse_or_exit, registry
+from uav_rl.cli.runs import check_output, check_run, missing_run
 from uav_rl.config import EnvConfig
 from uav_rl.ppo import networks as nets
 from uav_rl.ppo.config import PPOConfig
@@ -66,9 +66,16 @@ _DESCRIPTIONS = {
 
 @dataclasses.dataclass(frozen=True)
 class Args:
-    run: Annotated[str, tyro.conf.Positional]
-    """A run directory written by `python -m uav_rl.train`, or a shipped policy
-    (`pretrained:fast`, `pretrained:random`)."""
+    """Export one seed's policy network of a trained run as an ONNX model (obs -> logits), with
+    the observation layout, the action table and provenance in its metadata."""
+
+    run: Annotated[
+        str | None,
+        tyro.conf.Positional,
+        tyro.conf.arg(metavar="RUN", help_behavior_hint="(required)"),
+    ] = None
+    """A run directory written by `python -m uav_rl.train`, or a shipped policy, pretrained:NAME
+    (pretrained:fast, pretrained:random)."""
     out: pathlib.Path = pathlib.Path("policy.onnx")
     """Where to write the ONNX model (replaced atomically if it exists)."""
     seed_index: int = 0
@@ -211,15 +218,14 @@ def parse(argv: list[str]) -> Args:
     """Args from the command line; exits 2 with one line on a bad flag, run, seed or step."""
     args = parse_or_exit(
         PROG,
-        lambda: tyro.cli(Args, args=argv, prog=PROG),
+        lambda: tyro.cli(Args, args=argv, prog=PROG, registry=registry()),
         argv,
         flags_of(Args),
     )
-    if args.out.is_dir():
-        fail(PROG, f"--out must be a file path; {args.out} is a directory")
-    if not args.out.parent.is_dir():
-        fail(PROG, f"--out's directory {args.out.parent} does not exist")
-    check_run(PROG, args.run, seed_index=args.seed_index, step=args.step, name="RUN_OR_NAME")
+    if args.run is None:
+        fail(PROG, f"RUN is required: {missing_run()}")
+    check_output(PROG, args.out)
+    check_run(PROG, args.run, seed_index=args.seed_index, step=args.step)
     return args
 
 
@@ -233,7 +239,7 @@ def main(argv: list[str] | None = None) -> None:
     try:
         model = export_model(args.run, args.seed_index, args.step)
     except ValueError as e:
-        fail(PROG, f"RUN_OR_NAME: {e}")
+        fail(PROG, f"RUN: {e}")
     files.write_atomic(args.out, model.SerializeToString())
     meta = {k: json.loads(v) for k, v in onnx_meta(model).items()}
     print(

@@ -1,6 +1,6 @@
 """The arena from above (the paper's Fig. 2) with test trajectories drawn over it.
 
-    python -m uav_rl.plot RUN_DIR                                 # a trained policy, into RUN_DIR
+    python -m uav_rl.plot RUN                                     # a trained policy, into RUN
     python -m uav_rl.plot --policy oracle --out oracle.png        # a baseline, no run needed
 
     --episodes N                  episodes drawn (the paper's 100)
@@ -8,16 +8,17 @@
     --world FAMILY                paper, random, forest or city; default the run's own (in
                                   sampled worlds the first 9 episodes, each over its world)
     --deterministic|--stochastic  argmax actions (default) or sampled ones
-    --seed-index K                which seed of the run flies; default 0
+    --seed-index K                which seed of the run flies; default 0 (one seed, where
+                                  `python -m uav_rl.evaluate` flies every seed)
     --out FILE                    PNG (or any format matplotlib writes); default
-                                  RUN_DIR/trajectories_[WORLD_]SPLIT_MODE_N[_seedK].png; for a
-                                  shipped policy (pretrained:NAME) or a baseline
-                                  trajectories_NAME_... in the working directory
+                                  RUN/trajectories_[world-WORLD_]SPLIT_MODE_N[_seedK].png; for a
+                                  shipped policy trajectories_pretrained-NAME_..., for a
+                                  baseline trajectories_NAME_..., in the working directory
 
 Training rectangles are red, test rectangles blue; trajectories are green (goal), red
 (collision) or orange (timeout). Episode i has the start, goal and world of `python -m
-uav_rl.evaluate`'s episode i (and `uav_rl.render`'s with its default --eval-key 0). A bad flag or
-run directory exits 2 with one line.
+uav_rl.evaluate`'s episode i (and `uav_rl.render`'s with its default --eval-key 0). A bad flag,
+run or --out exits 2 with one line before any episode is flown.
 """
 
 from __future__ import annotations
@@ -26,14 +27,16 @@ import dataclasses
 import sys
 
 from uav_rl.cli import flight
+from uav_rl.cli.parsing import fail
+from uav_rl.cli.runs import check_output
 
 PROG = "python -m uav_rl.plot"
 
 
 @dataclasses.dataclass(frozen=True)
 class PlotArgs(flight.PolicyArgs):
-    """Draw test trajectories of a policy over the arena (in sampled worlds the first 9
-    episodes, each over its world)."""
+    """Draw test trajectories of a policy (one seed of a run: --seed-index, default 0) over the
+    arena, as an image (in sampled worlds the first 9 episodes, each over its world)."""
 
 
 def parse(argv: list[str]) -> PlotArgs:
@@ -42,8 +45,24 @@ def parse(argv: list[str]) -> PlotArgs:
     args = flight.parse(PROG, PlotArgs, argv)
     flight.check_flight(PROG, args)
     if args.out is not None:
+        formats = image_formats()
+        if args.out.suffix.lower().lstrip(".") not in formats:
+            fail(
+                PROG,
+                f"--out must end in an image format matplotlib writes ({', '.join(formats)}); "
+                f"got {str(args.out)!r}",
+            )
         return args
-    return dataclasses.replace(args, out=flight.default_out(args, "trajectories", ".png"))
+    out = flight.default_out(args, "trajectories", ".png")
+    check_output(PROG, out, "the default output")
+    return dataclasses.replace(args, out=out)
+
+
+def image_formats() -> list[str]:
+    """The file suffixes matplotlib writes (png, pdf, svg, ...)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    return sorted(FigureCanvasBase.get_supported_filetypes())
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -1,19 +1,21 @@
 """Videos of test episodes with MuJoCo's own renderer, the 9x12 depth image inset.
 
-    python -m uav_rl.render RUN_DIR                          # a trained policy, video into RUN_DIR
+    python -m uav_rl.render RUN                              # a trained policy, video into RUN
     python -m uav_rl.render --policy oracle --out video.gif  # a baseline, no run needed
 
     --episodes N                  episodes, one after another (3)
     --split test|train            start/goal rectangles, or training / held-out worlds (test)
     --world FAMILY                paper, random, forest or city; default the run's own
     --deterministic|--stochastic  argmax actions (default) or sampled ones
-    --seed-index K                which seed of the run flies; default 0
+    --seed-index K                which seed of the run flies; default 0 (one seed, where
+                                  `python -m uav_rl.evaluate` flies every seed)
     --eval-key K                  episode i is fold_in(key(K), i); the default 0 flies episode i
                                   of `python -m uav_rl.evaluate` and `uav_rl.plot` (--seed: the
                                   old, deprecated name)
-    --out FILE                    .mp4 or .gif; default RUN_DIR/video_[WORLD_]SPLIT_MODE_N
-                                  [_seedK][_keyK].mp4; for a shipped policy (pretrained:NAME) or
-                                  a baseline video_NAME_... in the working directory
+    --out FILE                    .mp4 or .gif; default RUN/video_[world-WORLD_]SPLIT_MODE_N
+                                  [_seedK][_keyK].mp4; for a shipped policy (pretrained:NAME)
+                                  video_pretrained-NAME_..., for a baseline video_NAME_..., in
+                                  the working directory
     --width, --height, --fps      frame size in pixels (640 x 480), frames per second (10)
 
 Headless: MuJoCo's EGL backend (a GPU, or Mesa's EGL), or OSMesa on a CPU machine (Debian:
@@ -21,9 +23,9 @@ Headless: MuJoCo's EGL backend (a GPU, or Mesa's EGL), or OSMesa on a CPU machin
 uav_rl.render` with it unset takes EGL where a GPU is visible, else OSMesa where it is installed,
 else EGL, and re-executes itself once with it. Called from Python (`main(argv)`, a notebook)
 nothing is re-executed: set MUJOCO_GL before `import uav_rl`. MP4 needs `imageio-ffmpeg`;
-without it, or for a `.gif` path, the video is written as a GIF. A bad flag or run directory
-exits 2 with one line; a renderer that cannot start exits 1 with one line. The frames are
-drawn by `uav_rl/rendering.py`.
+without it, or for a `.gif` path, the video is written as a GIF. A bad flag, run or --out
+exits 2 with one line before any episode is flown; a renderer that cannot start exits 1 with
+one line. The frames are drawn by `uav_rl/rendering.py`.
 """
 
 from __future__ import annotations
@@ -38,10 +40,13 @@ import numpy as np
 from uav_rl import evaluation, rendering
 from uav_rl.cli import flight
 from uav_rl.cli.parsing import fail
+from uav_rl.cli.runs import check_output
 from uav_rl.runs import policies
 from uav_rl.validation import check, is_int
 
 PROG = "python -m uav_rl.render"
+VIDEO_SUFFIXES = (".mp4", ".gif")
+"""What `rendering.write_video` writes: MP4 (GIF without an encoder), or GIF."""
 
 
 def _ensure_gl_backend(argv: list[str]) -> None:
@@ -68,7 +73,8 @@ def _ensure_gl_backend(argv: list[str]) -> None:
 
 @dataclasses.dataclass(frozen=True)
 class RenderArgs(flight.PolicyArgs):
-    """Render test episodes of a policy to a video."""
+    """Render test episodes of a policy (one seed of a run: --seed-index, default 0) to an MP4
+    or GIF video, MuJoCo's view with the depth image inset."""
 
     episodes: int = 3
     """Episodes, one after another."""
@@ -97,8 +103,12 @@ def parse(argv: list[str]) -> RenderArgs:
     args = flight.parse(PROG, RenderArgs, argv)
     flight.check_flight(PROG, args)
     if args.out is not None:
+        if args.out.suffix.lower() not in VIDEO_SUFFIXES:
+            fail(PROG, f"--out must end in one of {VIDEO_SUFFIXES}; got {str(args.out)!r}")
         return args
-    return dataclasses.replace(args, out=flight.default_out(args, "video", ".mp4"))
+    out = flight.default_out(args, "video", ".mp4")
+    check_output(PROG, out, "the default output")
+    return dataclasses.replace(args, out=out)
 
 
 def run(args: RenderArgs) -> None:

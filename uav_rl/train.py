@@ -2,20 +2,29 @@
 [--world paper|random] [flags]`.
 
 Every `TrainConfig` / `PPOConfig` field is a flag (`--num-envs`, `--lr`, ...) whose default
-comes from the preset. With no flags: the paper preset (RLlib 1.x PPO, 10,000-step batches of
-complete episodes), until the goal rate exceeds 0.8 in 5 consecutive iterations or 100
-iterations (9.5 min on 2 CPU cores), then 100 + 1,000 test episodes with argmax and with
-sampled actions. `--config-file FILE` takes the defaults from a JSON config (a run's
-config.json, whose "env" sets the env too) instead of a preset.
+comes from the preset, and every `EnvConfig` field but its world, split and compile option is a
+flag `--env.FIELD` (`--env.obs-prev-action`, `--env.max-range-m 8`) whose default is the
+preset's env (or the --config-file's). With no flags: the paper preset (RLlib 1.x PPO, 10,000-step
+batches of complete episodes), until the goal rate exceeds 0.8 in 5 consecutive iterations or 100
+iterations (9.5 min on 2 CPU cores), then 100 + 1,000 test episodes with argmax and with sampled
+actions. `--config-file FILE` takes the defaults from a JSON config (a run's config.json, whose
+"env" sets the env too) instead of a preset.
 
 `--world random` trains on a new world every episode (`uav_rl/worlds.py`), with the `worlds`
 preset unless --preset or --config-file says otherwise; the test evaluation then flies held-out
-worlds of the same family.
+worlds of the same family. The families forest and city are held out for evaluation
+(`python -m uav_rl.evaluate RUN --world forest`): `--world` refuses them.
 
 `--resume RUN_DIR` continues a run from its newest finalized checkpoint, with the config of
 RUN_DIR/config.json: a run killed at any moment ends as the uninterrupted one would, bit for bit
 on the CPU (`docs/robustness.md`). Only `--max-iterations` / `--max-env-steps` may change its
-limits; any other flag given must match the run's config.
+limits; any other flag given must match the run's config, and no --env. flag is taken.
+
+A smoke run (`SMOKE`: three iterations to see that everything works) evaluates on 10 test
+episodes, argmax only, instead of 100 + 1,000 with argmax and with sampled actions:
+
+    python -m uav_rl.train --max-iterations 3 --eval-episodes 10 --extra-eval-episodes 0 \
+        --no-eval-sampled
 
 Each iteration prints one line (iteration / max_iterations, env steps, return, goal rate,
 steps/s, elapsed training time, estimated time left to the cap); the run directory holds
@@ -32,12 +41,13 @@ import dataclasses
 import pathlib
 import sys
 import time
+from typing import Annotated, Literal
 
 import tyro
 
 from uav_rl import compile_cache, worlds
 from uav_rl.cli import parsing as cli
-from uav_rl.cli.runs import read_config_or_exit
+from uav_rl.cli.runs import check_output, read_config_or_exit
 from uav_rl.config import EnvConfig
 from uav_rl.ppo.config import (
     PRESETS,
@@ -49,17 +59,34 @@ from uav_rl.ppo.config import (
 )
 from uav_rl.runs import checkpoint, loop, sinks
 
+SMOKE = (
+    "--max-iterations", "3", "--eval-episodes", "10", "--extra-eval-episodes", "0",
+    "--no-eval-sampled",
+)  # fmt: skip
+"""The flags of a smoke run (the module's docstring, README): 3 iterations, 10 test episodes."""
+
+ENV_NOT_FLAGS = ("split", "world", "substep_unroll")
+"""The `EnvConfig` fields that are no `--env.` flag: training flies the train split (its test
+evaluation the test split), the world is --world's (a `WorldConfig`'s own fields only through
+--config-file), and the compile option is --substep-unroll."""
+
 
 @dataclasses.dataclass(frozen=True)
 class Args:
-    config: TrainConfig
+    """Train PPO on the navigation task; the flags' defaults are the preset's (or the
+    --config-file's)."""
+
+    config: Annotated[TrainConfig, tyro.conf.OmitArgPrefixes]
     """The run's configuration (flags without a prefix)."""
-    preset: str = "paper"
+    env: EnvConfig = EnvConfig()
+    """The env to train on: the preset's (or the --config-file's), its world --world's. Each
+    field is checked by `EnvConfig` and recorded in RUN_DIR/config.json's env."""
+    preset: Literal["paper", "fast", "worlds"] = "paper"
     """Which preset supplies the defaults: paper, fast or worlds (the default with a sampled
     --world)."""
-    world: cli.WorldName = None
+    world: cli.TrainWorldName = None
     """The world family to train on: paper (the fixed map) or random (a new world every
-    episode); forest and city are kept for held-out evaluation. Default: paper, or the
+    episode); forest and city are held out for evaluation. Default: paper, or the
     --config-file's env."""
     config_file: pathlib.Path | None = None
     """A JSON config (a run's config.json, or a TrainConfig dict) that supplies the defaults
@@ -89,8 +116,9 @@ def _world(argv: list[str]) -> worlds.WorldConfig | None:
     name = cli.flag_value(PROG, argv, "--world", f"one of {tuple(worlds.FAMILIES)}")
     if name is None:
         return None
+    trainable = [f for f in worlds.FAMILIES if f not in worlds.HELD_OUT]
     try:
-        return worlds.FAMILIES[cli.world_name(name)]
+        return worlds.FAMILIES[cli.world_name(name, trainable)]
     except ValueError as e:
         cli.fail(PROG, f"--world {e}")
 
@@ -119,19 +147,20 @@ def _defaults(argv: list[str]) -> tuple[str, TrainConfig, EnvConfig]:
 
 def parse(argv: list[str]) -> Args:
     """Args from the command line; exits 2 with one line on a bad flag."""
-    name, defaults, _ = _defaults(argv)
+    name, defaults, env = _defaults(argv)
     args = cli.parse_or_exit(
         PROG,
         lambda: tyro.cli(
             Args,
             args=argv,
-            default=Args(config=defaults, preset=name),
-            config=(tyro.conf.OmitArgPrefixes,),
+            default=Args(config=defaults, env=env, preset=name),
             prog=PROG,
+            registry=cli.registry({EnvConfig: ENV_NOT_FLAGS}),
         ),
         argv,
         [
             *cli.config_flags(),
+            *env_flags(),
             "--preset",
             "--world",
             "--config-file",
@@ -155,11 +184,25 @@ def parse(argv: list[str]) -> Args:
     return args
 
 
+def env_flags() -> list[str]:
+    """The `--env.` flags of the train command (`EnvConfig`'s fields but `ENV_NOT_FLAGS`)."""
+    fields = [f for f in dataclasses.fields(EnvConfig) if f.name not in ENV_NOT_FLAGS]
+    out = [cli.env_flag(f.name) for f in fields]
+    return out + [cli.env_flag("no_" + f.name) for f in fields if isinstance(f.default, bool)]
+
+
 def _resumed(args: Args, argv: list[str]) -> tuple[TrainConfig, str | None]:
     """(config, preset name) of the run in --resume's directory, its limits replaced by the
     flags given; exits 2 on a directory that is missing, not a run, unfinished or corrupt, or
     whose config another flag given contradicts."""
     run = args.resume
+    given_env = [a.split("=")[0] for a in argv if a.startswith("--env.")]
+    if given_env:
+        cli.fail(
+            PROG,
+            f"{given_env[0]}: a resumed run flies the env it started with ({run}/config.json's "
+            "env); train afresh with --out to change it",
+        )
     if not run.is_dir():
         what = "a file" if run.exists() else "missing"
         cli.fail(
@@ -197,6 +240,7 @@ def _resumed(args: Args, argv: list[str]) -> tuple[TrainConfig, str | None]:
         have = record.get("env", {}).get("world", {}).get("family", "paper")
         if args.world != have:
             cli.fail(PROG, f"--world {args.world} does not match the run in {run} ({have})")
+    check_output(PROG, run, "--resume", directory=True)
     if cli.given(argv, "--preset") and args.preset != record.get("preset"):
         cli.fail(
             PROG, f"--preset {args.preset} does not match the run in {run} ({record.get('preset')})"
@@ -221,14 +265,16 @@ def _field(config: TrainConfig, dotted: str):
 
 
 def _fresh_out(args: Args) -> pathlib.Path:
-    """--out (default runs/<preset>__s<seed>__<time>); exits 2 if it holds a run already."""
+    """--out (default runs/<preset>__s<seed>__<time>); exits 2 if it holds a run already or
+    cannot be made or written."""
     if args.out is None:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         world = f"{args.world}__" if args.world and args.world != "paper" else ""
-        return pathlib.Path("runs") / f"{args.preset}__{world}s{args.config.seed}__{stamp}"
+        out = pathlib.Path("runs") / f"{args.preset}__{world}s{args.config.seed}__{stamp}"
+        check_output(PROG, out, "the run directory", directory=True)
+        return out
     out = args.out
-    if out.exists() and not out.is_dir():
-        cli.fail(PROG, f"--out must be a directory; {out} is a file")
+    check_output(PROG, out, directory=True)
     ckpts = out / "checkpoints"
     if (out / "config.json").exists() or (ckpts.is_dir() and any(ckpts.iterdir())):
         cli.fail(
@@ -243,7 +289,7 @@ def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parse(argv)
     compile_cache.enable(args.compile_cache)
-    env_config = _defaults(argv)[2]
+    env_config = args.env
     if args.substep_unroll is not None:
         try:
             env_config = env_config.replace(substep_unroll=args.substep_unroll)

@@ -12,25 +12,37 @@ from typing import Annotated, Literal, TypeVar
 
 import tyro
 
-from uav_rl.cli.parsing import WorldName, fail, flags_of, parse_or_exit, policy_switch
-from uav_rl.cli.runs import check_run, default_output, output_tags
+from uav_rl.cli.parsing import (
+    WorldName,
+    fail,
+    flags_of,
+    parse_or_exit,
+    policy_switch,
+    registry,
+)
+from uav_rl.cli.runs import check_output, check_run, default_output, missing_run, output_tags
 from uav_rl.evaluation import EVAL_KEY
 from uav_rl.validation import check, is_int
 
 Split = Literal["train", "test"]
 """Start/goal rectangles (`uav_rl.config.SPLITS`), or for sampled worlds training or held-out
-worlds."""
+worlds: the one type of every `--split`."""
 
 A = TypeVar("A", bound="FlightArgs")
+
+
+def run_arg(hint: str):
+    """The positional RUN of a command, `hint` in place of tyro's "(default: None)"."""
+    return tyro.conf.arg(metavar="RUN", help_behavior_hint=hint)
 
 
 @dataclasses.dataclass(frozen=True)
 class FlightArgs:
     """Which policy flies which test episodes, and where the output goes."""
 
-    run_dir: Annotated[str | None, tyro.conf.Positional, tyro.conf.arg(metavar="RUN_DIR")] = None
-    """RUN_DIR: a run directory written by `python -m uav_rl.train`, or a shipped policy
-    (`pretrained:fast`, `pretrained:random`)."""
+    run_dir: Annotated[str | None, tyro.conf.Positional, run_arg("(required)")] = None
+    """A run directory written by `python -m uav_rl.train`, or a shipped policy, pretrained:NAME
+    (pretrained:fast, pretrained:random)."""
     episodes: int = 100
     """Episodes to fly."""
     split: Split = "test"
@@ -38,18 +50,18 @@ class FlightArgs:
     world: WorldName = None
     """World family to fly (paper, random, forest, city); default the run's own (the paper's
     for a baseline). Each episode is drawn in its own world."""
-    deterministic: bool = True
-    """Argmax actions (--deterministic) or sampled ones (--stochastic, RLlib's default)."""
+    stochastic: bool = False
+    """Sampled actions (--stochastic, RLlib's default) instead of argmax ones (--deterministic,
+    the default)."""
     seed_index: int | None = None
-    """Which seed of the run flies (0 .. num_seeds - 1); default every seed (evaluate) or seed
-    0 (render, plot)."""
+    """Which seed of the run flies (0 .. num_seeds - 1); default seed 0."""
     eval_key: int = EVAL_KEY
     """Episode i uses fold_in(key(eval_key), i): the default is the test set every run,
     `python -m uav_rl.evaluate`, `uav_rl.render` and `uav_rl.plot` fly."""
     out: pathlib.Path | None = None
-    """Output file; default named by the flags given, in RUN_DIR (for a shipped policy or a
-    baseline in the working directory): e.g. RUN_DIR/eval_[WORLD_]SPLIT_MODE_EPISODES.json,
-    video_..._keyK.mp4, trajectories_..._seedK.png."""
+    """Output file; default named by the flags given, in RUN (for a shipped policy or a
+    baseline in the working directory), e.g. RUN/eval_world-forest_test_argmax_100.json or
+    video_pretrained-fast_test_argmax_3.mp4."""
 
     def __post_init__(self):
         check(
@@ -61,22 +73,33 @@ class FlightArgs:
         )
 
     @property
+    def deterministic(self) -> bool:
+        """Argmax actions (True, the default) or sampled ones (--stochastic)."""
+        return not self.stochastic
+
+    @property
     def trained(self) -> bool:
         """Whether a run's trained policy flies (not a baseline)."""
         return True
 
     @property
     def source(self) -> str | None:
-        """What flies: RUN_DIR, or a baseline's name."""
+        """What flies: RUN, or a baseline's name."""
         return self.run_dir
 
 
 @dataclasses.dataclass(frozen=True)
 class PolicyArgs(FlightArgs):
-    """`FlightArgs` whose policy may be a baseline instead of a run's (render, plot)."""
+    """`FlightArgs` whose policy may be a baseline instead of a run's (render, plot): one seed
+    of a run flies."""
 
+    run_dir: Annotated[
+        str | None, tyro.conf.Positional, run_arg("(required with --policy trained)")
+    ] = None
+    """A run directory written by `python -m uav_rl.train`, or a shipped policy, pretrained:NAME
+    (pretrained:fast, pretrained:random); one seed of it flies (--seed-index, default 0)."""
     policy: Literal["trained", "greedy", "oracle"] = "trained"
-    """Which policy flies: the run's trained one (RUN_DIR), or a baseline (no run needed)."""
+    """Which policy flies: the run's trained one (RUN), or a baseline (no run needed)."""
 
     @property
     def trained(self) -> bool:
@@ -88,35 +111,35 @@ class PolicyArgs(FlightArgs):
 
 
 def parse(prog: str, cls: type[A], argv: Sequence[str]) -> A:
-    """`cls` (a `FlightArgs`) from the command line, `--stochastic` read as
-    `--no-deterministic`; exits 2 with one line on a bad flag or value."""
-    argv = policy_switch(argv)
+    """`cls` (a `FlightArgs`) from the command line, `--deterministic` read as
+    `--no-stochastic`; exits 2 with one line on a bad flag or value."""
+    switched = policy_switch(argv)
     return parse_or_exit(
         prog,
-        lambda: tyro.cli(cls, args=argv, prog=prog),
+        lambda: tyro.cli(cls, args=switched, prog=prog, registry=registry()),
         argv,
-        [*flags_of(cls), "--stochastic"],
+        [*flags_of(cls), "--deterministic", "--no-stochastic"],
     )
 
 
 def check_flight(
     prog: str, args: FlightArgs, *, step: int | None = None
 ) -> tuple[pathlib.Path | None, int | None]:
-    """The checks of parsed `args` that look at files: --out not a directory, RUN_DIR given
-    where a trained policy flies, and a run with seed `seed_index` and checkpoint `step`. Exits
-    2 with one line. (run directory, checkpoint step: `step`, default the newest) of a trained
-    policy, (None, None) for a baseline."""
-    if args.out is not None and args.out.is_dir():
-        fail(prog, f"--out must be a file path; {args.out} is a directory")
+    """The checks of parsed `args` that look at files: --out a file that can be written, RUN
+    given where a trained policy flies, and a run with seed `seed_index` and checkpoint
+    `step`. Exits 2 with one line. (run directory, checkpoint step: `step`, default the
+    newest) of a trained policy, (None, None) for a baseline."""
+    if args.out is not None:
+        check_output(prog, args.out)
     if not args.trained:
         return None, None
     if args.run_dir is None:
         hint = (
-            " with --policy trained (or use greedy|oracle)"
+            " with --policy trained (or --policy greedy|oracle)"
             if isinstance(args, PolicyArgs)
-            else ": a run directory of python -m uav_rl.train, or pretrained:NAME"
+            else ""
         )
-        fail(prog, f"RUN_DIR is required{hint}")
+        fail(prog, f"RUN is required{hint}: {missing_run()}")
     run, _, step = check_run(prog, args.run_dir, seed_index=args.seed_index, step=step)
     return run, step
 

@@ -9,10 +9,11 @@ import difflib
 import io
 import re
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Annotated, NoReturn, TypeVar
 
-from tyro.constructors import PrimitiveConstructorSpec
+import tyro
+from tyro.constructors import ConstructorRegistry, PrimitiveConstructorSpec, StructTypeInfo
 
 from uav_rl import worlds
 from uav_rl.validation import ConfigError
@@ -29,6 +30,12 @@ def fail(prog: str, message: str) -> NoReturn:
 def flag(field: str) -> str:
     """The flag of a (possibly dotted) config field: `ppo.minibatch_size` -> `--minibatch-size`."""
     return "--" + field.split(".")[-1].replace("_", "-")
+
+
+def env_flag(field: str) -> str:
+    """The flag of an `EnvConfig` field on the train command: `max_range_m` ->
+    `--env.max-range-m` (a nested field such as `world.clearance_m` keeps its dots)."""
+    return "--env." + field.replace("_", "-")
 
 
 def flags_of(cls: type) -> list[str]:
@@ -67,37 +74,79 @@ def flag_value(prog: str, argv: Sequence[str], name: str, allowed: str) -> str |
     return value
 
 
-def world_name(name: str) -> str:
-    """`name` where it names a world family of `worlds.FAMILIES`; else ValueError saying which
-    do. The one check of a `--world` value."""
+def world_name(name: str, families: Sequence[str] = tuple(worlds.FAMILIES)) -> str:
+    """`name` where it names a world family of `families` (default every one of
+    `worlds.FAMILIES`); else ValueError saying which do. The one check of a `--world` value."""
     if name not in worlds.FAMILIES:
         raise ValueError(f"must be one of {tuple(worlds.FAMILIES)}; got {name!r}")
+    if name not in families:
+        raise ValueError(
+            f"{name} is a held-out family, kept for evaluation ({', '.join(worlds.HELD_OUT)}); "
+            f"train on one of {tuple(families)} and evaluate on {name} with "
+            f"`python -m uav_rl.evaluate RUN --world {name}`"
+        )
     return name
 
 
-def _world_from_str(args: list[str]) -> str:
-    return world_name(args[0])
+def world_type(families: Sequence[str]):
+    """The type of a `--world` field that takes a family of `families`, or None (not
+    given)."""
+    families = tuple(families)
+    return Annotated[
+        str | None,
+        PrimitiveConstructorSpec(
+            nargs=1,
+            metavar="{" + ",".join(families) + "}",
+            instance_from_str=lambda args: world_name(args[0], families),
+            is_instance=lambda value: value is None or value in families,
+            str_from_instance=lambda value: [str(value)],
+        ),
+    ]
 
 
-def _is_world(value: object) -> bool:
-    return value is None or value in worlds.FAMILIES
-
-
-def _world_to_str(value: str | None) -> list[str]:
-    return [str(value)]
-
-
-WorldName = Annotated[
-    str | None,
-    PrimitiveConstructorSpec(
-        nargs=1,
-        metavar="{" + ",".join(worlds.FAMILIES) + "}",
-        instance_from_str=_world_from_str,
-        is_instance=_is_world,
-        str_from_instance=_world_to_str,
-    ),
-]
+WorldName = world_type(worlds.FAMILIES)
 """A `--world` field: a family name of `worlds.FAMILIES`, or None (not given)."""
+TrainWorldName = world_type([f for f in worlds.FAMILIES if f not in worlds.HELD_OUT])
+"""The train command's `--world`: a family that is not held out (`worlds.HELD_OUT`)."""
+
+
+def registry(omit: Mapping[type, Sequence[str]] = {}) -> ConstructorRegistry:  # noqa: B006
+    """The tyro registry of every command: a field's docstring becomes one paragraph that tyro
+    wraps to the terminal (tyro 1.0 keeps the line breaks of an indented attribute docstring,
+    so the source's wrapping showed through, ragged), and the fields `omit[cls]` of a config
+    dataclass `cls` are no flags (they keep their default's value)."""
+    reg = ConstructorRegistry()
+    inside: list[type] = []  # the dataclass whose own spec is being asked for
+
+    @reg.struct_rule
+    def _paragraphs(info: StructTypeInfo):
+        if not dataclasses.is_dataclass(info.type) or info.type in inside:
+            return None
+        inside.append(info.type)
+        try:  # the spec of the rules below this one (tyro's own for a dataclass)
+            spec = ConstructorRegistry.get_struct_spec(info)
+        finally:
+            inside.pop()
+        if not isinstance(spec, tyro.constructors.StructConstructorSpec):
+            return spec
+        hidden = omit.get(info.type, ())
+        fields = tuple(
+            dataclasses.replace(
+                f,
+                helptext=_paragraph(f.helptext),
+                type=Annotated[f.type, tyro.conf.Suppress] if f.name in hidden else f.type,
+            )
+            for f in spec.fields
+        )
+        return dataclasses.replace(spec, fields=fields)
+
+    return reg
+
+
+def _paragraph(helptext: str | Callable[[], str | None] | None) -> str | None:
+    """`helptext` (or the text it computes) with its single line breaks as spaces."""
+    text = helptext() if callable(helptext) else helptext
+    return None if text is None else re.sub(r"(?<!\n)\n(?!\n)", " ", text)
 
 
 def one_line(text: str, argv: Sequence[str] = (), flags: Sequence[str] = ()) -> str:
@@ -119,21 +168,21 @@ def one_line(text: str, argv: Sequence[str] = (), flags: Sequence[str] = ()) -> 
     first = 0 if boxed or len(sections) < 2 else 1  # ASCII: the title is a section of its own
     msg = " ".join(sections[first]) if sections else "bad arguments (see --help)"
     msg = re.sub(  # a field's own validation (`__post_init__`) of a config or argument class
-        r"(?:Error parsing [A-Za-z_.]*: )?\b\w*(?:Config|Args)\.([a-z_.]+)",
-        lambda m: flag(m.group(1)),
+        r"(?:Error parsing [A-Za-z_.]*: )?\b(\w*(?:Config|Args))\.([a-z_.]+)",
+        lambda m: env_flag(m.group(2)) if m.group(1) == "EnvConfig" else flag(m.group(2)),
         msg,
     )
-    m = re.fullmatch(r"Error parsing (--[a-z0-9-]+): (must be .*)", msg)  # a typed field's own
+    m = re.fullmatch(r"Error parsing (--[a-z0-9.-]+): (must be .*)", msg)  # a typed field's own
     if m:
         return f"{m.group(1)} {m.group(2)}"
     for pattern, takes in _PARSE_ERRORS:
-        m = re.fullmatch(r"Error parsing (--[a-z0-9-]+): " + pattern, msg)
+        m = re.fullmatch(r"Error parsing (--[a-z0-9.-]+): " + pattern, msg)
         if m:
             return f"{m.group(1)} must be {takes}; got {m.group(2)}"
-    m = re.fullmatch(r"Missing value for argument '(--[a-z0-9-]+)'\. Expected .*", msg)
+    m = re.fullmatch(r"Missing value for argument '(--[a-z0-9.-]+)'\. Expected .*", msg)
     if m:
         return f"{m.group(1)} needs a value"
-    m = re.fullmatch(r"invalid choice (.*) for argument '(--[a-z0-9-]+)'\. Expected (.*?)\.?", msg)
+    m = re.fullmatch(r"invalid choice (.*) for argument '(--[a-z0-9.-]+)'\. Expected (.*?)\.?", msg)
     if m:
         return f"{m.group(2)} must be {m.group(3).rstrip()}; got {m.group(1)}"
     m = re.fullmatch(r"Unrecognized options: (.*)", msg)
@@ -179,8 +228,9 @@ def parse_or_exit(
     try:
         with contextlib.redirect_stderr(stderr):
             return parse()
-    except ConfigError as e:
-        fail(prog, f"{flag(e.field)} must be {e.allowed}; got {e.value!r}")
+    except ConfigError as e:  # an env field's own check names its --env. flag
+        name = env_flag(e.field) if str(e).startswith("EnvConfig.") else flag(e.field)
+        fail(prog, f"{name} must be {e.allowed}; got {e.value!r}")
     except SystemExit as e:
         if e.code in (0, None):
             raise
@@ -188,6 +238,8 @@ def parse_or_exit(
 
 
 def policy_switch(argv: Sequence[str]) -> list[str]:
-    """`argv` with `--stochastic` spelled as tyro's `--no-deterministic`: evaluate, render and
-    plot share the switch `--deterministic` (argmax, the default) / `--stochastic` (sampled)."""
-    return ["--no-deterministic" if a == "--stochastic" else a for a in argv]
+    """`argv` with `--deterministic` spelled as tyro's `--no-stochastic` (and the older
+    `--no-deterministic` as `--stochastic`): evaluate, render and plot share the switch
+    `--deterministic` (argmax, the default) / `--stochastic` (sampled)."""
+    spelled = {"--deterministic": "--no-stochastic", "--no-deterministic": "--stochastic"}
+    return [spelled.get(a, a) for a in argv]

@@ -15,12 +15,13 @@ import json
 import math
 import os
 import pathlib
+import re
 from typing import Any, NamedTuple
 
 import numpy as np
 
 from uav_rl.config import EnvConfig
-from uav_rl.ppo.config import ConfigError, PPOConfig, TrainConfig
+from uav_rl.ppo.config import PRESETS, ConfigError, PPOConfig, TrainConfig
 
 
 def json_value(v: Any) -> Any:
@@ -124,13 +125,19 @@ class RunConfig(NamedTuple):
     record: dict[str, Any]  # the whole JSON object (provenance included)
 
 
+RUN_KEYS = ("preset", "train", "env", "provenance")
+"""The keys of a run's config.json (`runs.loop.write_config`); a file with none of them is a
+bare `TrainConfig.to_dict()`."""
+
+
 def read_config(path: str | pathlib.Path) -> RunConfig:
     """The configs of a run's config.json (`train`, `env`, `preset`, `provenance`), or of a bare
     `TrainConfig.to_dict()` JSON (the paper's env then). Fields left out take their defaults, so
     files written before a field existed load; `EnvConfig.from_dict` reads the env's older forms,
     and `train.substep_unroll` (the trainer's once) is read as `env.substep_unroll`.
-    ConfigFileError for a file that is missing, not complete JSON, not an object, or has an
-    unknown key or a bad value, naming the key and what it allows."""
+    ConfigFileError (one line: the file, the section.field and what it allows) for a file that
+    is missing, not complete JSON, not an object, a run's without "train", or has an unknown key
+    or a bad value."""
     path = pathlib.Path(path)
     if not path.is_file():
         raise ConfigFileError(f"{path} is missing")
@@ -140,17 +147,37 @@ def read_config(path: str | pathlib.Path) -> RunConfig:
         raise ConfigFileError(f"{path} is not complete JSON (unfinished or corrupt): {e}") from e
     if not isinstance(record, dict):
         raise ConfigFileError(f"{path} must hold a JSON object; got {type(record).__name__}")
-    bare = "train" not in record
+    bare = not any(k in record for k in RUN_KEYS)
+    if not bare:
+        for key in record:
+            if key not in RUN_KEYS:
+                raise ConfigFileError(f"{path}: unknown key {key}; allowed: {', '.join(RUN_KEYS)}")
+        if "train" not in record:
+            raise ConfigFileError(
+                f"{path}: train is missing (a run's config.json holds {', '.join(RUN_KEYS)})"
+            )
+        name = record.get("preset")
+        if name is not None and name not in PRESETS:
+            raise ConfigFileError(f"{path}: preset must be one of {PRESETS} or null; got {name!r}")
     train, env = (record, {}) if bare else (record["train"], record.get("env", {}))
     if isinstance(train, dict) and "substep_unroll" in train and isinstance(env, dict):
         # written when the substep unroll was the trainer's: an env compile option now
         train, env = dict(train), dict(env)
         env.setdefault("substep_unroll", train.pop("substep_unroll"))
     train = _train_config(path, train, "" if bare else "train.")
+    if not isinstance(env, dict):
+        raise ConfigFileError(f"{path}: env must be a JSON object; got {env!r}")
     try:
         env = EnvConfig.from_dict(env)
     except ConfigError as e:
+        known = re.fullmatch(r"a known key \((.*)\)", e.allowed)
+        if known:
+            raise ConfigFileError(
+                f"{path}: unknown key env.{e.field}; allowed: {known.group(1)}"
+            ) from e
         raise ConfigFileError(f"{path}: env.{e.field} must be {e.allowed}; got {e.value!r}") from e
+    except (TypeError, ValueError) as e:  # a shape no check foresaw: still one line
+        raise ConfigFileError(f"{path}: env is not a valid EnvConfig: {e}") from e
     return RunConfig(train, env, None if bare else record.get("preset"), record)
 
 
@@ -176,3 +203,6 @@ def _train_config(path: pathlib.Path, train: Any, where: str) -> TrainConfig:
         raise ConfigFileError(
             f"{path}: {inner}{e.field} must be {e.allowed}; got {e.value!r}"
         ) from e
+    except TypeError as e:  # a shape no check foresaw: still one line
+        what = where.rstrip(".") or "the file"
+        raise ConfigFileError(f"{path}: {what} is not a valid TrainConfig: {e}") from e
