@@ -40,7 +40,7 @@ from typing import Annotated, Any
 import numpy as np
 import tyro
 
-from uav_rl.cli.parsing import fail, flags_of, parse_or_exit, registry
+from uav_rl.cli.parsing import description, fail, flags_of, parse_or_exit, registry
 from uav_rl.cli.runs import check_output, check_run, missing_run
 from uav_rl.config import EnvConfig
 from uav_rl.ppo import networks as nets
@@ -218,7 +218,9 @@ def parse(argv: list[str]) -> Args:
     """Args from the command line; exits 2 with one line on a bad flag, run, seed or step."""
     args = parse_or_exit(
         PROG,
-        lambda: tyro.cli(Args, args=argv, prog=PROG, registry=registry()),
+        lambda: tyro.cli(
+            Args, args=argv, prog=PROG, description=description(Args), registry=registry()
+        ),
         argv,
         flags_of(Args),
     )

@@ -155,6 +155,7 @@ def parse(argv: list[str]) -> Args:
             args=argv,
             default=Args(config=defaults, env=env, preset=name),
             prog=PROG,
+            description=cli.description(Args),
             registry=cli.registry({EnvConfig: ENV_NOT_FLAGS}),
         ),
         argv,

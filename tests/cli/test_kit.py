@@ -37,7 +37,17 @@ def error_line(module, argv, capsys) -> str:
 def test_every_command_checks_world_the_same_way(prog, world, capsys):
     module, argv = COMMANDS[prog]
     assert error_line(module, [*argv, *world], capsys) == WORLD_ERROR
-    assert module.parse([*argv, "--world", "forest"]).world == "forest"
+    assert module.parse([*argv, "--world", "random"]).world == "random"
+    if prog != "train":  # the held-out families fly, and only fly
+        assert module.parse([*argv, "--world", "forest"]).world == "forest"
+
+
+@pytest.mark.parametrize("family", worlds.HELD_OUT)
+def test_train_refuses_a_held_out_family(family, capsys):
+    line = error_line(train_cli, ["--world", family], capsys)
+    assert line.startswith(f"--world {family} is a held-out family, kept for evaluation"), line
+    assert "train on one of ('paper', 'random')" in line
+    assert f"python -m uav_rl.evaluate RUN --world {family}" in line
 
 
 @pytest.mark.parametrize("prog", ["evaluate", "render", "plot"])
@@ -56,10 +66,21 @@ def test_the_fields_validate_themselves():
     assert typing.get_args(flight.Split) == SPLITS
 
 
-def test_evaluate_needs_a_run_dir(capsys):
-    assert error_line(evaluate, [], capsys).startswith("RUN_DIR is required: a run directory")
+WHAT_RUN_IS = (
+    "a run directory written by python -m uav_rl.train, or a shipped policy pretrained:NAME "
+    "(pretrained:fast, pretrained:random)"
+)
+
+
+def test_a_missing_run_is_named_with_what_it_may_be(capsys):
+    from uav_rl import export
+
+    assert error_line(evaluate, [], capsys) == f"RUN is required: {WHAT_RUN_IS}"
+    assert error_line(export, [], capsys) == f"RUN is required: {WHAT_RUN_IS}"
     line = error_line(render, [], capsys)
-    assert line == "RUN_DIR is required with --policy trained (or use greedy|oracle)"
+    assert (
+        line == f"RUN is required with --policy trained (or --policy greedy|oracle): {WHAT_RUN_IS}"
+    )
 
 
 def test_a_sampled_worlds_scene_is_its_model_alone(monkeypatch):

@@ -14,6 +14,7 @@ import tyro
 
 from uav_rl.cli.parsing import (
     WorldName,
+    description,
     fail,
     flags_of,
     parse_or_exit,
@@ -116,7 +117,9 @@ def parse(prog: str, cls: type[A], argv: Sequence[str]) -> A:
     switched = policy_switch(argv)
     return parse_or_exit(
         prog,
-        lambda: tyro.cli(cls, args=switched, prog=prog, registry=registry()),
+        lambda: tyro.cli(
+            cls, args=switched, prog=prog, description=description(cls), registry=registry()
+        ),
         argv,
         [*flags_of(cls), "--deterministic", "--no-stochastic"],
     )

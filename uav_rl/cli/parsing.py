@@ -143,6 +143,12 @@ def registry(omit: Mapping[type, Sequence[str]] = {}) -> ConstructorRegistry:  #
     return reg
 
 
+def description(cls: type) -> str:
+    """The help's description of a command: `cls`'s docstring as one paragraph (tyro keeps a
+    line break before a line that starts with a non-letter)."""
+    return " ".join((cls.__doc__ or "").split())
+
+
 def _paragraph(helptext: str | Callable[[], str | None] | None) -> str | None:
     """`helptext` (or the text it computes) with its single line breaks as spaces."""
     text = helptext() if callable(helptext) else helptext
