@@ -3,6 +3,7 @@ status 2 and one line that names it and what it allows. `CASES` is the table of 
 (listed in docs/robustness.md)."""
 
 import json
+import pathlib
 import subprocess
 import sys
 
@@ -85,7 +86,7 @@ CASES = [
     (["--eval-episodes", "-1"], ["--eval-episodes must be an int >= 0"]),
     (["--extra-eval-episodes", "-1"], ["--extra-eval-episodes must be an int >= 0"]),
     # run directories
-    (["--out", "FILE"], ["--out must be a directory", "is a file"]),
+    (["--out", "FILE"], ["--out", "cannot be written: is a file, not a directory"]),
     (["--out", "RUN"], ["--out", "holds a run already", "--resume"]),
     # config files
     (["--config-file", "MISSING"], ["--config-file", "is missing"]),
@@ -197,11 +198,11 @@ def test_resume_from_checkpoint_of_another_config(files, capsys, tmp_path):
 
 
 EVAL_CASES = [
-    (["MISSING"], ["RUN_DIR must be a run directory with config.json"]),
-    (["DIR"], ["RUN_DIR must be a run directory with config.json"]),
-    (["HALF_RUN"], ["RUN_DIR", "not complete JSON"]),
-    (["UNKNOWN_RUN"], ["RUN_DIR", "unknown key train.foo"]),
-    (["RUN"], ["RUN_DIR must hold a finalized checkpoint"]),
+    (["MISSING"], ["RUN must be a run directory with config.json"]),
+    (["DIR"], ["RUN must be a run directory with config.json"]),
+    (["HALF_RUN"], ["RUN: ", "not complete JSON"]),
+    (["UNKNOWN_RUN"], ["RUN: ", "unknown key train.foo"]),
+    (["RUN"], ["RUN must hold a finalized checkpoint"]),
     (["RUN", "--episodes", "0"], ["--episodes must be an int in [1, 2**31)"]),
     (["RUN", "--episodes", "many"], ["--episodes must be an int; got 'many'"]),
     (["RUN", "--split", "val"], ["--split must be one of", "train", "test"]),
@@ -251,22 +252,22 @@ CLI_CASES = [
     ("train", ["--resume", "MISSING"], ["--resume must be a run directory", "is missing"]),
     ("train", ["--resume", "DIR"], ["--resume must be a run directory with config.json"]),
     ("evaluate", ["RUN", "--no-such-flag"], ["unknown flag --no-such-flag"]),
-    ("evaluate", ["MISSING"], ["RUN_DIR must be a run directory with config.json"]),
-    ("evaluate", ["RUN"], ["RUN_DIR must hold a finalized checkpoint"]),
+    ("evaluate", ["MISSING"], ["RUN must be a run directory with config.json"]),
+    ("evaluate", ["RUN"], ["RUN must hold a finalized checkpoint"]),
     ("render", ["RUN", "--no-such-flag"], ["unknown flag --no-such-flag"]),
     ("render", ["RUN", "--seed-idx", "1"], ["unknown flag", "did you mean --seed-index?"]),
-    ("render", ["MISSING"], ["RUN_DIR must be a run directory with config.json"]),
-    ("render", ["RUN"], ["RUN_DIR must hold a finalized checkpoint"]),
-    ("render", ["--policy", "trained"], ["RUN_DIR is required with --policy trained"]),
+    ("render", ["MISSING"], ["RUN must be a run directory with config.json"]),
+    ("render", ["RUN"], ["RUN must hold a finalized checkpoint"]),
+    ("render", ["--policy", "trained"], ["RUN is required with --policy trained"]),
     ("render", ["pretrained:fast", "--seed-index", "3"], ["--seed-index must be in [0, 3)"]),
     ("render", ["--policy", "greedy", "--width", "0"], ["--width must be an int > 0"]),
     ("plot", ["RUN", "--no-such-flag"], ["unknown flag --no-such-flag"]),
-    ("plot", ["MISSING"], ["RUN_DIR must be a run directory with config.json"]),
-    ("plot", ["RUN"], ["RUN_DIR must hold a finalized checkpoint"]),
+    ("plot", ["MISSING"], ["RUN must be a run directory with config.json"]),
+    ("plot", ["RUN"], ["RUN must hold a finalized checkpoint"]),
     ("plot", ["pretrained:fast", "--seed-index", "3"], ["--seed-index must be in [0, 3)"]),
     ("export", ["RUN", "--no-such-flag"], ["unknown flag --no-such-flag"]),
-    ("export", ["MISSING"], ["RUN_OR_NAME must be a run directory", "is missing"]),
-    ("export", ["RUN"], ["RUN_OR_NAME must hold a finalized checkpoint"]),
+    ("export", ["MISSING"], ["RUN must be a run directory", "is missing"]),
+    ("export", ["RUN"], ["RUN must hold a finalized checkpoint"]),
 ]
 
 
@@ -288,6 +289,143 @@ def test_every_cli_exits_2_with_one_line(prog, argv, fragments, files, capsys, m
 
 def _let_through(*args, **kwargs):
     raise AssertionError("the bad input was let through")
+
+
+# A run's config.json, broken one way each (the run's record is `files`' RUN's): every command
+# that reads a run says so in one line naming the file, the section.field and what it allows.
+RECORD = {"preset": "paper", "train": SMALL.to_dict(), "env": {}, "provenance": {}}
+BROKEN_CONFIGS = {
+    "bad env value": (
+        {**RECORD, "env": {"max_range_m": "ten"}},
+        "env.max_range_m must be a finite number > 0; got 'ten'",
+    ),
+    "unknown env key": (
+        {**RECORD, "env": {"bogus_field": 1}},
+        "unknown key env.bogus_field; allowed: split, world, physics, substep_unroll,",
+    ),
+    "unknown world key": (
+        {**RECORD, "env": {"world": {"family": "random", "bogus": 1}}},
+        "unknown key env.world.bogus; allowed: family, layout, half_extent_m,",
+    ),
+    "env not an object": ({**RECORD, "env": [1]}, "env must be a JSON object; got [1]"),
+    "layout boxes not a list": (
+        {**RECORD, "env": {"world": {"layout": {"boxes": 5}}}},
+        "env.world.layout.boxes must be a list of objects with x_m, y_m,",
+    ),
+    "camera offset a number": (
+        {**RECORD, "env": {"camera_offset_m": 5}},
+        "env.camera_offset_m must be 3 finite numbers (m); got 5",
+    ),
+    "train deleted": (
+        {k: v for k, v in RECORD.items() if k != "train"},
+        "train is missing (a run's config.json holds preset, train, env, provenance)",
+    ),
+    "unknown preset": (
+        {**RECORD, "preset": "slow"},
+        "preset must be one of ('paper', 'fast', 'worlds') or null; got 'slow'",
+    ),
+    "unknown top-level key": (
+        {**RECORD, "bogus": 1},
+        "unknown key bogus; allowed: preset, train, env, provenance",
+    ),
+}
+READERS = {  # command -> (module, the argv before the run directory)
+    "evaluate": (eval_cli, []),
+    "render": (render_cli, []),
+    "plot": (plot_cli, []),
+    "export": (export_cli, []),
+    "train --resume": (train_cli, ["--resume"]),
+    "train --config-file": (train_cli, ["--config-file"]),
+}
+
+
+@pytest.mark.parametrize("broken", BROKEN_CONFIGS)
+@pytest.mark.parametrize("reader", READERS)
+def test_every_reader_of_a_run_names_a_broken_config(reader, broken, tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(train_cli.loop, "train_run", _let_through)
+    monkeypatch.setattr(render_cli, "run", _let_through)
+    record, message = BROKEN_CONFIGS[broken]
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps(record))
+    module, before = READERS[reader]
+    target = run / "config.json" if reader.endswith("--config-file") else run
+    with pytest.raises(SystemExit) as e:
+        module.main([*before, str(target)])
+    assert e.value.code == 2
+    line = one_error_line(capsys, reader.split()[0])
+    assert f"{run / 'config.json'}: {message}" in line, line
+
+
+# --out that cannot be written: refused before any work (a compile, an episode), one line
+# naming the path and why. (/sys refuses a new file even to root; /proc takes none.)
+OUTS = {
+    "a directory": (lambda tmp: tmp, "cannot be written: is a directory"),
+    "under a file": (
+        lambda tmp: tmp / "file" / "out.x",
+        "cannot be written: {tmp}/file is a file, not a directory",
+    ),
+    "in a missing directory": (
+        lambda tmp: tmp / "missing" / "out.x",
+        "cannot be written: its directory {tmp}/missing does not exist",
+    ),
+    "permission denied": (
+        lambda tmp: pathlib.Path("/sys/out.x"),
+        "cannot be written: cannot create a file in /sys (permission denied)",
+    ),
+    "in /proc": (
+        lambda tmp: pathlib.Path("/proc/out.x"),
+        "cannot be written: cannot create a file in /proc (it takes no new files)",
+    ),
+}
+WRITERS = {  # command -> (module, argv before --out, the suffix of a file it writes)
+    "evaluate": (eval_cli, ["pretrained:fast"], ".json"),
+    "render": (render_cli, ["--policy", "greedy"], ".mp4"),
+    "plot": (plot_cli, ["--policy", "greedy"], ".png"),
+    "export": (export_cli, ["pretrained:fast"], ".onnx"),
+}
+
+
+@pytest.mark.parametrize("case", OUTS)
+@pytest.mark.parametrize("writer", WRITERS)
+def test_an_unwritable_out_is_refused_before_any_work(writer, case, tmp_path, capsys, monkeypatch):
+    system = {"permission denied": "/sys", "in /proc": "/proc"}.get(case)
+    if system and not pathlib.Path(system).is_dir():
+        pytest.skip(f"no {system} here")
+    monkeypatch.setattr(render_cli, "run", _let_through)
+    monkeypatch.setattr(export_cli, "export_model", _let_through)
+    monkeypatch.setattr(eval_cli, "evaluate_run", _let_through)
+    (tmp_path / "file").write_text("a file")
+    make, message = OUTS[case]
+    module, argv, suffix = WRITERS[writer]
+    out = make(tmp_path)
+    out = out if out.is_dir() else out.with_suffix(suffix)
+    with pytest.raises(SystemExit) as e:
+        module.main([*argv, "--out", str(out)])
+    assert e.value.code == 2
+    line = one_error_line(capsys, writer)
+    assert f"--out {out} {message.format(tmp=tmp_path)}" in line, line
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--out", "FILE"], "--out FILE cannot be written: is a file, not a directory"),
+        (
+            ["--out", "FILE/run"],
+            "--out FILE/run cannot be written: FILE is a file, not a directory",
+        ),
+        (["--out", "/sys/run"], "--out /sys/run cannot be written: cannot create a file in /sys"),
+    ],
+)
+def test_an_unwritable_run_directory_is_refused(argv, message, files, capsys, monkeypatch):
+    monkeypatch.setattr(train_cli.loop, "train_run", _let_through)
+    with pytest.raises(SystemExit) as e:
+        train_cli.main(substitute(argv, files))
+    assert e.value.code == 2
+    line = one_error_line(capsys, "train")
+    want = message.replace("FILE", str(files["FILE"]))
+    assert want in line, line
 
 
 def test_robustness_doc_lists_the_config_keys_the_cli_allows():

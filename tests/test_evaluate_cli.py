@@ -57,12 +57,12 @@ def test_default_out_names(run_dir, tmp_path, monkeypatch):
     args = evaluate.parse([str(run_dir)])
     assert args.out == run_dir / "eval_test_argmax_100.json" and args.step == 2  # the newest
     args = evaluate.parse([str(run_dir), "--world", "forest", "--stochastic", "--episodes", "7"])
-    assert args.out == run_dir / "eval_forest_test_sampled_7.json" and not args.deterministic
+    assert args.out == run_dir / "eval_world-forest_test_sampled_7.json" and not args.deterministic
     args = evaluate.parse([str(run_dir), "--split", "train", "--seed-index", "1", "--step", "1"])
     assert args.out == run_dir / "eval_train_argmax_100_seed1_step1.json"
     # a shipped policy: the working directory, never the installed package
     args = evaluate.parse(["pretrained:fast", "--world", "city", "--episodes", "10"])
-    assert args.out == pathlib.Path("eval_fast_city_test_argmax_10.json")
+    assert args.out == pathlib.Path("eval_pretrained-fast_world-city_test_argmax_10.json")
 
 
 @pytest.mark.parametrize("out", ["eval.json", "./eval.json"])
@@ -105,7 +105,7 @@ def test_step_and_seed_index_pick_the_params(run_dir, fake_episodes, capsys):
 
 def test_every_seed_of_the_newest_step_by_default(run_dir, fake_episodes):
     evaluate.main([str(run_dir), "--episodes", "2", "--world", "forest"])
-    result = json.loads((run_dir / "eval_forest_test_argmax_2.json").read_text())
+    result = json.loads((run_dir / "eval_world-forest_test_argmax_2.json").read_text())
     assert result["checkpoint_step"] == 2 and result["seed_index"] is None
     assert result["seeds"] == [CONFIG.seed, CONFIG.seed + 1]
     (call,) = fake_episodes
@@ -126,5 +126,5 @@ def test_one_vocabulary(run_dir, tmp_path, monkeypatch):
         assert (args.split, args.world, args.episodes) == ("train", "random", 4), cli
         assert args.deterministic is False and args.seed_index == 1, cli
         assert args.out.parent == run_dir, cli
-        assert args.out.stem == f"{stem}_random_train_sampled_4_seed1", cli
+        assert args.out.stem == f"{stem}_world-random_train_sampled_4_seed1", cli
         assert cli.parse([str(run_dir), "--deterministic"]).deterministic is True

@@ -73,8 +73,8 @@ def test_plot_cli_draws_a_policy(tmp_path, capsys):
     "argv, names",
     [
         (["--policy", "greedy", "--episodes", "0"], "--episodes"),
-        (["--policy", "trained"], "RUN_DIR"),
-        (["no/such/run"], "RUN_DIR"),
+        (["--policy", "trained"], "RUN"),
+        (["no/such/run"], "RUN"),
         (["--policy", "random"], "--policy"),
     ],
 )
@@ -101,7 +101,7 @@ def test_plot_default_outputs_and_shared_flags(tmp_path, monkeypatch):
     assert not args.deterministic and args.seed_index == 1
     assert args.out == run / "trajectories_test_sampled_9_seed1.png"
     args = plot.parse(["pretrained:random", "--world", "city"])
-    assert args.out == pathlib.Path("trajectories_random_city_test_argmax_100.png")
+    assert args.out == pathlib.Path("trajectories_pretrained-random_world-city_test_argmax_100.png")
     assert plot.parse(["--policy", "oracle"]).out == pathlib.Path(
         "trajectories_oracle_test_100.png"
     )

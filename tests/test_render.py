@@ -130,10 +130,10 @@ def test_default_outputs_and_shared_flags(run_dir, monkeypatch, tmp_path, capsys
     assert render.parse([str(run_dir)]).out == run_dir / "video_test_argmax_3.mp4"
     args = render.parse([str(run_dir), "--world", "forest", "--stochastic", "--seed-index", "2"])
     assert not args.deterministic and args.seed_index == 2
-    assert args.out == run_dir / "video_forest_test_sampled_3_seed2.mp4"
+    assert args.out == run_dir / "video_world-forest_test_sampled_3_seed2.mp4"
     # a shipped policy or a baseline: the working directory, never the installed package
     args = render.parse(["pretrained:fast", "--episodes", "2", "--eval-key", "5"])
-    assert args.out == pathlib.Path("video_fast_test_argmax_2_key5.mp4") and args.eval_key == 5
+    assert args.out == pathlib.Path("video_pretrained-fast_test_argmax_2_key5.mp4") and args.eval_key == 5
     assert render.parse(["--policy", "greedy"]).out == pathlib.Path("video_greedy_test_3.mp4")
     assert render.parse(["--policy", "greedy", "--out", "v.gif"]).out == pathlib.Path("v.gif")
     capsys.readouterr()

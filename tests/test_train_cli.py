@@ -206,7 +206,7 @@ def test_resume_evaluate_and_load(run_dir, cache_env):
 
 def test_evaluate_bad_flags(tmp_path, capsys):
     for argv, name in [
-        ([str(tmp_path)], "RUN_DIR"),
+        ([str(tmp_path)], "RUN"),
         ([str(tmp_path), "--episodes", "0"], "--episodes"),
     ]:
         with pytest.raises(SystemExit) as e:

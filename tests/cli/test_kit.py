@@ -108,3 +108,51 @@ def test_a_sampled_worlds_scene_is_its_model_alone(monkeypatch):
     assert own.config == fixed.config
     np.testing.assert_array_equal(own.mj_model.geom_size, fixed.mj_model.geom_size)
     np.testing.assert_array_equal(own.mj_model.geom_pos, fixed.mj_model.geom_pos)
+
+
+def test_why_an_output_cannot_be_written(tmp_path, monkeypatch):
+    """`output_problem` names the reason a file or a directory cannot be written; a read-only
+    file system (which root meets too) is found by the probe file, as the others."""
+    import errno
+
+    from uav_rl.cli import runs
+
+    (tmp_path / "file").write_text("x")
+    assert runs.output_problem(tmp_path / "new.json") is None
+    assert runs.output_problem(tmp_path / "file") is None  # replaced atomically
+    assert runs.output_problem(tmp_path / "a" / "b", directory=True) is None  # made by train
+    assert runs.output_problem(tmp_path) == "is a directory"
+    assert runs.output_problem(tmp_path / "file", directory=True) == "is a file, not a directory"
+    assert runs.output_problem(tmp_path / "file" / "x.json") == (
+        f"{tmp_path / 'file'} is a file, not a directory"
+    )
+    assert runs.output_problem(tmp_path / "no" / "x.json") == (
+        f"its directory {tmp_path / 'no'} does not exist"
+    )
+    for code, why in (
+        (errno.EROFS, "a read-only file system"),
+        (errno.EACCES, "permission denied"),
+    ):
+
+        def refuse(*args, code=code, **kwargs):
+            raise OSError(code, "refused")
+
+        monkeypatch.setattr(runs.tempfile, "NamedTemporaryFile", refuse)
+        assert (
+            runs.output_problem(tmp_path / "x.json")
+            == f"cannot create a file in {tmp_path} ({why})"
+        )
+    assert list(tmp_path.iterdir()) == [tmp_path / "file"]  # no probe left behind
+
+
+def test_default_output_names_never_confuse_a_policy_with_a_world(tmp_path):
+    """A shipped policy is tagged pretrained-NAME and a world world-NAME: `pretrained:random`
+    flying the random family, or `pretrained:fast` flying forest, name their files apart."""
+    both = evaluate.parse(["pretrained:random", "--world", "random"]).out
+    assert both.name == "eval_pretrained-random_world-random_test_argmax_100.json"
+    assert evaluate.parse(["pretrained:fast", "--world", "forest"]).out.name == (
+        "eval_pretrained-fast_world-forest_test_argmax_100.json"
+    )
+    assert plot.parse(["--policy", "greedy", "--world", "city"]).out.name == (
+        "trajectories_greedy_world-city_test_100.png"
+    )

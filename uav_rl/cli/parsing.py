@@ -131,14 +131,25 @@ def registry(omit: Mapping[type, Sequence[str]] = {}) -> ConstructorRegistry:  #
             return spec
         hidden = omit.get(info.type, ())
         fields = tuple(
-            dataclasses.replace(
-                f,
-                helptext=_paragraph(f.helptext),
-                type=Annotated[f.type, tyro.conf.Suppress] if f.name in hidden else f.type,
-            )
+            dataclasses.replace(f, helptext=_paragraph(f.helptext))
             for f in spec.fields
+            if f.name not in hidden
         )
-        return dataclasses.replace(spec, fields=fields)
+        if not hidden:
+            return dataclasses.replace(spec, fields=fields)
+        # the omitted fields are not walked at all (a nested config's parser costs time) and
+        # take the default instance's values (else the field's default)
+        source = info.default if isinstance(info.default, info.type) else None
+        kept = {
+            f.name: getattr(source, f.name) if source is not None else f.default
+            for f in dataclasses.fields(info.type)
+            if f.name in hidden
+        }
+        instantiate = spec.instantiate
+        return tyro.constructors.StructConstructorSpec(
+            instantiate=lambda *args, **kwargs: instantiate(*args, **kwargs, **kept),
+            fields=fields,
+        )
 
     return reg
 
