@@ -85,6 +85,17 @@ CASES = [
     (["--keep-checkpoints", "0"], ["--keep-checkpoints must be an int > 0"]),
     (["--eval-episodes", "-1"], ["--eval-episodes must be an int >= 0"]),
     (["--extra-eval-episodes", "-1"], ["--extra-eval-episodes must be an int >= 0"]),
+    # the env's fields (--env.FIELD), checked by EnvConfig
+    (["--env.max-range-m", "ten"], ["--env.max-range-m must be a number; got 'ten'"]),
+    (["--env.max-range-m", "-1"], ["--env.max-range-m must be a finite number > 0; got -1.0"]),
+    (["--env.physics", "x"], ["--env.physics must be one of ('rigid', 'mjx'); got 'x'"]),
+    (["--env.quad-radius-m", "2"], ["--env.start-clearance-m must be >= quad_radius_m=2.0"]),
+    (["--env.obs-prev-actio"], ["unknown flag --env.obs-prev-actio", "--env.obs-prev-action?"]),
+    (["--env.world.family", "x"], ["unknown flag --env.world.family"]),
+    (["--env.split", "test"], ["unknown flag --env.split"]),
+    # the held-out world families
+    (["--world", "forest"], ["--world forest is a held-out family", "('paper', 'random')"]),
+    (["--world", "city"], ["--world city is a held-out family", "--world city`"]),
     # run directories
     (["--out", "FILE"], ["--out", "cannot be written: is a file, not a directory"]),
     (["--out", "RUN"], ["--out", "holds a run already", "--resume"]),
@@ -107,6 +118,11 @@ CASES = [
     (["--resume", "RUN", "--lr", "1e-3"], ["--lr 0.001 does not match", "ppo.lr=5e-05"]),
     (["--resume", "RUN", "--no-eval-sampled"], ["--eval-sampled False does not match"]),
     (["--resume", "RUN", "--substep-unroll", "1"], ["--substep-unroll: a resumed run compiles"]),
+    (
+        ["--resume", "RUN", "--env.obs-prev-action"],
+        ["--env.obs-prev-action: a resumed run flies the env it started with", "--out"],
+    ),
+    (["--resume", "RUN", "--env.max-range-m=8"], ["--env.max-range-m: a resumed run flies"]),
     (["--resume", "RUN", "--preset", "fast"], ["--preset fast does not match", "(paper)"]),
     (["--resume", "RUN", "--out", "DIR"], ["name different run directories"]),
     (["--resume", "RUN", "--config-file", "GOOD"], ["--config-file does not match the run"]),

@@ -279,3 +279,43 @@ def test_unknown_world_exits_2_with_one_line(tmp_path, capsys):
     assert len(err) == 1 and "--world must be one of" in err[0] and "random" in err[0], err
     assert train_cli.parse(["--world", "random"]).preset == "worlds"
     assert train_cli.parse(["--world", "random", "--preset", "fast"]).preset == "fast"
+
+
+def test_env_flags_reach_the_run_and_win_over_the_preset(tmp_path, monkeypatch):
+    """`--env.FIELD` sets the env the run trains on (what `loop.write_config` records as
+    config.json's env), over the preset's env (fast: substep_unroll 1) and a --config-file's,
+    and --world still picks the world."""
+    given = {}
+
+    def train_run(config, out, *, env_config, **kwargs):
+        given.update(config=config, env=env_config)
+
+    monkeypatch.setattr(train_cli.loop, "train_run", train_run)
+    argv = ["--preset", "fast", "--env.obs-prev-action", "--env.max-range-m", "8"]
+    train_cli.main([*argv, "--out", str(tmp_path / "a")])
+    env = given["env"]
+    assert env == EnvConfig(substep_unroll=1, obs_prev_action=True, max_range_m=8.0)
+    assert given["config"] == train_cli.preset("fast")
+    file = tmp_path / "config.json"
+    record = {"preset": "paper", "train": {}, "env": {"goal_reward": 5.0, "max_range_m": 6.0}}
+    file.write_text(json.dumps(record))
+    train_cli.main(
+        ["--config-file", str(file), "--env.max-range-m=7", "--world", "random", "--out",
+         str(tmp_path / "b")]
+    )  # fmt: skip
+    env = given["env"]
+    assert (env.goal_reward, env.max_range_m, env.world.family) == (5.0, 7.0, "random")
+    assert train_cli.parse([]).env == EnvConfig()  # the paper's env, bit for bit
+
+
+def test_the_smoke_run_evaluates_ten_episodes():
+    """The smoke command of train's docstring (README's) is `SMOKE`, and its evaluation is 10
+    argmax test episodes (the paper preset's is 100 + 1,000, with argmax and sampled)."""
+    doc = " ".join(train_cli.__doc__.replace("\\\n", " ").split())
+    command = "python -m uav_rl.train " + " ".join(train_cli.SMOKE)
+    assert command in doc
+    config = train_cli.parse(list(train_cli.SMOKE)).config
+    assert config.max_iterations == 3
+    assert (config.eval_episodes + config.extra_eval_episodes, config.eval_sampled) == (10, False)
+    paper = train_cli.parse([]).config
+    assert (paper.eval_episodes + paper.extra_eval_episodes, paper.eval_sampled) == (1100, True)
