@@ -133,7 +133,10 @@ def test_default_outputs_and_shared_flags(run_dir, monkeypatch, tmp_path, capsys
     assert args.out == run_dir / "video_world-forest_test_sampled_3_seed2.mp4"
     # a shipped policy or a baseline: the working directory, never the installed package
     args = render.parse(["pretrained:fast", "--episodes", "2", "--eval-key", "5"])
-    assert args.out == pathlib.Path("video_pretrained-fast_test_argmax_2_key5.mp4") and args.eval_key == 5
+    assert (
+        args.out == pathlib.Path("video_pretrained-fast_test_argmax_2_key5.mp4")
+        and args.eval_key == 5
+    )
     assert render.parse(["--policy", "greedy"]).out == pathlib.Path("video_greedy_test_3.mp4")
     assert render.parse(["--policy", "greedy", "--out", "v.gif"]).out == pathlib.Path("v.gif")
     capsys.readouterr()

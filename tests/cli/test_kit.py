@@ -156,3 +156,13 @@ def test_default_output_names_never_confuse_a_policy_with_a_world(tmp_path):
     assert plot.parse(["--policy", "greedy", "--world", "city"]).out.name == (
         "trajectories_greedy_world-city_test_100.png"
     )
+
+
+def test_an_output_format_the_writer_lacks_is_refused_before_flying(capsys):
+    line = error_line(render, ["--policy", "greedy", "--out", "video.avi"], capsys)
+    assert line == "--out must end in one of ('.mp4', '.gif'); got 'video.avi'"
+    line = error_line(plot, ["--policy", "greedy", "--out", "arena.xyz"], capsys)
+    assert (
+        line.startswith("--out must end in an image format matplotlib writes (") and "png" in line
+    )
+    assert plot.parse(["--policy", "greedy", "--out", "arena.PDF"]).out.name == "arena.PDF"
