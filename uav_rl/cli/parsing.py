@@ -110,7 +110,7 @@ TrainWorldName = world_type([f for f in worlds.FAMILIES if f not in worlds.HELD_
 """The train command's `--world`: a family that is not held out (`worlds.HELD_OUT`)."""
 
 
-def registry(omit: Mapping[type, Sequence[str]] = {}) -> ConstructorRegistry:  # noqa: B006
+def registry(omit: Mapping[type, Sequence[str]] | None = None) -> ConstructorRegistry:
     """The tyro registry of every command: a field's docstring becomes one paragraph that tyro
     wraps to the terminal (tyro 1.0 keeps the line breaks of an indented attribute docstring,
     so the source's wrapping showed through, ragged), and the fields `omit[cls]` of a config
@@ -129,7 +129,7 @@ def registry(omit: Mapping[type, Sequence[str]] = {}) -> ConstructorRegistry:  #
             inside.pop()
         if not isinstance(spec, tyro.constructors.StructConstructorSpec):
             return spec
-        hidden = omit.get(info.type, ())
+        hidden = (omit or {}).get(info.type, ())
         fields = tuple(
             dataclasses.replace(f, helptext=_paragraph(f.helptext))
             for f in spec.fields
