@@ -37,7 +37,17 @@ def error_line(module, argv, capsys) -> str:
 def test_every_command_checks_world_the_same_way(prog, world, capsys):
     module, argv = COMMANDS[prog]
     assert error_line(module, [*argv, *world], capsys) == WORLD_ERROR
-    assert module.parse([*argv, "--world", "forest"]).world == "forest"
+    assert module.parse([*argv, "--world", "random"]).world == "random"
+    if prog != "train":  # the held-out families fly, and only fly
+        assert module.parse([*argv, "--world", "forest"]).world == "forest"
+
+
+@pytest.mark.parametrize("family", worlds.HELD_OUT)
+def test_train_refuses_a_held_out_family(family, capsys):
+    line = error_line(train_cli, ["--world", family], capsys)
+    assert line.startswith(f"--world {family} is a held-out family, kept for evaluation"), line
+    assert "train on one of ('paper', 'random')" in line
+    assert f"python -m uav_rl.evaluate RUN --world {family}" in line
 
 
 @pytest.mark.parametrize("prog", ["evaluate", "render", "plot"])
@@ -56,10 +66,21 @@ def test_the_fields_validate_themselves():
     assert typing.get_args(flight.Split) == SPLITS
 
 
-def test_evaluate_needs_a_run_dir(capsys):
-    assert error_line(evaluate, [], capsys).startswith("RUN_DIR is required: a run directory")
+WHAT_RUN_IS = (
+    "a run directory written by python -m uav_rl.train, or a shipped policy pretrained:NAME "
+    "(pretrained:fast, pretrained:random)"
+)
+
+
+def test_a_missing_run_is_named_with_what_it_may_be(capsys):
+    from uav_rl import export
+
+    assert error_line(evaluate, [], capsys) == f"RUN is required: {WHAT_RUN_IS}"
+    assert error_line(export, [], capsys) == f"RUN is required: {WHAT_RUN_IS}"
     line = error_line(render, [], capsys)
-    assert line == "RUN_DIR is required with --policy trained (or use greedy|oracle)"
+    assert (
+        line == f"RUN is required with --policy trained (or --policy greedy|oracle): {WHAT_RUN_IS}"
+    )
 
 
 def test_a_sampled_worlds_scene_is_its_model_alone(monkeypatch):
@@ -87,3 +108,61 @@ def test_a_sampled_worlds_scene_is_its_model_alone(monkeypatch):
     assert own.config == fixed.config
     np.testing.assert_array_equal(own.mj_model.geom_size, fixed.mj_model.geom_size)
     np.testing.assert_array_equal(own.mj_model.geom_pos, fixed.mj_model.geom_pos)
+
+
+def test_why_an_output_cannot_be_written(tmp_path, monkeypatch):
+    """`output_problem` names the reason a file or a directory cannot be written; a read-only
+    file system (which root meets too) is found by the probe file, as the others."""
+    import errno
+
+    from uav_rl.cli import runs
+
+    (tmp_path / "file").write_text("x")
+    assert runs.output_problem(tmp_path / "new.json") is None
+    assert runs.output_problem(tmp_path / "file") is None  # replaced atomically
+    assert runs.output_problem(tmp_path / "a" / "b", directory=True) is None  # made by train
+    assert runs.output_problem(tmp_path) == "is a directory"
+    assert runs.output_problem(tmp_path / "file", directory=True) == "is a file, not a directory"
+    assert runs.output_problem(tmp_path / "file" / "x.json") == (
+        f"{tmp_path / 'file'} is a file, not a directory"
+    )
+    assert runs.output_problem(tmp_path / "no" / "x.json") == (
+        f"its directory {tmp_path / 'no'} does not exist"
+    )
+    for code, why in (
+        (errno.EROFS, "a read-only file system"),
+        (errno.EACCES, "permission denied"),
+    ):
+
+        def refuse(*args, code=code, **kwargs):
+            raise OSError(code, "refused")
+
+        monkeypatch.setattr(runs.tempfile, "NamedTemporaryFile", refuse)
+        assert (
+            runs.output_problem(tmp_path / "x.json")
+            == f"cannot create a file in {tmp_path} ({why})"
+        )
+    assert list(tmp_path.iterdir()) == [tmp_path / "file"]  # no probe left behind
+
+
+def test_default_output_names_never_confuse_a_policy_with_a_world(tmp_path):
+    """A shipped policy is tagged pretrained-NAME and a world world-NAME: `pretrained:random`
+    flying the random family, or `pretrained:fast` flying forest, name their files apart."""
+    both = evaluate.parse(["pretrained:random", "--world", "random"]).out
+    assert both.name == "eval_pretrained-random_world-random_test_argmax_100.json"
+    assert evaluate.parse(["pretrained:fast", "--world", "forest"]).out.name == (
+        "eval_pretrained-fast_world-forest_test_argmax_100.json"
+    )
+    assert plot.parse(["--policy", "greedy", "--world", "city"]).out.name == (
+        "trajectories_greedy_world-city_test_100.png"
+    )
+
+
+def test_an_output_format_the_writer_lacks_is_refused_before_flying(capsys):
+    line = error_line(render, ["--policy", "greedy", "--out", "video.avi"], capsys)
+    assert line == "--out must end in one of ('.mp4', '.gif'); got 'video.avi'"
+    line = error_line(plot, ["--policy", "greedy", "--out", "arena.xyz"], capsys)
+    assert (
+        line.startswith("--out must end in an image format matplotlib writes (") and "png" in line
+    )
+    assert plot.parse(["--policy", "greedy", "--out", "arena.PDF"]).out.name == "arena.PDF"
