@@ -295,7 +295,6 @@ CLI_CASES = [
 def test_every_cli_exits_2_with_one_line(prog, argv, fragments, files, capsys, monkeypatch):
     monkeypatch.setattr(train_cli.loop, "train_run", _let_through)
     monkeypatch.setattr(render_cli, "run", _let_through)
-    monkeypatch.setattr(render_cli.os, "execve", _let_through)
     with pytest.raises(SystemExit) as e:
         CLIS[prog].main(substitute(argv, files))
     assert e.value.code == 2

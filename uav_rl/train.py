@@ -85,9 +85,9 @@ class Args:
     """Which preset supplies the defaults: paper, fast or worlds (the default with a sampled
     --world)."""
     world: cli.TrainWorldName = None
-    """The world family to train on: paper (the fixed map) or random (a new world every
-    episode); forest and city are held out for evaluation. Default: paper, or the
-    --config-file's env."""
+    """The world to train on: paper (the fixed map), random (a new world every episode), or a
+    world file (one fixed world: .json, .yaml, .xml, docs/worlds.md); forest and city are held
+    out for evaluation. Default: paper, or the --config-file's env."""
     config_file: pathlib.Path | None = None
     """A JSON config (a run's config.json, or a TrainConfig dict) that supplies the defaults
     instead of a preset."""
@@ -118,7 +118,7 @@ def _world(argv: list[str]) -> worlds.WorldConfig | None:
         return None
     trainable = [f for f in worlds.FAMILIES if f not in worlds.HELD_OUT]
     try:
-        return worlds.FAMILIES[cli.world_name(name, trainable)]
+        return worlds.family(cli.world_name(name, trainable))
     except ValueError as e:
         cli.fail(PROG, f"--world {e}")
 

@@ -2,6 +2,8 @@
 `--world` and the scene of a sampled world built without an env. No compiles: envs are built,
 never stepped."""
 
+import json
+import pathlib
 import typing
 
 import numpy as np
@@ -14,7 +16,11 @@ from uav_rl.cli import flight
 from uav_rl.config import SPLITS
 from uav_rl.validation import ConfigError
 
-WORLD_ERROR = "--world must be one of ('paper', 'random', 'forest', 'city'); got 'moon'"
+WORLD_ERROR = (
+    "--world must be one of ('paper', 'random', 'forest', 'city') or a world file (.json, .yaml, "
+    ".yml, .xml: docs/worlds.md); got 'moon'"
+)
+EXAMPLE = pathlib.Path(__file__).resolve().parents[2] / "examples" / "worlds" / "slalom.json"
 COMMANDS = {  # command -> argv that flies without a run
     "train": (train_cli, []),
     "evaluate": (evaluate, ["pretrained:fast"]),
@@ -40,6 +46,30 @@ def test_every_command_checks_world_the_same_way(prog, world, capsys):
     assert module.parse([*argv, "--world", "random"]).world == "random"
     if prog != "train":  # the held-out families fly, and only fly
         assert module.parse([*argv, "--world", "forest"]).world == "forest"
+
+
+@pytest.mark.parametrize("prog", COMMANDS)
+def test_every_command_takes_a_world_file(prog, tmp_path, capsys):
+    module, argv = COMMANDS[prog]
+    assert module.parse([*argv, "--world", str(EXAMPLE)]).world == str(EXAMPLE)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"format": "uav_rl.world/1", "boxes": "many"}))
+    line = error_line(module, [*argv, "--world", str(bad)], capsys)
+    assert line.startswith(f"--world must be a world file that loads: {bad}:"), line
+
+
+def test_train_flies_a_world_file_as_its_fixed_world():
+    from uav_rl import world_files
+
+    world = train_cli._world(["--world", str(EXAMPLE)])
+    assert world.kind == "fixed" and world.layout == world_files.load(EXAMPLE)
+
+
+def test_a_world_file_names_outputs_by_its_stem():
+    from uav_rl.cli import runs
+
+    tags = runs.output_tags(world=str(EXAMPLE), split="test", deterministic=True, episodes=5)
+    assert tags[0] == "world-slalom" and "/" not in "_".join(tags)
 
 
 @pytest.mark.parametrize("family", worlds.HELD_OUT)

@@ -76,9 +76,21 @@ def flag_value(prog: str, argv: Sequence[str], name: str, allowed: str) -> str |
 
 def world_name(name: str, families: Sequence[str] = tuple(worlds.FAMILIES)) -> str:
     """`name` where it names a world family of `families` (default every one of
-    `worlds.FAMILIES`); else ValueError saying which do. The one check of a `--world` value."""
+    `worlds.FAMILIES`) or a world file that loads (`uav_rl.world_files`); else ValueError
+    saying what may be given. The one check of a `--world` value."""
     if name not in worlds.FAMILIES:
-        raise ValueError(f"must be one of {tuple(worlds.FAMILIES)}; got {name!r}")
+        from uav_rl import world_files  # only where a file is named
+
+        if not world_files.is_world_path(name):
+            raise ValueError(
+                f"must be one of {tuple(worlds.FAMILIES)} or a world file (.json, .yaml, .yml, "
+                f".xml: docs/worlds.md); got {name!r}"
+            )
+        try:
+            world_files.load(name)
+        except world_files.WorldFileError as e:  # one line: the file, the element, what
+            raise ValueError(f"must be a world file that loads: {e}") from None
+        return name
     if name not in families:
         raise ValueError(
             f"{name} is a held-out family, kept for evaluation ({', '.join(worlds.HELD_OUT)}); "
@@ -96,16 +108,17 @@ def world_type(families: Sequence[str]):
         str | None,
         PrimitiveConstructorSpec(
             nargs=1,
-            metavar="{" + ",".join(families) + "}",
+            metavar="{" + ",".join(families) + "}|PATH",
             instance_from_str=lambda args: world_name(args[0], families),
-            is_instance=lambda value: value is None or value in families,
+            is_instance=lambda value: value is None or isinstance(value, str),
             str_from_instance=lambda value: [str(value)],
         ),
     ]
 
 
 WorldName = world_type(worlds.FAMILIES)
-"""A `--world` field: a family name of `worlds.FAMILIES`, or None (not given)."""
+"""A `--world` field: a family name of `worlds.FAMILIES` or a world file, or None (not
+given)."""
 TrainWorldName = world_type([f for f in worlds.FAMILIES if f not in worlds.HELD_OUT])
 """The train command's `--world`: a family that is not held out (`worlds.HELD_OUT`)."""
 

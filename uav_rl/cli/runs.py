@@ -112,6 +112,14 @@ def check_run(
     return run, config, newest if step is None else step
 
 
+def world_tag(world: str) -> str:
+    """A `--world` value as a file name takes it: a family's name, or a world file's stem
+    (`worlds/office.yaml` -> `office`)."""
+    from uav_rl import world_files
+
+    return pathlib.Path(world).stem if world_files.is_world_path(world) else world
+
+
 def output_tags(
     *,
     world: str | None,
@@ -130,7 +138,7 @@ def output_tags(
     eval_key = None if eval_key == EVAL_KEY else eval_key
     given = {"seed": seed_index, "step": step, "key": eval_key}
     tags = [
-        None if world is None else f"world-{world}",
+        None if world is None else f"world-{world_tag(world)}",
         split,
         mode,
         str(episodes),
