@@ -24,7 +24,9 @@ The flat observation is `ppo.networks.flatten_obs` of the env's observation dict
                         provenance from its config.json
 
 A bad argument (a missing run, one without checkpoints, an unknown shipped name, a seed index
-or step the run does not have) exits with status 2 and one line; nothing is written then. The
+or step the run does not have, a corrupt checkpoint: `--step N`'s, or every one) exits with status
+2 and one line; nothing is written then. A corrupt newest checkpoint is passed over for the one
+before, with a warning line. The
 file is written atomically (a temporary file beside --out, renamed over it).
 """
 
@@ -35,11 +37,13 @@ import importlib.metadata
 import json
 import pathlib
 import sys
+from collections.abc import Callable
 from typing import Annotated, Any
 
 import numpy as np
 import tyro
 
+from uav_rl.cli.flight import warn_skipped
 from uav_rl.cli.parsing import fail, flags_of, parse_or_exit
 from uav_rl.cli.runs import check_run
 from uav_rl.config import EnvConfig
@@ -144,19 +148,26 @@ def _version(name: str) -> str:
         return "unknown"
 
 
-def export_model(source: str, seed_index: int = 0, step: int | None = None):
+def export_model(
+    source: str,
+    seed_index: int = 0,
+    step: int | None = None,
+    skipped: Callable[[checkpoint.CorruptCheckpoint, int], None] | None = None,
+):
     """The `onnx.ModelProto` of the policy network of run `source` (a run directory or a
-    shipped name), seed `seed_index`, checkpoint `step` (default the newest), with its
-    metadata (module docstring). ValueError for a seed index the run does not have, or params
-    that do not fit the run's env config."""
+    shipped name), seed `seed_index`, checkpoint `step` (default the newest, or given `skipped`
+    the newest intact one: `checkpoint.restore_params_step`), with its metadata (module
+    docstring; its provenance names the step read). ValueError for a seed index the run does
+    not have, or params that do not fit the run's env config; CorruptCheckpoint (a ValueError)
+    where the checkpoint read is corrupt."""
     import jax2onnx
     import onnx
 
     run = policies.resolve_run(source)
     config = policies.load_config(run)
     env_config = policies.load_env_config(run)
-    step = checkpoint.latest_step(run / "checkpoints") if step is None else step
-    params = policies.load_params(run, seed_index, step)
+    saved, _, step = checkpoint.restore_params_step(run / "checkpoints", step, skipped)
+    params = policies.seed_params(saved, seed_index)
     sizes = config.ppo.hidden_sizes
     kernels = [params["policy"][f"Dense_{i}"]["kernel"] for i in range(len(sizes) + 1)]
     obs_size, num_actions = kernels[0].shape[0], kernels[-1].shape[1]
@@ -231,7 +242,7 @@ def main(argv: list[str] | None = None) -> None:
     except ImportError:
         fail(PROG, "needs jax2onnx and onnx (pip install 'uav_rl[export]')")
     try:
-        model = export_model(args.run, args.seed_index, args.step)
+        model = export_model(args.run, args.seed_index, args.step, warn_skipped(PROG))
     except ValueError as e:
         fail(PROG, f"RUN_OR_NAME: {e}")
     files.write_atomic(args.out, model.SerializeToString())

@@ -17,7 +17,8 @@
 Training rectangles are red, test rectangles blue; trajectories are green (goal), red
 (collision) or orange (timeout). Episode i has the start, goal and world of `python -m
 uav_rl.evaluate`'s episode i (and `uav_rl.render`'s with its default --eval-key 0). A bad flag or
-run directory exits 2 with one line.
+run directory exits 2 with one line, and so does a run whose every checkpoint is corrupt (a
+corrupt newest one is passed over for the one before, with a warning line).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import dataclasses
 import sys
 
 from uav_rl.cli import flight
+from uav_rl.cli.parsing import fail
 
 PROG = "python -m uav_rl.plot"
 
@@ -49,17 +51,22 @@ def parse(argv: list[str]) -> PlotArgs:
 def main(argv: list[str] | None = None) -> None:
     args = parse(sys.argv[1:] if argv is None else list(argv))
     from uav_rl import plotting
+    from uav_rl.runs.checkpoint import CorruptCheckpoint
 
-    _, eps = plotting.trajectories_figure(
-        args.source,
-        args.out,
-        episodes=args.episodes,
-        split=args.split,
-        seed_index=args.seed_index or 0,
-        deterministic=args.deterministic,
-        world=args.world,
-        eval_key=args.eval_key,
-    )
+    try:
+        _, eps = plotting.trajectories_figure(
+            args.source,
+            args.out,
+            episodes=args.episodes,
+            split=args.split,
+            seed_index=args.seed_index or 0,
+            deterministic=args.deterministic,
+            world=args.world,
+            eval_key=args.eval_key,
+            skipped=flight.warn_skipped(PROG),
+        )
+    except CorruptCheckpoint as e:
+        fail(PROG, f"RUN_DIR: {e}")
     goals = int(eps["goal_reached"].sum())
     print(f"{goals}/{args.episodes} goals; wrote {args.out}")
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pathlib
+from collections.abc import Callable
 from typing import Any
 
 import matplotlib.patches as mpatches
@@ -119,20 +120,24 @@ def policy_episodes(
     deterministic: bool = True,
     world: str | None = None,
     eval_key: int | None = None,
+    skipped: Callable[..., None] | None = None,
 ) -> tuple[dict[str, np.ndarray], str, Any]:
     """Test episodes with trajectories of a run directory's policy, or of a baseline
     (`policy="greedy"` / `"oracle"`), on the run's env (the paper's for a baseline) or on world
     family `world`. Episode i is the same start, goal and world as episode i of
     `python -m uav_rl.evaluate` (key fold_in(key(EVAL_KEY), i); `eval_key` for another key).
     Returns the episodes of `evaluation.run_episodes(..., record_trajectory=True)`, a title and
-    the env. ValueError for a policy that is no baseline and no run directory."""
+    the env. ValueError for a policy that is no baseline and no run directory. The run's newest
+    checkpoint is read, or given `skipped` its newest intact one (`policies.policy_source`)."""
     import jax
 
     from uav_rl import evaluation
     from uav_rl.runs import policies
 
     env = policies.source_env(policy, split=split, world=world)
-    source = policies.policy_source(policy, env, deterministic=deterministic, seed_index=seed_index)
+    source = policies.policy_source(
+        policy, env, deterministic=deterministic, seed_index=seed_index, skipped=skipped
+    )
     key = jax.random.key(evaluation.EVAL_KEY if eval_key is None else eval_key)
     eps = evaluation.run_episodes(
         env, source.act, key, episodes, record_trajectory=True, **source.episode_kwargs
@@ -179,11 +184,12 @@ def trajectories_figure(
     deterministic: bool = True,
     world: str | None = None,
     eval_key: int | None = None,
+    skipped: Callable[..., None] | None = None,
 ):
     """The arena (Fig. 2) with `episodes` test trajectories of a run directory's policy (or of
     `"greedy"` / `"oracle"`), coloured by outcome; saved to `path` when given. In sampled worlds
     (the run's, or family `world`) each of the first 9 episodes is drawn over its own world.
-    Returns (figure, episodes)."""
+    Returns (figure, episodes). `skipped`: as `policy_episodes`'."""
     eps, title, env = policy_episodes(
         policy,
         episodes=episodes,
@@ -192,6 +198,7 @@ def trajectories_figure(
         deterministic=deterministic,
         world=world,
         eval_key=eval_key,
+        skipped=skipped,
     )
     ids = eps["world_id"]
     if np.all(ids == ids[0]):  # one world for every episode (the fixed map): one arena

@@ -22,7 +22,9 @@ uav_rl.render` with it unset takes EGL where a GPU is visible, else OSMesa where
 else EGL, and re-executes itself once with it. Called from Python (`main(argv)`, a notebook)
 nothing is re-executed: set MUJOCO_GL before `import uav_rl`. MP4 needs `imageio-ffmpeg`;
 without it, or for a `.gif` path, the video is written as a GIF. A bad flag or run directory
-exits 2 with one line; a renderer that cannot start exits 1 with one line. The frames are
+exits 2 with one line, and so does a run whose every checkpoint is corrupt (a corrupt newest one
+is passed over for the one before, with a warning line); a renderer that cannot start exits 1
+with one line. The frames are
 drawn by `uav_rl/rendering.py`.
 """
 
@@ -38,7 +40,7 @@ import numpy as np
 from uav_rl import evaluation, rendering
 from uav_rl.cli import flight
 from uav_rl.cli.parsing import fail
-from uav_rl.runs import policies
+from uav_rl.runs import checkpoint, policies
 from uav_rl.validation import check, is_int
 
 PROG = "python -m uav_rl.render"
@@ -113,9 +115,16 @@ def run(args: RenderArgs) -> None:
     except rendering.NoGLBackend as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         raise SystemExit(1) from None
-    source = policies.policy_source(
-        args.source, env, deterministic=args.deterministic, seed_index=args.seed_index or 0
-    )
+    try:
+        source = policies.policy_source(
+            args.source,
+            env,
+            deterministic=args.deterministic,
+            seed_index=args.seed_index or 0,
+            skipped=flight.warn_skipped(PROG),
+        )
+    except checkpoint.CorruptCheckpoint as e:
+        fail(PROG, f"RUN_DIR: {e}")
     # episode i is episode i of `python -m uav_rl.evaluate` and `uav_rl.plot` (the same keys)
     eps = evaluation.run_episodes(
         env,

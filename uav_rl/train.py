@@ -14,8 +14,11 @@ worlds of the same family.
 
 `--resume RUN_DIR` continues a run from its newest finalized checkpoint, with the config of
 RUN_DIR/config.json: a run killed at any moment ends as the uninterrupted one would, bit for bit
-on the CPU (`docs/robustness.md`). Only `--max-iterations` / `--max-env-steps` may change its
-limits; any other flag given must match the run's config.
+on the CPU (`docs/robustness.md`). A corrupt checkpoint (a file of it truncated or emptied) is
+moved aside to RUN_DIR/checkpoints/STEP.corrupt with one warning line, and the run resumes from
+the newest intact one before it; with none intact it exits 2, moving nothing. Only
+`--max-iterations` / `--max-env-steps` may change its limits; any other flag given must match
+the run's config.
 
 Each iteration prints one line (iteration / max_iterations, env steps, return, goal rate,
 steps/s, elapsed training time, estimated time left to the cap); the run directory holds
@@ -262,8 +265,9 @@ def main(argv: list[str] | None = None) -> None:
             preset_name=preset_name,
             resume=args.resume is not None,
             tensorboard=args.tensorboard,
+            warn=lambda line: print(f"{PROG}: warning: {line}", file=sys.stderr, flush=True),
         )
-    except checkpoint.IncompatibleCheckpoint as e:
+    except (checkpoint.IncompatibleCheckpoint, checkpoint.CorruptCheckpoint) as e:
         cli.fail(PROG, f"--resume {out}: {e}")
     except ConfigError as e:  # found at start-up against the machine, e.g. --devices 2 on 1
         cli.fail(PROG, f"{cli.flag(e.field)} must be {e.allowed}; got {e.value!r}")

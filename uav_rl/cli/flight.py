@@ -7,8 +7,9 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
-from collections.abc import Sequence
-from typing import Annotated, Literal, TypeVar
+import sys
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Annotated, Literal, TypeVar
 
 import tyro
 
@@ -16,6 +17,9 @@ from uav_rl.cli.parsing import WorldName, fail, flags_of, parse_or_exit, policy_
 from uav_rl.cli.runs import check_run, default_output, output_tags
 from uav_rl.evaluation import EVAL_KEY
 from uav_rl.validation import check, is_int
+
+if TYPE_CHECKING:
+    from uav_rl.runs.checkpoint import CorruptCheckpoint
 
 Split = Literal["train", "test"]
 """Start/goal rectangles (`uav_rl.config.SPLITS`), or for sampled worlds training or held-out
@@ -134,3 +138,15 @@ def default_out(args: FlightArgs, stem: str, ext: str, *, step: int | None = Non
         eval_key=args.eval_key,
     )
     return default_output(args.source, stem, ext, tags, run=args.trained)
+
+
+def warn_skipped(prog: str) -> Callable[[CorruptCheckpoint, int], None]:
+    """The `skipped` of a command that reads a run's newest checkpoint (evaluate, render, plot,
+    export): one line on stderr, `PROG: warning: checkpoint N in DIR is corrupt: WHY; using
+    checkpoint M instead`, for each corrupt checkpoint passed over. The user named the run, not
+    a step, so the newest intact one is flown; a corrupt `--step N` is an error instead."""
+
+    def warn(error: CorruptCheckpoint, instead: int) -> None:
+        print(f"{prog}: warning: {error}; using checkpoint {instead} instead", file=sys.stderr)
+
+    return warn

@@ -19,6 +19,13 @@ it back: orbax writes each array as its own store at a few milliseconds apiece, 
 save much faster than the state's hundred-odd leaves. A multi-process run, where no process
 holds the whole state, saves item `state`, a flat {key path: array} dict sharded as the state
 is; `restore` reads either.
+
+Corrupt checkpoints: any failure to read a finalized checkpoint (a file of it truncated or
+emptied, an item directory missing) raises `CorruptCheckpoint`, one line naming the step, its
+directory and what is wrong; `restore` reads the params item too, so a checkpoint it resumes
+from is whole. `newest_intact` reads the newest checkpoint and only where that one is corrupt
+the one before, and so on; the writer moves a corrupt step aside (`move_aside`, to
+`STEP.corrupt`) and never deletes it.
 """
 
 from __future__ import annotations
@@ -28,7 +35,8 @@ import json
 import logging
 import pathlib
 import shutil
-from typing import Any
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import jax
 import numpy as np
@@ -50,10 +58,89 @@ resumes."""
 MOVED = ("substep_unroll",)
 """Fields a `TrainConfig` once had that now live elsewhere (`EnvConfig.substep_unroll`, a
 compile option of the env): a fingerprint that holds them still fits."""
+CORRUPT_SUFFIX = ".corrupt"
+"""Name suffix of a corrupt step directory moved aside by `move_aside` (orbax lists only the
+directories named by a number, so neither a reader nor retention sees it)."""
+REASON_CHARS = 240
+"""The most characters of the underlying error a `CorruptCheckpoint` message quotes."""
+
+STEP_METADATA = "_CHECKPOINT_METADATA"
+"""Orbax's file of a step's own metadata (item handlers, timestamps), JSON."""
+
+T = TypeVar("T")
 
 
 class IncompatibleCheckpoint(ValueError):
     """A checkpoint that does not belong to the config it is restored for."""
+
+
+class CorruptCheckpoint(ValueError):
+    """A finalized checkpoint that cannot be read: a file of it truncated, emptied or missing,
+    or an item directory missing. One line: `checkpoint STEP in DIR is corrupt: REASON`; `step`
+    is None where it says that no checkpoint of `directory` is intact."""
+
+    def __init__(self, directory: str | pathlib.Path, step: int | None, reason: str):
+        self.directory, self.step, self.reason = pathlib.Path(directory), step, reason
+        super().__init__(
+            f"checkpoint {step} in {directory} is corrupt: {reason}"
+            if step is not None
+            else f"no intact checkpoint in {directory}: {reason}"
+        )
+
+
+def _reason(e: BaseException) -> str:
+    """The first line of the innermost error `e` was raised from (orbax wraps TensorStore's
+    errors in messages that point at it), at most `REASON_CHARS` characters."""
+    while e.__cause__ is not None:
+        e = e.__cause__
+    text = str(e).strip()
+    line = text.splitlines()[0] if text else type(e).__name__
+    return line if len(line) <= REASON_CHARS else line[: REASON_CHARS - 3] + "..."
+
+
+@contextlib.contextmanager
+def _reading(directory: str | pathlib.Path, step: int, items: str):
+    """Any error while items `items` of checkpoint `step` are read (orbax's, TensorStore's,
+    the JSON decoder's) raised as a CorruptCheckpoint naming them; IncompatibleCheckpoint and
+    CorruptCheckpoint pass as they are. Meanwhile the log messages of `QUIET` are dropped."""
+    try:
+        with _quiet():
+            yield
+    except (IncompatibleCheckpoint, CorruptCheckpoint):
+        raise
+    except Exception as e:
+        raise CorruptCheckpoint(directory, step, f"{items} cannot be read ({_reason(e)})") from e
+
+
+def _require(directory: str | pathlib.Path, step: int, items: tuple[str, ...]) -> None:
+    """CorruptCheckpoint where checkpoint `step` lacks one of item directories `items`, or its
+    step metadata (`STEP_METADATA`, where there is one: orbax writes it when it finalizes a
+    step) is no JSON object: orbax would log that and read on, but a file of the step cut short
+    says the step was damaged after it was written."""
+    here = pathlib.Path(directory) / str(step)
+    for item in items:
+        if not (here / item).is_dir():
+            raise CorruptCheckpoint(directory, step, f"its item directory {item}/ is missing")
+    if (here / STEP_METADATA).is_file():
+        try:
+            ok = isinstance(json.loads((here / STEP_METADATA).read_bytes()), dict)
+        except (OSError, ValueError) as e:
+            raise CorruptCheckpoint(
+                directory, step, f"{STEP_METADATA} cannot be read ({_reason(e)})"
+            ) from e
+        if not ok:
+            raise CorruptCheckpoint(directory, step, f"{STEP_METADATA} holds no JSON object")
+
+
+def _state_items(directory: str | pathlib.Path, step: int) -> tuple[str, ...]:
+    """The items checkpoint `step` holds its state in: (packed, layout) (one process) or
+    (state,) (several); CorruptCheckpoint where it has neither."""
+    here = pathlib.Path(directory) / str(step)
+    if (here / PACKED).is_dir() or (here / LAYOUT).is_dir():
+        return PACKED, LAYOUT
+    if (here / STATE).is_dir():
+        return (STATE,)
+    raise CorruptCheckpoint(directory, step, f"it has neither {PACKED}/ nor {STATE}/")
 
 
 def fingerprint(config: TrainConfig) -> dict[str, Any]:
@@ -106,27 +193,29 @@ def manager(directory: str | pathlib.Path, keep: int = 3) -> ocp.CheckpointManag
     removing unfinished ones (synchronously: orbax's own clean-up runs in a thread that a second
     manager could race)."""
     clean_unfinished(directory)
-    return ocp.CheckpointManager(
-        pathlib.Path(directory).absolute(),
-        options=ocp.CheckpointManagerOptions(
-            max_to_keep=keep,
-            create=True,
-            enable_async_checkpointing=False,
-            cleanup_tmp_directories=True,
-        ),
-    )
+    with _quiet():
+        return ocp.CheckpointManager(
+            pathlib.Path(directory).absolute(),
+            options=ocp.CheckpointManagerOptions(
+                max_to_keep=keep,
+                create=True,
+                enable_async_checkpointing=False,
+                cleanup_tmp_directories=True,
+            ),
+        )
 
 
 def _reader(directory: str | pathlib.Path) -> ocp.CheckpointManager:
     """A manager for reading: it lists finalized steps only and removes nothing (orbax's
     `read_only` says so in two warnings a call), so evaluating or loading a policy never
     disturbs a run that is saving."""
-    return ocp.CheckpointManager(
-        pathlib.Path(directory).absolute(),
-        options=ocp.CheckpointManagerOptions(
-            create=False, enable_async_checkpointing=False, cleanup_tmp_directories=False
-        ),
-    )
+    with _quiet():
+        return ocp.CheckpointManager(
+            pathlib.Path(directory).absolute(),
+            options=ocp.CheckpointManagerOptions(
+                create=False, enable_async_checkpointing=False, cleanup_tmp_directories=False
+            ),
+        )
 
 
 def _flat(tree: Any) -> dict[str, Any]:
@@ -182,10 +271,6 @@ def _check_layout(layout: list[list[Any]], abstract: dict[str, Any], where: str)
             )
 
 
-def _has_item(m: ocp.CheckpointManager, step: int, item: str) -> bool:
-    return (pathlib.Path(m.directory) / str(step) / item).is_dir()
-
-
 def save(
     mngr: ocp.CheckpointManager,
     step: int,
@@ -220,6 +305,61 @@ def latest_step(directory: str | pathlib.Path) -> int | None:
         return m.latest_step()
 
 
+def finalized_steps(directory: str | pathlib.Path) -> list[int]:
+    """The committed steps, oldest first (a fresh reader's list, as `latest_step`)."""
+    path = pathlib.Path(directory)
+    if not path.is_dir():
+        return []
+    with _reader(path) as m:
+        return sorted(m.all_steps())
+
+
+def newest_intact(
+    directory: str | pathlib.Path,
+    read: Callable[[int], T],
+    skipped: Callable[[CorruptCheckpoint, int], None] | None = None,
+) -> tuple[T, int]:
+    """(read(step), step) of the newest committed step that `read` does not find corrupt: the
+    newest is read and, only where it raises CorruptCheckpoint, the one before, and so on (an
+    intact run reads one). Once one reads, `skipped(error, step read instead)` is called for
+    each corrupt one passed over, newest first. FileNotFoundError where there is no checkpoint;
+    CorruptCheckpoint (step None; one line naming every step and the newest one's reason) where
+    none is intact."""
+    steps = finalized_steps(directory)[::-1]
+    if not steps:
+        raise FileNotFoundError(f"no checkpoint in {directory}")
+    errors: list[CorruptCheckpoint] = []
+    for step in steps:
+        try:
+            out = read(step)
+        except CorruptCheckpoint as e:
+            errors.append(e)
+            continue
+        for e in errors:
+            if skipped is not None:
+                skipped(e, step)
+        return out, step
+    which = ", ".join(str(e.step) for e in errors)
+    verb = "is" if len(errors) == 1 else "are all"
+    newest = errors[0]
+    raise CorruptCheckpoint(
+        directory, None, f"checkpoint {which} {verb} corrupt ({newest.step}: {newest.reason})"
+    )
+
+
+def move_aside(directory: str | pathlib.Path, step: int) -> pathlib.Path:
+    """Renames step directory `step` to `STEP.corrupt` (`STEP.corrupt.2`, ... where that is
+    taken): out of orbax's list of steps, so a resume saves that step afresh and retention never
+    deletes it; it is kept for the user to inspect or remove. Returns its new path."""
+    path = pathlib.Path(directory)
+    aside, n = path / f"{step}{CORRUPT_SUFFIX}", 1
+    while aside.exists():
+        n += 1
+        aside = path / f"{step}{CORRUPT_SUFFIX}.{n}"
+    (path / str(step)).rename(aside)
+    return aside
+
+
 def _step_or_raise(m, directory, step: int | None) -> int:
     """`step`, or the newest committed one; FileNotFoundError if there is none."""
     step = m.latest_step() if step is None else step
@@ -237,102 +377,171 @@ def restore(
     """(state, meta, step) of checkpoint `step` (default the newest); `abstract_state` gives the
     tree structure, shapes and dtypes (e.g. `jax.eval_shape(trainer.init, key)`).
     IncompatibleCheckpoint if it was written under another `config` or does not fit
-    `abstract_state`."""
+    `abstract_state`; CorruptCheckpoint if any of its items (the params too, which the state
+    holds again) cannot be read."""
     with _reader(directory) as m:
         step = _step_or_raise(m, directory, step)
         where = f"checkpoint {step} in {directory}"
-        meta = m.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+        items = _state_items(directory, step)
+        _require(directory, step, ("meta", "params", *items))
+        meta = _restore_meta(m, directory, step)
         if config is not None:
             check_fingerprint(meta, config, where)
         abstract = _flat(abstract_state)
-        if _has_item(m, step, PACKED):
-            flat, layout = _restore_packed(m, step)
+        params = ocp.args.StandardRestore(_local_target(m, directory, step, "params"))
+        if items == (STATE,):
+            saved = _local_target(m, directory, step, STATE)
+            layout = [[k, np.dtype(a.dtype).name, list(a.shape)] for k, a in saved.items()]
             _check_layout(layout, abstract, where)
-        else:
-            try:
+            with _reading(directory, step, "state/, params/"):
                 out = m.restore(
-                    step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract))
+                    step,
+                    args=ocp.args.Composite(
+                        state=ocp.args.StandardRestore(abstract), params=params
+                    ),
                 )
-            except (ValueError, KeyError, TypeError) as e:
-                first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-                raise IncompatibleCheckpoint(
-                    f"{where} does not fit the run's state: {first}"
-                ) from e
             flat = out[STATE]
+        else:
+            flat, layout = _restore_packed(m, directory, step, params=params)
+            _check_layout(layout, abstract, where)
     return _unflat(flat, abstract_state), meta, step
 
 
+def _restore_meta(m: ocp.CheckpointManager, directory, step: int) -> dict[str, Any]:
+    with _reading(directory, step, "meta/"):
+        meta = m.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+    if not isinstance(meta, dict):
+        raise CorruptCheckpoint(directory, step, "meta/ holds no JSON object")
+    return meta
+
+
 def _restore_packed(
-    m: ocp.CheckpointManager, step: int
+    m: ocp.CheckpointManager, directory, step: int, **also: Any
 ) -> tuple[dict[str, np.ndarray], list[list[Any]]]:
-    """({key path: host array}, layout) of a packed checkpoint's state."""
-    with _quiet_missing_item_metadata():
+    """({key path: host array}, layout) of a packed checkpoint's state, read with the items
+    `also` (e.g. `params=...`, read to know they are whole)."""
+    _require(directory, step, (PACKED, LAYOUT))
+    names = "/, ".join((PACKED, LAYOUT, *also)) + "/"
+    with _reading(directory, step, names):
         out = m.restore(
             step,
             args=ocp.args.Composite(
-                packed=ocp.args.StandardRestore(), layout=ocp.args.JsonRestore()
+                packed=ocp.args.StandardRestore(), layout=ocp.args.JsonRestore(), **also
             ),
         )
-    return _unpack(out[PACKED], out[LAYOUT]), out[LAYOUT]
+        flat = _unpack(out[PACKED], out[LAYOUT])
+    return flat, out[LAYOUT]
 
 
-def _local_target(m: ocp.CheckpointManager, step: int, item: str) -> Any:
+def _local_target(m: ocp.CheckpointManager, directory, step: int, item: str) -> Any:
     """A restore target for checkpoint item `item`: its saved shapes and dtypes, every array
     whole on this process's first local device. Restoring without a target uses the saved
     shardings, which fails (orbax: "Topology mismatch") on another device count than the one
-    that saved, e.g. a policy trained on 2 GPUs loaded on a laptop."""
+    that saved, e.g. a policy trained on 2 GPUs loaded on a laptop. CorruptCheckpoint where
+    the item's metadata cannot be read (orbax then returns None)."""
     device = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
     path = pathlib.Path(m.directory) / str(step) / item
-    tree = ocp.StandardCheckpointer().metadata(path).item_metadata.tree
+    with _reading(directory, step, f"{item}/'s metadata"):
+        saved = ocp.StandardCheckpointer().metadata(path)
+    if saved is None or saved.item_metadata is None:
+        raise CorruptCheckpoint(directory, step, f"{item}/'s metadata cannot be read")
     return jax.tree.map(
         lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=device),
-        tree,
+        saved.item_metadata.tree,
         is_leaf=lambda a: hasattr(a, "shape") and hasattr(a, "dtype"),
     )
 
 
 def restore_arrays(directory: str | pathlib.Path, step: int | None = None) -> dict[str, Any]:
     """{key path: numpy array} of the whole state saved as checkpoint `step` (default the
-    newest), without an abstract state: for comparing two runs leaf by leaf."""
+    newest), without an abstract state: for comparing two runs leaf by leaf. CorruptCheckpoint
+    where the state cannot be read."""
     with _reader(directory) as m:
         step = _step_or_raise(m, directory, step)
-        if _has_item(m, step, PACKED):
-            return _restore_packed(m, step)[0]
-        target = _local_target(m, step, STATE)
-        out = m.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target)))
-    return {k: np.asarray(v) for k, v in out[STATE].items()}
+        if _state_items(directory, step) != (STATE,):
+            return _restore_packed(m, directory, step)[0]
+        target = _local_target(m, directory, step, STATE)
+        with _reading(directory, step, "state/"):
+            out = m.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target)))
+            return {k: np.asarray(v) for k, v in out[STATE].items()}
 
 
-class _DropMissingMetadata(logging.Filter):
+QUIET = {
+    "absl": (
+        "Metadata file does not exist",
+        "Failed to get item metadata",
+        "Failed to json parse Metadata file",
+    ),
+    "asyncio": ("unhandled exception during asyncio.run() shutdown",),
+}
+"""Log messages a checkpoint read drops, by logger: orbax warns "Metadata file does not exist:
+.../params/_CHECKPOINT_METADATA" on every restore of one item of a composite checkpoint (it
+writes that file for the whole step only, and the restore is complete without it); the other
+two come with a read that fails, which raises CorruptCheckpoint saying so in one line (asyncio
+logs the other reads' tracebacks, each dozens of lines, as orbax's event loop shuts down), and a
+manager lists steps with an unreadable `STEP_METADATA` after one line of it, for each, that
+`_require` turns into the step's CorruptCheckpoint where the step is read."""
+
+
+class _DropMessages(logging.Filter):
+    def __init__(self, prefixes: tuple[str, ...]):
+        super().__init__()
+        self.prefixes = prefixes
+
     def filter(self, record: logging.LogRecord) -> bool:
-        return not str(record.msg).startswith("Metadata file does not exist")
+        return not str(record.msg).startswith(self.prefixes)
 
 
 @contextlib.contextmanager
-def _quiet_missing_item_metadata():
-    """Orbax warns "Metadata file does not exist: .../params/_CHECKPOINT_METADATA" on every
-    restore of one item of a composite checkpoint (it writes that file for the whole step
-    only); the restore is complete without it, so only that warning is dropped."""
-    log = logging.getLogger("absl")
-    drop = _DropMissingMetadata()
-    log.addFilter(drop)
+def _quiet():
+    """The messages of `QUIET` dropped, only those and only meanwhile."""
+    filters = [(logging.getLogger(name), _DropMessages(p)) for name, p in QUIET.items()]
+    for log, drop in filters:
+        log.addFilter(drop)
     try:
         yield
     finally:
-        log.removeFilter(drop)
+        for log, drop in filters:
+            log.removeFilter(drop)
 
 
 def restore_params(
     directory: str | pathlib.Path, step: int | None = None
 ) -> tuple[Any, dict[str, Any]]:
-    """(params, meta) of checkpoint `step` (default the newest), as nested dicts of arrays."""
-    with _reader(directory) as m, _quiet_missing_item_metadata():
+    """(params, meta) of checkpoint `step` (default the newest), as nested dicts of arrays;
+    CorruptCheckpoint where either cannot be read (the rest of the checkpoint is not read)."""
+    with _reader(directory) as m:
         step = _step_or_raise(m, directory, step)
-        target = _local_target(m, step, "params")
-        out = m.restore(
-            step,
-            args=ocp.args.Composite(
-                params=ocp.args.StandardRestore(target), meta=ocp.args.JsonRestore()
-            ),
+        _require(directory, step, ("params", "meta"))
+        target = _local_target(m, directory, step, "params")
+        with _reading(directory, step, "params/, meta/"):
+            out = m.restore(
+                step,
+                args=ocp.args.Composite(
+                    params=ocp.args.StandardRestore(target), meta=ocp.args.JsonRestore()
+                ),
+            )
+            params = jax.tree.map(jax.numpy.asarray, out["params"])
+        if not isinstance(out["meta"], dict):
+            raise CorruptCheckpoint(directory, step, "meta/ holds no JSON object")
+    return params, out["meta"]
+
+
+def restore_params_step(
+    directory: str | pathlib.Path,
+    step: int | None = None,
+    skipped: Callable[[CorruptCheckpoint, int], None] | None = None,
+) -> tuple[Any, dict[str, Any], int]:
+    """(params, meta, step) of checkpoint `step` (`restore_params`); where `step` is None, of
+    the newest, or given `skipped`, of the newest whose params and meta read
+    (`newest_intact`: `skipped(error, step read instead)` for each corrupt one passed over)."""
+    if step is None and skipped is not None:
+        (params, meta), step = newest_intact(
+            directory, lambda s: restore_params(directory, s), skipped
         )
-    return jax.tree.map(jax.numpy.asarray, out["params"]), out["meta"]
+        return params, meta, step
+    if step is None:
+        step = latest_step(directory)
+        if step is None:
+            raise FileNotFoundError(f"no checkpoint in {directory}")
+    return (*restore_params(directory, step), step)

@@ -239,18 +239,19 @@ def evaluate_run(
     eval_key: int = EVAL_KEY,
     out: str | pathlib.Path | None = None,
     log: Callable[[str], None] = print,
+    skipped: Callable[[checkpoint.CorruptCheckpoint, int], None] | None = None,
 ) -> dict[str, Any]:
-    """Evaluates checkpoint `step` (default the newest) of a run directory, every seed or seed
+    """Evaluates checkpoint `step` (default the newest, or given `skipped` the newest whose
+    params read, `checkpoint.restore_params_step`) of a run directory, every seed or seed
     `seed_index` alone, on `split` of the env it trained on or of world family `world`, and
     writes the result (which names the step and seed index) to `out` (default the run's
     eval.json). Test worlds are held out: their ids are odd, every training world's even
-    (`worlds.py`). The run's config.json is read once and one env is built."""
+    (`worlds.py`). The run's config.json is read once and one env is built. CorruptCheckpoint
+    where the checkpoint read is corrupt."""
     run_dir = policies.resolve_run(run_dir)
     run = policies.run_config(run_dir)
     config = run.train
-    if step is None:
-        step = checkpoint.latest_step(run_dir / "checkpoints")
-    params, _ = checkpoint.restore_params(run_dir / "checkpoints", step)
+    params, _, step = checkpoint.restore_params_step(run_dir / "checkpoints", step, skipped)
     if seed_index is not None:  # a one-seed run of that seed, so the result names it
         params = jax.tree.map(lambda x: x[seed_index : seed_index + 1], params)
         config = config.replace(seed=config.seed + seed_index, num_seeds=1)

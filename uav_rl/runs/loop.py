@@ -23,6 +23,7 @@ import concurrent.futures
 import functools
 import json
 import pathlib
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -42,6 +43,8 @@ from uav_rl.runs import checkpoint, evaluate, files, sinks
 
 print_flushed = functools.partial(print, flush=True)
 """`train_run`'s default log: each line out at once, also into a pipe or a file (`| tee`)."""
+warn_stderr = functools.partial(print, file=sys.stderr, flush=True)
+"""`train_run`'s default for its warnings: stderr, each line at once."""
 
 
 class NonFiniteError(RuntimeError):
@@ -117,16 +120,25 @@ def train_run(
     resume: bool = False,
     tensorboard: bool = False,
     log: Callable[[str], None] = print_flushed,
+    warn: Callable[[str], None] = warn_stderr,
 ) -> dict[str, Any]:
     """Trains on `env_config` (default the paper's env; with `resume`, the run's own from its
     config.json) (or, with `resume`, continues the run in `out` from its newest checkpoint),
     then evaluates on the test split. Returns eval.json's content. The envs are split over
     `config.devices` of every process of a `jax.distributed` job (`distributed.py`); only
     process 0 logs and writes files other than checkpoints. ImportError before anything is
-    written if `tensorboard` is asked for without tensorboardX."""
+    written if `tensorboard` is asked for without tensorboardX.
+
+    A resume whose newest checkpoint is corrupt resumes from the newest intact one
+    (`checkpoint.newest_intact`, which reads no more than it must), as if killed before the
+    corrupt ones were written: process 0 moves each corrupt one aside (`STEP.corrupt`, never
+    deleted) and `warn`s one line for it, and the metrics rows after the step resumed from are
+    trained again. CorruptCheckpoint, with nothing written, moved or deleted, where no
+    checkpoint is intact."""
     mesh = distributed.setup(config)
     main = distributed.is_main_process()
     log = log if main else _silent
+    warn = warn if main else _silent
     writer_class = sinks.tensorboard_writer_class() if tensorboard and main else None
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -171,7 +183,7 @@ def train_run(
             warm_s,
         )
     if not fresh:
-        ts, meta, ckpt_step = checkpoint.restore(ckpt_dir, abstract, config=config)
+        (ts, meta, _), ckpt_step = _restore_intact(ckpt_dir, abstract, config, main, warn)
         wall0 = float(meta["wall_s"])
         if main:
             kept = [r for r in files.read_jsonl(metrics_path) if r["iteration"] <= ckpt_step]
@@ -214,6 +226,24 @@ def train_run(
 
 def _silent(_: str) -> None:
     pass
+
+
+def _restore_intact(ckpt_dir: pathlib.Path, abstract, config: TrainConfig, main: bool, warn):
+    """`checkpoint.restore` of the newest intact checkpoint, and its step; each corrupt one
+    passed over is moved aside (by process 0), with one line to `warn`."""
+    skipped: list[checkpoint.CorruptCheckpoint] = []
+    out = checkpoint.newest_intact(
+        ckpt_dir,
+        lambda step: checkpoint.restore(ckpt_dir, abstract, step, config=config),
+        lambda e, _: skipped.append(e),
+    )
+    for e in skipped:
+        aside = checkpoint.move_aside(ckpt_dir, e.step) if main else None
+        warn(
+            f"{e}; moved it to {aside}, resuming from checkpoint {out[1]} (the iterations "
+            "after it train again)"
+        )
+    return out
 
 
 def _loop(compiled, ts, config: TrainConfig, ckpt_dir, report, line, wall0: float):

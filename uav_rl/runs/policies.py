@@ -148,9 +148,22 @@ def make_env_for(run: str | pathlib.Path, **overrides) -> Env:
     return env_for(load_env_config(run), **overrides)
 
 
-def load_params(run: str | pathlib.Path, seed_index: int = 0, step: int | None = None):
-    """Params of run `seed_index` (0 .. num_seeds - 1) from the newest checkpoint (or `step`)."""
-    params, _ = checkpoint.restore_params(resolve_run(run) / "checkpoints", step)
+def load_params(
+    run: str | pathlib.Path,
+    seed_index: int = 0,
+    step: int | None = None,
+    skipped: Callable[[checkpoint.CorruptCheckpoint, int], None] | None = None,
+):
+    """Params of run `seed_index` (0 .. num_seeds - 1) from checkpoint `step`, default the
+    newest, or given `skipped` the newest intact one (`checkpoint.restore_params_step`).
+    CorruptCheckpoint where the checkpoint read is corrupt."""
+    params, _, _ = checkpoint.restore_params_step(resolve_run(run) / "checkpoints", step, skipped)
+    return seed_params(params, seed_index)
+
+
+def seed_params(params: Any, seed_index: int) -> Any:
+    """Seed `seed_index`'s params of a checkpoint's `params` [S, ...]; ValueError naming the
+    range where the run has no such seed."""
     num_seeds = jax.tree.leaves(params)[0].shape[0]
     if not 0 <= seed_index < num_seeds:
         raise ValueError(f"seed_index must be in [0, {num_seeds}); got {seed_index}")
@@ -228,10 +241,13 @@ def policy_source(
     deterministic: bool = True,
     seed_index: int = 0,
     step: int | None = None,
+    skipped: Callable[[checkpoint.CorruptCheckpoint, int], None] | None = None,
 ) -> PolicySource:
     """The policy `name` names, on `env`: `greedy` or `oracle` (a baseline), else a run
-    directory or `pretrained:NAME` (checkpoint `step`, default the newest; seed `seed_index`;
-    argmax or sampled by `deterministic`). ValueError for a name that is none of them."""
+    directory or `pretrained:NAME` (checkpoint `step`, default the newest, or given `skipped`
+    the newest intact one, `load_params`; seed `seed_index`; argmax or sampled by
+    `deterministic`). ValueError for a name that is none of them; CorruptCheckpoint where the
+    checkpoint read is corrupt."""
     if name == "greedy":
         return PolicySource(baselines.greedy_policy(env), "greedy baseline")
     if name == "oracle":
@@ -239,7 +255,7 @@ def policy_source(
         return PolicySource(act, "oracle baseline", plan=plan)
     run = source_run(name)
     config = load_config(run)
-    params = load_params(run, seed_index, step)
+    params = load_params(run, seed_index, step, skipped)
     return PolicySource(
         act_fn(networks_for(config.ppo, env.num_actions), config.ppo),
         f"{run.name} (seed index {seed_index})",
