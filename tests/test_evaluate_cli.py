@@ -55,7 +55,9 @@ def run_dir(tmp_path_factory):
 def test_default_out_names(run_dir, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     args = evaluate.parse([str(run_dir)])
-    assert args.out == run_dir / "eval_test_argmax_100.json" and args.step == 2  # the newest
+    # no --step: None, and main reads the newest intact checkpoint (tests/runs/
+    # test_corrupt_checkpoint.py), recorded as checkpoint_step (test_every_seed_of_the_newest...)
+    assert args.out == run_dir / "eval_test_argmax_100.json" and args.step is None
     args = evaluate.parse([str(run_dir), "--world", "forest", "--stochastic", "--episodes", "7"])
     assert args.out == run_dir / "eval_forest_test_sampled_7.json" and not args.deterministic
     args = evaluate.parse([str(run_dir), "--split", "train", "--seed-index", "1", "--step", "1"])
