@@ -15,13 +15,14 @@ import dataclasses
 import json
 import pathlib
 import shutil
+import sys
 from types import SimpleNamespace
 
 import jax
 import numpy as np
 import pytest
 
-from uav_rl import evaluate
+from uav_rl import evaluate, export, plot, render, rendering
 from uav_rl import train as train_cli
 from uav_rl.config import EnvConfig
 from uav_rl.ppo import networks as nets
@@ -207,6 +208,53 @@ def test_evaluate_with_no_intact_checkpoint_exits_2(copy, fake_episodes, capfd):
     assert not fake_episodes
 
 
+@pytest.mark.parametrize("cli", [evaluate, render, plot, export])
+def test_every_reading_command_exits_2_where_no_checkpoint_is_intact(
+    cli, copy, tmp_path, monkeypatch, capfd
+):
+    """evaluate, render, plot and export: one line, status 2, nothing written (render's
+    renderer stubbed: it is started before the policy is loaded, and needs OpenGL)."""
+    monkeypatch.setattr(
+        rendering, "make_renderer", lambda *a, **k: SimpleNamespace(close=lambda: None)
+    )
+    ckpts = copy / "checkpoints"
+    for step in STEPS:
+        corrupt(ckpts / str(step), "meta/metadata", "emptied")
+    out = tmp_path / "out"
+    argv = {
+        evaluate: ["--episodes", "1", "--out", f"{out}.json"],
+        render: ["--episodes", "1", "--out", f"{out}.gif"],
+        plot: ["--episodes", "1", "--out", f"{out}.png"],
+        export: ["--out", f"{out}.onnx"],
+    }[cli]
+    capfd.readouterr()
+    with pytest.raises(SystemExit) as e:
+        cli.main([str(copy), *argv])
+    assert e.value.code == 2
+    err = one_line(capfd.readouterr().err)
+    name = "RUN_OR_NAME" if cli is export else "RUN_DIR"
+    assert err == (
+        f"{cli.PROG}: error: {name}: no intact checkpoint in {ckpts}: checkpoint 3, 2, 1 are "
+        "all corrupt (3: meta/ cannot be read (meta/metadata is empty: Expecting value: line 1 "
+        "column 1 (char 0)))"
+    ), err
+    assert not list(tmp_path.glob("out*"))
+
+
+def test_export_falls_back_and_names_the_step_it_read(made, copy, tmp_path, capfd):
+    import onnx
+
+    ckpts = copy / "checkpoints"
+    corrupt(ckpts / "3", "params/data", "emptied")
+    capfd.readouterr()
+    export.main([str(copy), "--out", str(tmp_path / "p.onnx")])
+    err = one_line(capfd.readouterr().err)
+    assert err.startswith(f"{export.PROG}: warning: checkpoint 3 in {ckpts} is corrupt: "), err
+    assert err.endswith("; using checkpoint 2 instead"), err
+    meta = export.onnx_meta(onnx.load(tmp_path / "p.onnx"))
+    assert json.loads(meta["provenance"])["step"] == 2
+
+
 def test_newest_intact_reads_the_newest_only_unless_it_is_corrupt(made, copy):
     ckpts = copy / "checkpoints"
     read = []
@@ -231,6 +279,35 @@ def test_newest_intact_reads_the_newest_only_unless_it_is_corrupt(made, copy):
         checkpoint.restore_params_step(ckpts, 3, skipped=lambda e, s: None)
     with pytest.raises(FileNotFoundError):
         checkpoint.newest_intact(copy / "none", params_of)
+
+
+def test_late_callbacks_of_a_failed_read_are_dropped(copy, monkeypatch):
+    """TensorStore reads still in flight when a restore fails call back into orbax's closed
+    event loop later; Python reports those as unraisable `RuntimeError: Event loop is closed`
+    tracebacks on stderr. After a failed read they are dropped, and nothing else is."""
+    seen = []
+    monkeypatch.setattr(sys, "unraisablehook", seen.append)
+
+    def call_soon_threadsafe():  # where asyncio raises it
+        raise RuntimeError("Event loop is closed")
+
+    def unraisable(f):
+        try:
+            f()
+        except Exception as e:
+            return SimpleNamespace(exc_type=type(e), exc_value=e, exc_traceback=e.__traceback__)
+
+    def other():
+        raise RuntimeError("Event loop is closed")
+
+    sys.unraisablehook(late := unraisable(call_soon_threadsafe))
+    assert seen == [late]  # before a failed read: as ever
+    corrupt(copy / "checkpoints" / "3", "packed/data", "truncated")
+    with pytest.raises(checkpoint.CorruptCheckpoint):
+        checkpoint.restore_arrays(copy / "checkpoints", 3)
+    sys.unraisablehook(unraisable(call_soon_threadsafe))
+    sys.unraisablehook(elsewhere := unraisable(other))
+    assert seen == [late, elsewhere]
 
 
 def test_move_aside_keeps_every_corrupt_copy(copy):
@@ -314,7 +391,12 @@ def test_resume_moves_a_corrupt_newest_aside_and_resumes_from_the_one_before(
     assert len((run / "progress.csv").read_text().splitlines()) == 1 + len(rows(trained))
 
 
-def test_resume_with_no_intact_checkpoint_exits_2_and_changes_nothing(trained, tmp_path, capfd):
+def test_resume_with_no_intact_checkpoint_exits_2_and_changes_nothing(
+    trained, tmp_path, capfd, monkeypatch
+):
+    """At once: before the iteration is traced or any compile is started in the background."""
+    traced = []
+    monkeypatch.setattr(loop.programs, "seed_halves", lambda *a: traced.append(a))
     run = tmp_path / "run"
     shutil.copytree(trained, run)
     ckpts = run / "checkpoints"
@@ -332,3 +414,4 @@ def test_resume_with_no_intact_checkpoint_exits_2_and_changes_nothing(trained, t
     ), err
     after = {str(p.relative_to(run)): p.read_bytes() for p in run.rglob("*") if p.is_file()}
     assert after == before
+    assert not traced

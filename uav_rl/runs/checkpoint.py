@@ -35,6 +35,8 @@ import json
 import logging
 import pathlib
 import shutil
+import sys
+import traceback
 from collections.abc import Callable
 from typing import Any, TypeVar
 
@@ -99,17 +101,76 @@ def _reason(e: BaseException) -> str:
 
 
 @contextlib.contextmanager
-def _reading(directory: str | pathlib.Path, step: int, items: str):
+def _reading(directory: str | pathlib.Path, step: int, *items: str, what: str = ""):
     """Any error while items `items` of checkpoint `step` are read (orbax's, TensorStore's,
-    the JSON decoder's) raised as a CorruptCheckpoint naming them; IncompatibleCheckpoint and
-    CorruptCheckpoint pass as they are. Meanwhile the log messages of `QUIET` are dropped."""
+    the JSON decoder's) raised as a CorruptCheckpoint naming them (the one whose directory the
+    error names, where it names one) and `what` of them (e.g. "'s metadata");
+    IncompatibleCheckpoint and CorruptCheckpoint pass as they are. Meanwhile the log messages of
+    `QUIET` are dropped."""
     try:
         with _quiet():
             yield
     except (IncompatibleCheckpoint, CorruptCheckpoint):
         raise
     except Exception as e:
-        raise CorruptCheckpoint(directory, step, f"{items} cannot be read ({_reason(e)})") from e
+        _drop_late_callbacks()
+        reason = _reason(e)
+        named = [i for i in items if f"/{step}/{i}/" in reason]
+        found = _diagnose(directory, step, named if len(named) == 1 else items)
+        if found:  # the file at fault, and its item
+            named, reason = [found[0]], f"{found[1]}: {reason}"
+        which = ", ".join(f"{i}/" for i in (named if len(named) == 1 else items))
+        raise CorruptCheckpoint(directory, step, f"{which}{what} cannot be read ({reason})") from e
+
+
+def _drop_late_callbacks() -> None:
+    """After a failed read, for the rest of the process: TensorStore reads of the same restore
+    that were still in flight complete later and call back into orbax's event loop, which the
+    failure has closed; Python reports each as an unraisable `RuntimeError: Event loop is
+    closed` (a traceback on stderr, perhaps minutes later in a resumed run). Only those are
+    dropped; every other unraisable goes to the hook that was there."""
+    previous = sys.unraisablehook
+    if getattr(previous, "drops_late_callbacks", False):
+        return
+
+    def hook(unraisable) -> None:
+        e = unraisable.exc_value
+        frames = traceback.extract_tb(unraisable.exc_traceback)
+        late = isinstance(e, RuntimeError) and str(e) == "Event loop is closed"
+        if late and any(f.name == "call_soon_threadsafe" for f in frames):
+            return
+        previous(unraisable)
+
+    hook.drops_late_callbacks = True
+    sys.unraisablehook = hook
+
+
+JSON_FILES = ("metadata", "_METADATA", "_sharding", "process_0")
+"""Names of the JSON files orbax writes in an item (`process_0`: under array_metadatas/)."""
+
+
+def _diagnose(directory: str | pathlib.Path, step: int, items) -> tuple[str, str] | None:
+    """After a failed read only: (item, "FILE is empty") for the first empty file of `items`,
+    or (item, "FILE is not JSON") for the first of their `JSON_FILES` that does not parse;
+    None where neither is found."""
+    here = pathlib.Path(directory) / str(step)
+    files = [
+        (i, p)
+        for i in items
+        if (here / i).is_dir()
+        for p in sorted((here / i).rglob("*"))
+        if p.is_file()
+    ]
+    for i, p in files:
+        if p.stat().st_size == 0:
+            return i, f"{p.relative_to(here)} is empty"
+    for i, p in files:
+        if p.name in JSON_FILES:
+            try:
+                json.loads(p.read_bytes())
+            except ValueError:
+                return i, f"{p.relative_to(here)} is not JSON"
+    return None
 
 
 def _require(directory: str | pathlib.Path, step: int, items: tuple[str, ...]) -> None:
@@ -122,12 +183,12 @@ def _require(directory: str | pathlib.Path, step: int, items: tuple[str, ...]) -
         if not (here / item).is_dir():
             raise CorruptCheckpoint(directory, step, f"its item directory {item}/ is missing")
     if (here / STEP_METADATA).is_file():
+        text = (here / STEP_METADATA).read_bytes()
         try:
-            ok = isinstance(json.loads((here / STEP_METADATA).read_bytes()), dict)
-        except (OSError, ValueError) as e:
-            raise CorruptCheckpoint(
-                directory, step, f"{STEP_METADATA} cannot be read ({_reason(e)})"
-            ) from e
+            ok = isinstance(json.loads(text), dict)
+        except ValueError as e:
+            why = "is empty" if not text else f"is not JSON ({_reason(e)})"
+            raise CorruptCheckpoint(directory, step, f"{STEP_METADATA} {why}") from e
         if not ok:
             raise CorruptCheckpoint(directory, step, f"{STEP_METADATA} holds no JSON object")
 
@@ -382,18 +443,19 @@ def restore(
     with _reader(directory) as m:
         step = _step_or_raise(m, directory, step)
         where = f"checkpoint {step} in {directory}"
-        items = _state_items(directory, step)
-        _require(directory, step, ("meta", "params", *items))
+        _require(directory, step, ("meta",))
         meta = _restore_meta(m, directory, step)
-        if config is not None:
+        if config is not None:  # first: a checkpoint of another run is that, whole or not
             check_fingerprint(meta, config, where)
+        items = _state_items(directory, step)
+        _require(directory, step, ("params", *items))
         abstract = _flat(abstract_state)
         params = ocp.args.StandardRestore(_local_target(m, directory, step, "params"))
         if items == (STATE,):
             saved = _local_target(m, directory, step, STATE)
             layout = [[k, np.dtype(a.dtype).name, list(a.shape)] for k, a in saved.items()]
             _check_layout(layout, abstract, where)
-            with _reading(directory, step, "state/, params/"):
+            with _reading(directory, step, STATE, "params"):
                 out = m.restore(
                     step,
                     args=ocp.args.Composite(
@@ -408,7 +470,7 @@ def restore(
 
 
 def _restore_meta(m: ocp.CheckpointManager, directory, step: int) -> dict[str, Any]:
-    with _reading(directory, step, "meta/"):
+    with _reading(directory, step, "meta"):
         meta = m.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
     if not isinstance(meta, dict):
         raise CorruptCheckpoint(directory, step, "meta/ holds no JSON object")
@@ -421,8 +483,7 @@ def _restore_packed(
     """({key path: host array}, layout) of a packed checkpoint's state, read with the items
     `also` (e.g. `params=...`, read to know they are whole)."""
     _require(directory, step, (PACKED, LAYOUT))
-    names = "/, ".join((PACKED, LAYOUT, *also)) + "/"
-    with _reading(directory, step, names):
+    with _reading(directory, step, PACKED, LAYOUT, *also):
         out = m.restore(
             step,
             args=ocp.args.Composite(
@@ -441,10 +502,12 @@ def _local_target(m: ocp.CheckpointManager, directory, step: int, item: str) -> 
     the item's metadata cannot be read (orbax then returns None)."""
     device = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
     path = pathlib.Path(m.directory) / str(step) / item
-    with _reading(directory, step, f"{item}/'s metadata"):
+    with _reading(directory, step, item, what="'s metadata"):
         saved = ocp.StandardCheckpointer().metadata(path)
     if saved is None or saved.item_metadata is None:
-        raise CorruptCheckpoint(directory, step, f"{item}/'s metadata cannot be read")
+        found = _diagnose(directory, step, (item,))
+        why = found[1] if found else "orbax reads none from it"
+        raise CorruptCheckpoint(directory, step, f"{item}/'s metadata cannot be read ({why})")
     return jax.tree.map(
         lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=device),
         saved.item_metadata.tree,
@@ -461,7 +524,7 @@ def restore_arrays(directory: str | pathlib.Path, step: int | None = None) -> di
         if _state_items(directory, step) != (STATE,):
             return _restore_packed(m, directory, step)[0]
         target = _local_target(m, directory, step, STATE)
-        with _reading(directory, step, "state/"):
+        with _reading(directory, step, STATE):
             out = m.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target)))
             return {k: np.asarray(v) for k, v in out[STATE].items()}
 
@@ -514,7 +577,7 @@ def restore_params(
         step = _step_or_raise(m, directory, step)
         _require(directory, step, ("params", "meta"))
         target = _local_target(m, directory, step, "params")
-        with _reading(directory, step, "params/, meta/"):
+        with _reading(directory, step, "params", "meta"):
             out = m.restore(
                 step,
                 args=ocp.args.Composite(

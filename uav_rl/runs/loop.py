@@ -156,11 +156,14 @@ def train_run(
     wall0 = 0.0
     abstract = jax.eval_shape(init, keys)
     fresh = not (resume and checkpoint.latest_step(ckpt_dir) is not None)
-    if fresh:  # the initial state's program, traced first and compiled in a thread
+    if not fresh:  # before anything compiles: a run that cannot resume (no intact checkpoint,
+        # or another config's) stops at once, with no compile left running in the background
+        (restored, meta, _), ckpt_step = _restore_intact(ckpt_dir, abstract, config, main, warn)
+    else:  # the initial state's program, traced first and compiled in a thread
         init_compiling = concurrent.futures.ThreadPoolExecutor(1).submit(init.lower(keys).compile)
-    # the iteration compiles from the state's shapes in a thread, while the state is built, and
-    # the test evaluation in another, while the state is built and training runs. Both start
-    # once the iteration is traced.
+    # the iteration compiles from the state's shapes in a thread, while the initial state is
+    # built, and the test evaluation in another, while training runs. Both start once the
+    # iteration is traced.
     lowered = threading.Event()
     t_lower = time.perf_counter()
     halves = programs.seed_halves(trainer, abstract)
@@ -183,8 +186,7 @@ def train_run(
             warm_s,
         )
     if not fresh:
-        (ts, meta, _), ckpt_step = _restore_intact(ckpt_dir, abstract, config, main, warn)
-        wall0 = float(meta["wall_s"])
+        ts, wall0 = restored, float(meta["wall_s"])
         if main:
             kept = [r for r in files.read_jsonl(metrics_path) if r["iteration"] <= ckpt_step]
             files.write_atomic(metrics_path, "".join(json.dumps(r) + "\n" for r in kept))
