@@ -141,6 +141,26 @@ def same(a, b) -> bool:
     return len(la) == len(lb) and all(np.array_equal(x, y) for x, y in zip(la, lb, strict=True))
 
 
+def test_the_flat_layout_tells_corrupt_from_incompatible(made, tmp_path):
+    """A multi-process run's checkpoint (item `state`, no packing): an abstract state it does
+    not fit is IncompatibleCheckpoint, found from the item's metadata before any array is read;
+    a cut-short array is CorruptCheckpoint."""
+    ckpts = tmp_path / "flat"
+    mngr = checkpoint.manager(ckpts)
+    checkpoint.save(mngr, 1, _state(made.params[1]), {"wall_s": 0.0}, packed=False)
+    mngr.close()
+    restored, _, _ = checkpoint.restore(ckpts, made.abstract)
+    assert same(restored.params, made.params[1])
+    wrong = jax.eval_shape(lambda: _state(jax.tree.map(lambda x: x[:1], made.params[1])))
+    with pytest.raises(checkpoint.IncompatibleCheckpoint, match="does not fit the run's state"):
+        checkpoint.restore(ckpts, wrong)
+    corrupt(ckpts / "1", "state/data", "truncated")
+    with pytest.raises(checkpoint.CorruptCheckpoint, match=r"is corrupt: state/ cannot be read"):
+        checkpoint.restore(ckpts, made.abstract)
+    with pytest.raises(checkpoint.CorruptCheckpoint, match=r"is corrupt: state/ cannot be read"):
+        checkpoint.restore_arrays(ckpts)
+
+
 @pytest.mark.parametrize(("kind", "how", "params_need_it"), KINDS)
 def test_each_file_kind_raises_one_line_and_evaluate_exits_2(
     kind, how, params_need_it, made, copy, fake_episodes, capfd
