@@ -23,8 +23,10 @@ Headless: MuJoCo's EGL backend (a GPU, or Mesa's EGL), or OSMesa on a CPU machin
 (`rendering.ensure_gl_backend`), from the command and from Python (`main(argv)`, a notebook)
 alike; a `MUJOCO_GL` that is set is used as it is. MP4 and GIF need the `render` extra (`pip
 install 'uav_rl[render]'`); without it the command stops with one line first. A bad flag, run
-or --out exits 2 with one line before any episode is flown; a renderer that cannot start
-exits 1 with one line. The frames are drawn by `uav_rl/rendering.py`.
+or --out exits 2 with one line before any episode is flown, and so does a run whose every
+checkpoint is corrupt (a corrupt newest one is passed over for the one before, with a warning
+line); a renderer that cannot start exits 1 with one line. The frames are drawn by
+`uav_rl/rendering.py`.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ from uav_rl import evaluation, extras, rendering
 from uav_rl.cli import flight
 from uav_rl.cli.parsing import fail
 from uav_rl.cli.runs import check_output
-from uav_rl.runs import policies
+from uav_rl.runs import checkpoint, policies
 from uav_rl.validation import check, is_int
 
 PROG = "python -m uav_rl.render"
@@ -103,9 +105,16 @@ def run(args: RenderArgs) -> None:
     except rendering.NoGLBackend as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         raise SystemExit(1) from None
-    source = policies.policy_source(
-        args.source, env, deterministic=args.deterministic, seed_index=args.seed_index or 0
-    )
+    try:
+        source = policies.policy_source(
+            args.source,
+            env,
+            deterministic=args.deterministic,
+            seed_index=args.seed_index or 0,
+            skipped=flight.warn_skipped(PROG),
+        )
+    except checkpoint.CorruptCheckpoint as e:
+        fail(PROG, f"RUN_DIR: {e}")
     # episode i is episode i of `python -m uav_rl.evaluate` and `uav_rl.plot` (the same keys)
     eps = evaluation.run_episodes(
         env,

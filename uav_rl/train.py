@@ -17,8 +17,11 @@ worlds of the same family. The families forest and city are held out for evaluat
 
 `--resume RUN_DIR` continues a run from its newest finalized checkpoint, with the config of
 RUN_DIR/config.json: a run killed at any moment ends as the uninterrupted one would, bit for bit
-on the CPU (`docs/robustness.md`). Only `--max-iterations` / `--max-env-steps` may change its
-limits; any other flag given must match the run's config, and no --env. flag is taken.
+on the CPU (`docs/robustness.md`). A corrupt checkpoint (a file of it truncated or emptied) is
+moved aside to RUN/checkpoints/STEP.corrupt with one warning line, and the run resumes from the
+newest intact one before it; with none intact it exits 2, moving nothing. Only
+`--max-iterations` / `--max-env-steps` may change its limits; any other flag given must match
+the run's config, and no --env. flag is taken.
 
 A smoke run (`SMOKE`: three iterations to see that everything works) evaluates on 10 test
 episodes, argmax only, instead of 100 + 1,000 with argmax and with sampled actions:
@@ -309,8 +312,9 @@ def main(argv: list[str] | None = None) -> None:
             preset_name=preset_name,
             resume=args.resume is not None,
             tensorboard=args.tensorboard,
+            warn=lambda line: print(f"{PROG}: warning: {line}", file=sys.stderr, flush=True),
         )
-    except checkpoint.IncompatibleCheckpoint as e:
+    except (checkpoint.IncompatibleCheckpoint, checkpoint.CorruptCheckpoint) as e:
         cli.fail(PROG, f"--resume {out}: {e}")
     except ConfigError as e:  # found at start-up against the machine, e.g. --devices 2 on 1
         cli.fail(PROG, f"{cli.flag(e.field)} must be {e.allowed}; got {e.value!r}")
