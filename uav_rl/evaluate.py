@@ -90,7 +90,7 @@ def main(argv: list[str] | None = None) -> None:
             skipped=flight.warn_skipped(PROG),
         )
     except CorruptCheckpoint as e:
-        fail(PROG, f"RUN_DIR: {e}")
+        fail(PROG, f"RUN: {e}")
     print(f"wrote {args.out}")
 
 

@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> None:
             skipped=flight.warn_skipped(PROG),
         )
     except CorruptCheckpoint as e:
-        fail(PROG, f"RUN_DIR: {e}")
+        fail(PROG, f"RUN: {e}")
     goals = int(eps["goal_reached"].sum())
     print(f"{goals}/{args.episodes} goals; wrote {args.out}")
 

@@ -114,7 +114,7 @@ def run(args: RenderArgs) -> None:
             skipped=flight.warn_skipped(PROG),
         )
     except checkpoint.CorruptCheckpoint as e:
-        fail(PROG, f"RUN_DIR: {e}")
+        fail(PROG, f"RUN: {e}")
     # episode i is episode i of `python -m uav_rl.evaluate` and `uav_rl.plot` (the same keys)
     eps = evaluation.run_episodes(
         env,

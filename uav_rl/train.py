@@ -15,8 +15,8 @@ preset unless --preset or --config-file says otherwise; the test evaluation then
 worlds of the same family. The families forest and city are held out for evaluation
 (`python -m uav_rl.evaluate RUN --world forest`): `--world` refuses them.
 
-`--resume RUN_DIR` continues a run from its newest finalized checkpoint, with the config of
-RUN_DIR/config.json: a run killed at any moment ends as the uninterrupted one would, bit for bit
+`--resume RUN` continues a run from its newest finalized checkpoint, with the config of
+RUN/config.json: a run killed at any moment ends as the uninterrupted one would, bit for bit
 on the CPU (`docs/robustness.md`). A corrupt checkpoint (a file of it truncated or emptied) is
 moved aside to RUN/checkpoints/STEP.corrupt with one warning line, and the run resumes from the
 newest intact one before it; with none intact it exits 2, moving nothing. Only
@@ -83,7 +83,7 @@ class Args:
     """The run's configuration (flags without a prefix)."""
     env: EnvConfig = EnvConfig()
     """The env to train on: the preset's (or the --config-file's), its world --world's. Each
-    field is checked by `EnvConfig` and recorded in RUN_DIR/config.json's env."""
+    field is checked by `EnvConfig` and recorded in RUN/config.json's env."""
     preset: Literal["paper", "fast", "worlds"] = "paper"
     """Which preset supplies the defaults: paper, fast or worlds (the default with a sampled
     --world)."""
@@ -100,7 +100,7 @@ class Args:
     """Continue the run in this directory from its newest finalized checkpoint, with its own
     config (only --max-iterations / --max-env-steps may change)."""
     tensorboard: bool = False
-    """Also log every metric to RUN_DIR/tensorboard (needs tensorboardX: the `tensorboard`
+    """Also log every metric to RUN/tensorboard (needs tensorboardX: the `tensorboard`
     extra)."""
     compile_cache: bool = True
     """Keep compiled programs on disk (`uav_rl/compile_cache.py`, ~/.cache/uav_rl/jax), so
@@ -228,7 +228,7 @@ def _resumed(args: Args, argv: list[str]) -> tuple[TrainConfig, str | None]:
             cli.fail(
                 PROG,
                 f"{a} {want!r} does not match the run in {run} ({field}={have!r}); --resume "
-                "takes its config from RUN_DIR/config.json, only --max-iterations and "
+                "takes its config from RUN/config.json, only --max-iterations and "
                 "--max-env-steps may change",
             )
     if cli.given(argv, "--config-file") and checkpoint.fingerprint(

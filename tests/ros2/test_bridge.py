@@ -236,7 +236,7 @@ def test_cli_errors_are_one_line(capsys):
         (["sim", "--episodes", "0"], "--episodes must be an int >= 1; got 0"),
         (["sim", "--rate-hz", "-1"], "--rate-hz must be a number > 0"),
         (["fly"], "the command must be one of sim, pilot, dds-config; got 'fly'"),
-        (["pilot"], "give RUN_OR_NAME"),
+        (["pilot"], "give RUN:"),
         (["pilot", "pretrained:nope"], "unknown pretrained policy 'pretrained:nope'"),
         (
             ["pilot", "pretrained:fast", "--stale-after-s", "0"],

@@ -183,7 +183,7 @@ def test_each_file_kind_raises_one_line_and_evaluate_exits_2(
             evaluate.main([str(copy), "--step", "3", "--episodes", "2"])
         assert exit_.value.code == 2
         err = one_line(capfd.readouterr().err)
-        assert err.startswith(f"{evaluate.PROG}: error: RUN_DIR: checkpoint 3 in {ckpts}"), err
+        assert err.startswith(f"{evaluate.PROG}: error: RUN: checkpoint 3 in {ckpts}"), err
         assert not fake_episodes
     else:  # the params are whole: evaluate flies them
         params, _ = checkpoint.restore_params(ckpts, 3)
@@ -222,7 +222,7 @@ def test_evaluate_with_no_intact_checkpoint_exits_2(copy, fake_episodes, capfd):
     assert e.value.code == 2
     err = one_line(capfd.readouterr().err)
     assert err.startswith(
-        f"{evaluate.PROG}: error: RUN_DIR: no intact checkpoint in {ckpts}: "
+        f"{evaluate.PROG}: error: RUN: no intact checkpoint in {ckpts}: "
         "checkpoint 3, 2, 1 are all corrupt (3: params/"
     ), err
     assert not fake_episodes
@@ -252,7 +252,7 @@ def test_every_reading_command_exits_2_where_no_checkpoint_is_intact(
         cli.main([str(copy), *argv])
     assert e.value.code == 2
     err = one_line(capfd.readouterr().err)
-    name = "RUN_OR_NAME" if cli is export else "RUN_DIR"
+    name = "RUN"
     assert err == (
         f"{cli.PROG}: error: {name}: no intact checkpoint in {ckpts}: checkpoint 3, 2, 1 are "
         "all corrupt (3: meta/ cannot be read (meta/metadata is empty: Expecting value: line 1 "

@@ -2,7 +2,7 @@
 
     sim [--world NAME] [--split test] [--seed N] [--episodes N]
         [--rate-hz R | --as-fast-as-possible] [--out EVENTS.jsonl]
-    pilot RUN_OR_NAME [--stale-after-s S] [--exit-on-stale]
+    pilot RUN [--stale-after-s S] [--exit-on-stale]
     dds-config                      the loopback-only Cyclone DDS XML both use (for ROS 2 nodes)
 
 Both keep DDS on the loopback interface unless given `--use-env-dds-config`; `--domain-id`
@@ -69,8 +69,8 @@ class SimArgs(DdsArgs):
     """No command for this long: hover (real time; default 3 control periods), or give up
     (lock-step; default 10 s after the first answer)."""
     env_of: str | None = None
-    """Fly the env a run trained on (RUN_DIR or pretrained:NAME): its image size, speeds and
-    world; default the paper's defaults."""
+    """Fly the env a run trained on (a run directory or pretrained:NAME): its image size,
+    speeds and world; default the paper's defaults."""
     out: pathlib.Path | None = None
     """Also write each episode's end event (JSON) as a line of this file, as it ends."""
 
@@ -99,7 +99,7 @@ class SimArgs(DdsArgs):
 class PilotArgs(DdsArgs):
     """Fly a trained policy over ROS 2: depth, odometry and goal in, geometry_msgs/Twist out."""
 
-    run: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="RUN_OR_NAME")] = ""
+    run: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="RUN")] = ""
     """A run directory written by `python -m uav_rl.train`, or a shipped policy
     (pretrained:fast, pretrained:random)."""
     seed_index: int = 0
@@ -186,7 +186,7 @@ def pilot_main(argv: list[str]) -> int:
     prog = f"{PROG} pilot"
     args = _parse(PilotArgs, prog, argv)
     if not args.run:
-        fail(prog, "give RUN_OR_NAME: a run directory or pretrained:NAME (e.g. pretrained:fast)")
+        fail(prog, "give RUN: a run directory or pretrained:NAME (e.g. pretrained:fast)")
 
     from uav_rl import compile_cache
     from uav_rl.ros2 import pilot, transport
