@@ -329,6 +329,18 @@ def test_late_callbacks_of_a_failed_read_are_dropped(copy, monkeypatch):
     sys.unraisablehook(elsewhere := unraisable(other))
     assert seen == [late, elsewhere]
 
+    def shard_read():  # orbax >= 0.12: a shard read of the failed restore, collected unawaited
+        raise Exception("Encountered error while reading array index: (slice(0, 2, 1),)")
+
+    def coroutine(name):
+        return SimpleNamespace(
+            **vars(unraisable(shard_read)), object=SimpleNamespace(__qualname__=name)
+        )
+
+    sys.unraisablehook(coroutine("_read_array_index_and_device_put"))
+    sys.unraisablehook(mine := coroutine("my_coroutine"))
+    assert seen == [late, elsewhere, mine]
+
 
 def test_move_aside_keeps_every_corrupt_copy(copy):
     ckpts = copy / "checkpoints"

@@ -132,8 +132,9 @@ def _drop_late_callbacks() -> None:
     """After a failed read, for the rest of the process: TensorStore reads of the same restore
     that were still in flight complete later and call back into orbax's event loop, which the
     failure has closed; Python reports each as an unraisable `RuntimeError: Event loop is
-    closed` (a traceback on stderr, perhaps minutes later in a resumed run). Only those are
-    dropped; every other unraisable goes to the hook that was there."""
+    closed` (a traceback on stderr, perhaps minutes later in a resumed run); with orbax >= 0.12
+    the read's other shard coroutines are collected unawaited, each with the read's error. Only
+    those are dropped; every other unraisable goes to the hook that was there."""
     previous = sys.unraisablehook
     if getattr(previous, "drops_late_callbacks", False):
         return
@@ -143,6 +144,13 @@ def _drop_late_callbacks() -> None:
         frames = traceback.extract_tb(unraisable.exc_traceback)
         late = isinstance(e, RuntimeError) and str(e) == "Event loop is closed"
         if late and any(f.name == "call_soon_threadsafe" for f in frames):
+            return
+        # orbax >= 0.12: the failed read's other shard reads, never awaited, are collected with
+        # their own error, which the CorruptCheckpoint already reported
+        coroutine = getattr(getattr(unraisable, "object", None), "__qualname__", "")
+        if coroutine == "_read_array_index_and_device_put" and str(e).startswith(
+            "Encountered error while reading array index"
+        ):
             return
         previous(unraisable)
 
