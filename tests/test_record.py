@@ -95,7 +95,9 @@ def test_stamps_follow_the_control_steps(flown):
 def test_commands_are_the_flown_actions(flown):
     env, eps, _, by_topic = flown
     cmds = [(m.ros_msg.linear.x, m.ros_msg.angular.z) for m in by_topic["/uav/cmd_vel"]]
-    speeds, rates = jax.device_get(env.decode_action(eps["action"][0, 1 : eps["length"][0] + 1]))
+    speeds, rates = jax.device_get(
+        jax.vmap(env.decode_action)(eps["action"][0, 1 : eps["length"][0] + 1])
+    )
     np.testing.assert_allclose(cmds[: eps["length"][0]], np.stack([speeds, rates], -1))
     assert (eps["action"][:, 0] == -1).all() and speeds.max() == 2.0  # it flew
 

@@ -109,7 +109,9 @@ def run(args: RecordArgs) -> dict[str, int]:
         env.worlds.layouts(eps["world_id"]),
         control_dt_s=env.config.control_dt_s,
         max_range_m=env.config.max_range_m,
-        commands=np.stack(jax.device_get(env.decode_action(jp.arange(env.num_actions))), -1),
+        commands=np.stack(
+            jax.device_get(jax.vmap(env.decode_action)(jp.arange(env.num_actions))), -1
+        ),
     )
     for i in range(args.episodes):
         print(f"episode {i}: {evaluation.outcome_name(eps, i)} after {int(eps['length'][i])} steps")

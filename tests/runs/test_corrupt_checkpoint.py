@@ -233,7 +233,10 @@ def test_every_reading_command_exits_2_where_no_checkpoint_is_intact(
     cli, copy, tmp_path, monkeypatch, capfd
 ):
     """evaluate, render, plot and export: one line, status 2, nothing written (render's
-    renderer stubbed: it is started before the policy is loaded, and needs OpenGL)."""
+    renderer stubbed: it is started before the policy is loaded, and needs OpenGL; export
+    with its extra, as CI's second pass runs it)."""
+    if cli is export:
+        pytest.importorskip("jax2onnx")
     monkeypatch.setattr(
         rendering, "make_renderer", lambda *a, **k: SimpleNamespace(close=lambda: None)
     )
@@ -262,7 +265,8 @@ def test_every_reading_command_exits_2_where_no_checkpoint_is_intact(
 
 
 def test_export_falls_back_and_names_the_step_it_read(made, copy, tmp_path, capfd):
-    import onnx
+    pytest.importorskip("jax2onnx")
+    onnx = pytest.importorskip("onnx")
 
     ckpts = copy / "checkpoints"
     corrupt(ckpts / "3", "params/data", "emptied")

@@ -60,7 +60,7 @@ def test_config_reader_reads_runs_old_and_new(tmp_path):
         ('{"train": {"nope": 1}}', "unknown key train.nope; allowed: ppo, seed"),
         ('{"train": {"ppo": {"lr": -1}}}', r"train\.ppo\.lr must be a finite number > 0; got -1"),
         ('{"train": {}, "env": {"split": "val"}}', r"env\.split must be"),
-        ('{"train": {}, "env": {"nope": 1}}', r"env\.nope must be a known key"),
+        ('{"train": {}, "env": {"nope": 1}}', r"unknown key env\.nope; allowed: split, world"),
     ],
 )
 def test_config_reader_errors_are_one_line_naming_the_key(tmp_path, text, message):
