@@ -52,7 +52,7 @@ def test_every_command_checks_world_the_same_way(prog, world, capsys):
 def test_every_command_takes_a_world_file(prog, tmp_path, capsys):
     module, argv = COMMANDS[prog]
     assert module.parse([*argv, "--world", str(EXAMPLE)]).world == str(EXAMPLE)
-    bad = tmp_path / "bad.json"
+    bad = tmp_path / ("a_long_name_" * 12 + "bad.json")  # longer than a terminal is wide
     bad.write_text(json.dumps({"format": "uav_rl.world/1", "boxes": "many"}))
     line = error_line(module, [*argv, "--world", str(bad)], capsys)
     assert line.startswith(f"--world must be a world file that loads: {bad}:"), line

@@ -7,6 +7,7 @@ import contextlib
 import dataclasses
 import difflib
 import io
+import os
 import re
 import sys
 from collections.abc import Callable, Mapping, Sequence
@@ -248,6 +249,21 @@ def _unrecognized(token: str, argv: list[str], flags: list[str]) -> str | None:
     return f"unexpected argument {token!r} (flags are --name value; see --help)"
 
 
+@contextlib.contextmanager
+def _environ(values: Mapping[str, str]):
+    """`os.environ` with `values` set, restored after."""
+    old = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def parse_or_exit(
     prog: str, parse: Callable[[], T], argv: Sequence[str] = (), flags: Sequence[str] = ()
 ) -> T:
@@ -255,8 +271,11 @@ def parse_or_exit(
     `argv` and `flags` (the known ones) sharpen the message of an unknown flag or a stray
     value."""
     stderr = io.StringIO()
+    # an error box as wide as its message: tyro wraps to the terminal, and a path broken across
+    # two lines would be broken in the one line too (help, on stdout, keeps the terminal's width)
+    wide = {} if any(a in ("-h", "--help") for a in argv) else {"COLUMNS": "100000"}
     try:
-        with contextlib.redirect_stderr(stderr):
+        with contextlib.redirect_stderr(stderr), _environ(wide):
             return parse()
     except ConfigError as e:  # an env field's own check names its --env. flag
         name = env_flag(e.field) if str(e).startswith("EnvConfig.") else flag(e.field)
