@@ -82,3 +82,23 @@ def train_in_background(args, env, result):
     if proc.poll() is None:
         proc.kill()
         proc.communicate()
+
+
+HEAVY_FIRST = (
+    "tests/test_behaviour.py",
+    "tests/runs/test_kill_resume.py",
+    "tests/test_notebooks.py",
+    "tests/test_train_cli.py",
+    "tests/ppo/test_sharding.py",
+    "tests/ppo/test_programs.py",
+    "tests/ppo/test_distributed.py",
+    "tests/ppo/test_learning.py",
+)
+"""The modules that take longest on a 2-core CPU (minutes each), run first: with
+`pytest -n 2 --dist loadfile` (CI, the README) a worker that draws one of them early leaves the
+many short modules to fill in beside it, instead of one long module ending the run alone."""
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {path: i for i, path in enumerate(HEAVY_FIRST)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(rank)))  # stable
