@@ -20,6 +20,7 @@ from typing import Annotated, Literal
 
 import tyro
 
+from uav_rl.cli import flight
 from uav_rl.cli.parsing import fail, flags_of, parse_or_exit
 from uav_rl.evaluation import EVAL_KEY
 from uav_rl.validation import check, is_int
@@ -87,7 +88,11 @@ def run(args: RecordArgs) -> dict[str, int]:
     try:
         env = policies.source_env(args.policy, split=args.split, world=args.world)
         source = policies.policy_source(
-            args.policy, env, deterministic=args.deterministic, seed_index=args.seed_index
+            args.policy,
+            env,
+            deterministic=args.deterministic,
+            seed_index=args.seed_index,
+            skipped=flight.warn_skipped(PROG),
         )
     except (ConfigError, world_files.WorldFileError) as e:
         fail(PROG, f"--world: {e}")
