@@ -78,7 +78,7 @@ def bench_full(env, n, steps, reps, final_obs=True, with_obstacles=False):
     def run(state, key):
         def body(s, k):
             a = jax.random.randint(k, (n,), 0, env.num_actions)
-            return jax.vmap(wrapped.step)(s, a), None
+            return wrapped.step_batch(s, a), None
 
         s, _ = jax.lax.scan(body, state, jax.random.split(key, steps))
         return s  # the whole state, so XLA cannot drop the sensor as dead code

@@ -255,6 +255,20 @@ class EnvConfig:
     """Horizontal field of view (deg); the camera's fovy follows from the aspect ratio."""
     max_range_m: float = 10.0
     """Depth range (m): no hit reads as this; depths are clipped to [0, max_range_m]."""
+    sensor_culling: bool = False
+    """A compile option of batched steps: cast each tile of the depth image (`culling_tiles`)
+    only against the boxes and capsules whose bounds reach into the tile's frustum within range
+    (`sensor.depth_image_culled`); an image where more than `culling_candidates` of a kind reach
+    one tile is rendered in full (`Env.observe_batch`). The same images (to float32 rounding:
+    tested against the full caster and `mj_ray`); the work per ray grows with what the ray can
+    hit, not with the world's slots. Used by `AutoReset.step_batch` (the trainer); a single env's
+    `observe` casts against every primitive. Pays for large images (NOTES.md, "Sensor
+    culling")."""
+    culling_tiles: tuple[int, int] = (1, 16)
+    """Tiles (rows, cols) of the image for `sensor_culling`, each lowered to a divisor of the
+    image's size (`sensor.tile_grid`)."""
+    culling_candidates: int = 4
+    """Boxes and capsules (each) a tile is cast against with `sensor_culling`."""
     camera_offset_m: tuple[float, float, float] = (0.1, 0.0, 0.0)
     """Camera position in the body frame (m), looking along body +x."""
 
@@ -280,6 +294,27 @@ class EnvConfig:
             "substep_unroll",
             "an int >= 1",
             self.substep_unroll,
+        )
+        _check(
+            isinstance(self.sensor_culling, bool),
+            "sensor_culling",
+            "True or False",
+            self.sensor_culling,
+        )
+        tiles = self.culling_tiles
+        _check(
+            isinstance(tiles, tuple)
+            and len(tiles) == 2
+            and all(is_int(t) and t >= 1 for t in tiles),
+            "culling_tiles",
+            "a pair (rows, cols) of ints >= 1",
+            tiles,
+        )
+        _check(
+            is_int(self.culling_candidates) and self.culling_candidates >= 1,
+            "culling_candidates",
+            "an int >= 1",
+            self.culling_candidates,
         )
         for name in (
             "physics_dt_s",

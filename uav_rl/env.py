@@ -25,7 +25,7 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
-from uav_rl import physics, scene, sensor, task, worlds
+from uav_rl import compaction, physics, scene, sensor, task, worlds
 from uav_rl.config import ConfigError, EnvConfig
 from uav_rl.quadrotor import GRAVITY_M_S2, MASS_KG, quat_to_mat, yaw_of
 
@@ -39,6 +39,17 @@ STEP_FLAGS = (*OUTCOME_FLAGS, INVALID_ACTION)
 """The info flags (float32 0/1) that describe one step: the outcome flags and `INVALID_ACTION`."""
 OBSERVED_KEYS = ("goal", "world", "prev_action")
 """The info keys an observation reads (`Env.observe`), besides the quad's qpos."""
+COMPILE_DEFAULTS = {
+    "substep_unroll": 1,
+    "sensor_culling": False,
+    "culling_tiles": (1, 16),
+    "culling_candidates": 4,
+}
+"""`EnvConfig`'s compile options (how a step is compiled, not what it computes), each at one
+value: configs that differ only in these share one scene."""
+OVERFLOW_CHUNK_FRACTION = 16
+"""`Env.observe_batch` renders the images whose culled cast overflowed in chunks of
+ceil(N / this) envs (`compaction.where_map`)."""
 
 
 def observation_shapes(config: EnvConfig) -> dict[str, tuple[int, ...]]:
@@ -80,7 +91,7 @@ def _models(cfg: EnvConfig, device: Any) -> tuple[mujoco.MjModel, mjx.Model]:
     for all splits and compile options: the scene depends on neither (tested), and
     `mjx.put_model`'s ~150 transfers take ~0.5 s on a GPU (the test env of every evaluation
     would pay them again). Neither model is ever written to."""
-    key = (cfg.replace(split="train", substep_unroll=1), device)
+    key = (cfg.replace(split="train", **COMPILE_DEFAULTS), device)
     with _MODELS_LOCK:
         if key not in _MODELS:
             mj_model = scene.build_model(cfg)
@@ -209,17 +220,48 @@ class Env:
         """The observation of a quad at `qpos` (nq,) in the episode of `info`, of which it reads
         the `OBSERVED_KEYS`: depth (H, W) in [0, 1], heading () rad, distance () m, and
         prev_action (A,) one-hot where the config observes it."""
+        return self._observation(qpos, info, self._depth(qpos, info))
+
+    def _depth(self, qpos: jax.Array, info: dict[str, Any]) -> jax.Array:
+        """(H, W) z-depth in metres, every ray against every primitive."""
+        geom = self.worlds.geometry(info["world"])
+        return sensor.depth_image(geom, self.camera, *self._pose(qpos))
+
+    def _observation(self, qpos, info, depth: jax.Array) -> dict[str, jax.Array]:
+        """`observe`'s dict with the depth image (H, W) in metres already cast."""
         pos, quat = self._pose(qpos)
         goal = info["goal"]
-        geom = self.worlds.geometry(info["world"])
         obs = {
-            "depth": sensor.depth_image(geom, self.camera, pos, quat) / self.config.max_range_m,
+            "depth": depth / self.config.max_range_m,
             "heading": task.heading_error(pos, yaw_of(quat_to_mat(quat)), goal),
             "distance": jp.linalg.norm(goal - pos),
         }
         if self.config.obs_prev_action:  # one_hot(-1) is all zeros
             obs["prev_action"] = jax.nn.one_hot(info["prev_action"], self.num_actions)
         return obs
+
+    def observe_batch(self, qpos: jax.Array, info: dict[str, Any]) -> dict[str, jax.Array]:
+        """`observe` of a batch: qpos (N, nq), info with a leading env axis N. With
+        `EnvConfig.sensor_culling` each image is cast against the primitives that reach its
+        tiles (`sensor.depth_image_culled`), and the images where a tile overflowed are cast
+        again in full, only those (`compaction.where_map`); without it, `vmap(observe)`."""
+        cfg = self.config
+        if not cfg.sensor_culling:
+            return jax.vmap(self.observe)(qpos, info)
+        seen = {k: info[k] for k in OBSERVED_KEYS}
+
+        def culled(q, i):
+            geom = self.worlds.geometry(i["world"])
+            return sensor.depth_image_culled(
+                geom, self.camera, *self._pose(q), cfg.culling_tiles, cfg.culling_candidates
+            )
+
+        depth, overflow = jax.vmap(culled)(qpos, seen)  # (N, H, W), (N,)
+        n = qpos.shape[0]
+        depth = compaction.where_map(
+            self._depth, overflow, (qpos, seen), depth, -(-n // OVERFLOW_CHUNK_FRACTION)
+        )
+        return jax.vmap(self._observation)(qpos, seen, depth)
 
     def initial(self, key: jax.Array) -> tuple[mjx.Data, dict[str, Any]]:
         """A fresh episode's physics state and info drawn from `key` (`reset` without its
@@ -330,6 +372,12 @@ class Env:
         data, reward, done, info = self.advance(state, action)
         return State(data, self.observe(data.qpos, info), reward, done, info)
 
+    def step_batch(self, state: State, action: jax.Array) -> State:
+        """`vmap(step)` over a batch (state (N,), action (N,)), observed by `observe_batch`
+        (culled where the config says so)."""
+        data, reward, done, info = jax.vmap(self.advance)(state, action)
+        return State(data, self.observe_batch(data.qpos, info), reward, done, info)
+
 
 _EPISODE_KEYS = ("goal", "start", "world", "steps", "prev_action", "return", "path_length")
 
@@ -343,14 +391,22 @@ class AutoReset:
     `info["final_path_length"]`.
 
     With `final_obs=True` (default) the terminal observation is kept in `info["final_obs"]`:
-    a second `observe` per step, beside the next episode's first one (under vmap both branches
-    of a select run, so it is rendered on every step). A trainer that never bootstraps from the
-    terminal observation passes `final_obs=False`: one render per step, and no `final_obs` key.
+    `step` (one env, vmapped by the caller) renders it beside the next episode's first
+    observation on every step (under vmap both branches of a select run); `step_batch` (a batch)
+    renders it only for the envs that ended. A trainer that never bootstraps from the terminal
+    observation passes `final_obs=False`: no `final_obs` key.
     """
 
-    def __init__(self, env: Env, final_obs: bool = True):
+    def __init__(self, env: Env, final_obs: bool = True, final_obs_chunk: int | None = None):
+        if final_obs_chunk is not None and not (
+            isinstance(final_obs_chunk, int) and final_obs_chunk >= 1
+        ):
+            raise ValueError(
+                f"final_obs_chunk must be None or an int >= 1; got {final_obs_chunk!r}"
+            )
         self.env = env
         self.final_obs = final_obs
+        self.final_obs_chunk = final_obs_chunk
 
     def __getattr__(self, name):
         return getattr(self.env, name)
@@ -368,7 +424,10 @@ class AutoReset:
             info["final_obs"] = state.obs
         return state.replace(info=info)
 
-    def step(self, state: State, action: jax.Array) -> State:
+    def _transition(self, state: State, action: jax.Array):
+        """One env's step before any render: (data, the step's physics state; data_next, the
+        next episode's where this one ended; reward; done; nxt, the step's info; info, the
+        returned info without final_obs)."""
         env = self.env
         key_next, key_reset = jax.random.split(state.info["rng"])
         inner = {k: v for k, v in state.info.items() if not k.startswith("final_")}
@@ -386,12 +445,37 @@ class AutoReset:
             "final_steps": nxt["steps"],
             "final_path_length": nxt["path_length"],
         }
-        data_next = env.where_data(ended, fresh_data, data)
+        return data, env.where_data(ended, fresh_data, data), reward, done, nxt, info
+
+    def step(self, state: State, action: jax.Array) -> State:
+        env = self.env
+        data, data_next, reward, done, nxt, info = self._transition(state, action)
         if not self.final_obs:
             return State(data_next, env.observe(data_next.qpos, info), reward, done, info)
         final_obs = env.observe(data.qpos, nxt)
         obs = env.observe(data_next.qpos, info)
         info["final_obs"] = final_obs
+        return State(data_next, obs, reward, done, info)
+
+    def step_batch(self, state: State, action: jax.Array) -> State:
+        """`vmap(step)` over a batch (state (N,), action (N,)), rendering what is needed once:
+        the next observations by `Env.observe_batch` (culled where the config says so), and
+        the terminal observations of the envs whose episode ended this step only, in chunks of
+        `final_obs_chunk` envs (default ceil(N / 16); `compaction.where_map`, exact for any
+        count). Every other env's terminal observation is its next observation, which is what
+        `step` renders for it (the same episode at the same pose). The result equals
+        `vmap(step)`'s; with `sensor_culling` the depth images agree to float32 rounding."""
+        env = self.env
+        data, data_next, reward, done, nxt, info = jax.vmap(self._transition)(state, action)
+        obs = env.observe_batch(data_next.qpos, info)
+        if not self.final_obs:
+            return State(data_next, obs, reward, done, info)
+        n = done.shape[0]
+        chunk = self.final_obs_chunk or -(-n // 16)
+        seen = {k: nxt[k] for k in OBSERVED_KEYS}
+        info["final_obs"] = compaction.where_map(
+            env.observe, done > 0, (data.qpos, seen), obs, chunk
+        )
         return State(data_next, obs, reward, done, info)
 
 

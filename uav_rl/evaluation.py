@@ -88,7 +88,8 @@ def _rollout(
     else:
         one = act_fn if params is not None else lambda s, k, _: act_fn(s, k)
     batched_act = jax.vmap(one)
-    step = jax.vmap(env.step)
+    # vmap(env.step), with the batch's renders culled where the config says so
+    step = getattr(env, "step_batch", None) or jax.vmap(env.step)
     recorded = lambda s: {name: RECORDABLE[name](s) for name in record}
 
     def advance(carry, t):

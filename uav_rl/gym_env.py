@@ -59,7 +59,7 @@ def _compiled(config: EnvConfig) -> _Compiled:
         jax.jit(env.reset),
         jax.jit(env.step),
         jax.jit(jax.vmap(auto.reset)),
-        jax.jit(jax.vmap(auto.step)),
+        jax.jit(auto.step_batch),
     )
 
 

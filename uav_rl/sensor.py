@@ -248,3 +248,136 @@ def depth_image(g: Geometry, cam: Camera, body_pos: jax.Array, body_quat: jax.Ar
     dirs = jp.sum(rot * cam.rays.reshape(-1, 1, 3), -1)  # (H*W, 3) world, unnormalised: t = z-depth
     t = cast(g, pos, dirs)
     return jp.clip(jp.where(t >= _BIG, cam.max_range_m, t), 0.0, cam.max_range_m).reshape(h, w)
+
+
+# --- Culling: each tile of the image cast only against the primitives that can reach it ---------
+
+_CULL_MARGIN_M = 1e-3  # a primitive this close outside a tile's frustum is kept (float32 slack)
+
+
+def tile_grid(rows: int, cols: int, tiles: tuple[int, int]) -> tuple[int, int]:
+    """The (tile rows, tile cols) actually used for an image of rows x cols: `tiles`, each count
+    lowered to the largest divisor of the image's size that does not exceed it (tiles are equal
+    blocks of pixels)."""
+
+    def fit(n, k):
+        k = max(1, min(int(k), n))
+        while n % k:
+            k -= 1
+        return k
+
+    return fit(rows, tiles[0]), fit(cols, tiles[1])
+
+
+def _tiles(x: jax.Array, grid: tuple[int, int]) -> jax.Array:
+    """(H, W, ...) -> (T, H*W/T, ...): the image's pixels grouped by tile, tiles row-major."""
+    h, w = x.shape[:2]
+    tr, tc = grid
+    x = x.reshape(tr, h // tr, tc, w // tc, *x.shape[2:])
+    return jp.swapaxes(x, 1, 2).reshape(tr * tc, (h // tr) * (w // tc), *x.shape[4:])
+
+
+def _untile(x: jax.Array, grid: tuple[int, int], h: int, w: int) -> jax.Array:
+    """(T, H*W/T) -> (H, W), the inverse of `_tiles`."""
+    tr, tc = grid
+    x = x.reshape(tr, tc, h // tr, w // tc)
+    return jp.swapaxes(x, 1, 2).reshape(h, w)
+
+
+def _frustum_planes(rays: jax.Array, max_range_m: float):
+    """Per tile, the 6 planes (normal n (T, 6, 3) in the camera frame, offset (6,)) whose
+    half-spaces n . q + offset >= 0 bound every point a ray of the tile (T, R, 3; z component -1)
+    can hit within range: the 4 sides through the camera and the tile's extreme pixel rays, the
+    image plane (z-depth >= 0) and the far plane (z-depth <= max range)."""
+    u, v = rays[..., 0], rays[..., 1]
+    umin, umax, vmin, vmax = u.min(-1), u.max(-1), v.min(-1), v.max(-1)  # (T,)
+    zero, one = jp.zeros_like(umin), jp.ones_like(umin)
+    n = jp.stack(
+        [
+            jp.stack([one, zero, umin], -1),  # x >= umin * (-z)
+            jp.stack([-one, zero, -umax], -1),  # x <= umax * (-z)
+            jp.stack([zero, one, vmin], -1),  # y >= vmin * (-z)
+            jp.stack([zero, -one, -vmax], -1),  # y <= vmax * (-z)
+            jp.stack([zero, zero, -one], -1),  # -z >= 0
+            jp.stack([zero, zero, one], -1),  # -z <= max range
+        ],
+        1,
+    )  # (T, 6, 3)
+    offset = jp.array([0.0, 0.0, 0.0, 0.0, 0.0, max_range_m], jp.float32)
+    return n, offset
+
+
+def _in_frustum(n_w, offset, rel, extent):
+    """(T, K) whether primitive k may reach into tile t's frustum: for every plane, the
+    primitive's farthest point along the plane's normal lies on the inner side (with
+    `_CULL_MARGIN_M`). n_w (T, 6, 3) world normals, rel (K, 3) primitive centre minus camera,
+    extent (T, 6, K) the primitive's support beyond its centre along each normal."""
+    centre = jp.sum(n_w[:, :, None, :] * rel[None, None], -1)  # (T, 6, K)
+    norm = jp.sqrt(jp.sum(n_w * n_w, -1))[..., None]  # (T, 6, 1)
+    return jp.all(centre + extent + offset[None, :, None] >= -_CULL_MARGIN_M * norm, axis=1)
+
+
+def _abs_dot(n_w, axes):
+    """(T, 6, K) |n . axis_k| for world normals (T, 6, 3) and axes (K, 3)."""
+    return jp.abs(jp.sum(n_w[:, :, None, :] * axes[None, None], -1))
+
+
+def _pick(mask: jax.Array, m: int):
+    """(T, m) indices of the first `m` primitives where `mask` (T, K) holds (filled with index 0:
+    a primitive cast twice leaves the min unchanged), and (T,) how many hold."""
+    idx = jax.vmap(lambda row: jp.nonzero(row, size=m, fill_value=0)[0])(mask)
+    return idx, jp.sum(mask, -1)
+
+
+def depth_image_culled(
+    g: Geometry,
+    cam: Camera,
+    body_pos: jax.Array,
+    body_quat: jax.Array,
+    tiles: tuple[int, int],
+    candidates: int,
+) -> tuple[jax.Array, jax.Array]:
+    """`depth_image`, each tile of the image (`tile_grid(H, W, tiles)`) cast against at most
+    `candidates` boxes and `candidates` capsules: those whose box (an oriented box, a capsule's
+    swept segment) reaches into the tile's frustum within range; the planes always. Returns
+    (depth (H, W) m, overflow () bool): where more than `candidates` of a kind reach a tile the
+    image misses some and `overflow` is True; the caller renders those with `depth_image`
+    (`Env.observe_batch`). Elsewhere it is `depth_image`: a primitive outside every frustum plane
+    cannot be hit by a ray of the tile at a z-depth in [0, max range], and the min over the
+    rest is the same min."""
+    h, w, _ = cam.rays.shape
+    grid = tile_grid(h, w, tiles)
+    pos, rot = camera_pose(cam, body_pos, body_quat)
+    rays = _tiles(cam.rays, grid)  # (T, R, 3) camera frame
+    dirs = jp.sum(rot * rays[..., None, :], -1)  # (T, R, 3) world, as depth_image's
+    n_cam, offset = _frustum_planes(rays, cam.max_range_m)
+    n_w = jp.sum(rot * n_cam[..., None, :], -1)  # (T, 6, 3) world normals
+    gathered, overflow = {}, jp.bool_(False)  # per tile (T, m, ...): the candidates
+    if g.box_pos.shape[0]:
+        ext = sum(
+            g.box_half[None, None, :, i] * _abs_dot(n_w, g.box_rot[:, :, i]) for i in range(3)
+        )
+        mask = _in_frustum(n_w, offset, g.box_pos - pos, ext)  # (T, B)
+        idx, count = _pick(mask, min(candidates, g.box_pos.shape[0]))
+        overflow |= jp.any(count > idx.shape[1])
+        gathered.update(box_pos=g.box_pos[idx], box_rot=g.box_rot[idx], box_half=g.box_half[idx])
+    if g.cap_pos.shape[0]:
+        axis = g.cap_rot[:, :, 2]  # (C, 3)
+        norm = jp.sqrt(jp.sum(n_w * n_w, -1))[..., None]  # (T, 6, 1)
+        ext = g.cap_half[None, None] * _abs_dot(n_w, axis) + g.cap_radius[None, None] * norm
+        mask = _in_frustum(n_w, offset, g.cap_pos - pos, ext)  # (T, C)
+        idx, count = _pick(mask, min(candidates, g.cap_pos.shape[0]))
+        overflow |= jp.any(count > idx.shape[1])
+        gathered.update(
+            cap_pos=g.cap_pos[idx],
+            cap_rot=g.cap_rot[idx],
+            cap_radius=g.cap_radius[idx],
+            cap_half=g.cap_half[idx],
+        )
+
+    def one_tile(sub, tile_dirs):  # the tile's candidates (m, ...), its rays (R, 3)
+        return cast(g.replace(**sub), pos, tile_dirs)
+
+    t = jax.vmap(one_tile)(gathered, dirs)  # (T, R)
+    t = _untile(t, grid, h, w)
+    return jp.clip(jp.where(t >= _BIG, cam.max_range_m, t), 0.0, cam.max_range_m), overflow

@@ -52,6 +52,14 @@ def flat_obs(spec: Learner, obs) -> jax.Array:
     return nets.flatten_obs(obs, spec.config.ppo.distance_scale_m)
 
 
+def step_envs(env, state: State, action: jax.Array) -> State:
+    """One step of a batch of envs (N,): `env.step_batch` where the env has it (`AutoReset`:
+    each image rendered once, the terminal ones only where an episode ended), else
+    `vmap(env.step)` (a test's fake)."""
+    batch = getattr(env, "step_batch", None)
+    return batch(state, action) if batch is not None else jax.vmap(env.step)(state, action)
+
+
 def env_step(spec: Learner, params, env_state: State, key: jax.Array) -> tuple[State, Transition]:
     """One step of every env (N,) by the policy with `params`: the next states and the step's
     `Transition` row (N,)."""
@@ -60,7 +68,7 @@ def env_step(spec: Learner, params, env_state: State, key: jax.Array) -> tuple[S
     logits = networks.logits(params, x)
     value = networks.value(params, x)
     action = nets.sample_action(key, logits)
-    nxt = on_envs(spec, jax.vmap(spec.env.step)(env_state, action))
+    nxt = on_envs(spec, step_envs(spec.env, env_state, action))
     info, done = nxt.info, nxt.done
     if spec.config.bootstrap_truncated:
         trunc_value = networks.value(params, flat_obs(spec, info["final_obs"])) * info["truncated"]
