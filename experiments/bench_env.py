@@ -16,6 +16,14 @@ compile-and-warm-up run):
             per step), with the full step's ratio to each.
   sensor:   our analytic 9x12 depth caster alone; and `mjx.ray` (108 rays) for reference.
   scaling:  the full step at a fixed N with 10 / 50 / 200 obstacles and 9x12 / 32x32 / 64x64 images.
+  cameras:  the full step (terminal observation kept) per camera case (`CAMERAS`): the paper
+            map at 9x12 through `vmap(AutoReset.step)` (every env's terminal observation
+            rendered) and `step_batch` (only the ended envs'), and random (40 obstacle slots)
+            and forest worlds at 9x12 / 32x32 / 64x64, full caster against the culled one
+            (`EnvConfig.sensor_culling`); each with the fraction of envs ending per step and a
+            roofline: XLA's flops and bytes per env step (`step_cost`), what the measured rate
+            implies of them per second, and its fraction of the card's datasheet memory bandwidth
+            and FP32 peak (`device_peaks`) and of the measured copy bandwidth.
   worlds:   the full step (final_obs=True, and False: worlds_no_final_obs) of a world per env
             against the fixed paper world: the "random" family with the paper's counts (19 boxes,
             14 pillars) and the default "random" family, each with its ratio to "paper"; and at
@@ -33,7 +41,16 @@ import json
 import jax
 import jax.numpy as jp
 import numpy as np
-from common import bench_full, bench_sensor, provenance, result_path, timeit, write_result
+from common import (
+    bench_full,
+    bench_sensor,
+    device_peaks,
+    provenance,
+    result_path,
+    step_cost,
+    timeit,
+    write_result,
+)
 from mujoco import mjx
 
 import uav_rl
@@ -72,6 +89,54 @@ WORLDS = {
 # enough that 200 fit the arena
 SWEEP_OBSTACLES = (10, 25, 50, 100, 200)
 SWEEP_SIZES = {"box_half_m": (0.2, 0.6), "pillar_radius_m": (0.15, 0.4)}
+
+
+CULL = {"sensor_culling": True}  # the defaults: tiles (1, 16), 4 candidates of each kind
+CAMERAS = [  # (label, world family, rows, cols, env overrides, batch step*, roofline)
+    # *False: vmap(AutoReset.step); True: step_batch; an int k: step_batch, chunks of N/k
+    ("paper_vmap", "paper", 9, 12, {}, False, False),
+    ("paper", "paper", 9, 12, {}, True, True),
+    ("paper_culled", "paper", 9, 12, CULL, True, False),
+    ("paper_chunk64", "paper", 9, 12, {}, 64, False),  # terminal obs chunk N/64
+    ("random", "random", 9, 12, {}, True, True),
+    ("random_culled", "random", 9, 12, CULL, True, True),
+    ("random", "random", 32, 32, {}, True, True),
+    ("random_culled", "random", 32, 32, CULL, True, True),
+    ("random", "random", 64, 64, {}, True, True),
+    ("random_culled", "random", 64, 64, CULL, True, True),
+    ("random_culled_m3", "random", 64, 64, {**CULL, "culling_candidates": 3}, True, False),
+    ("random_culled_chunk64", "random", 64, 64, CULL, 64, False),
+    ("random_culled_t8", "random", 64, 64, {**CULL, "culling_tiles": (1, 8)}, True, False),
+    ("forest", "forest", 64, 64, {}, True, False),
+    ("forest_culled", "forest", 64, 64, CULL, True, True),
+]
+
+
+def camera_rows(n, steps, reps, peaks, copy_bw):
+    """The cameras section's rows at N (see the module docstring)."""
+    for label, family, rows, cols, over, batch, roof in CAMERAS:
+        env = uav_rl.make_env(world=family, image_rows=rows, image_cols=cols, **over)
+        row = {"section": "cameras", "num_envs": n, "case": label, "world": family}
+        row["image"] = f"{rows}x{cols}"
+        try:
+            chunk = -(-n // batch) if batch is not True and batch else None
+            rate, mean_end, max_end = bench_full(
+                env, n, steps, reps, batch=bool(batch), ended=True, chunk=chunk
+            )
+        except Exception as e:  # e.g. out of memory: the row says so, the others still run
+            yield {**row, "error": f"{type(e).__name__}: {str(e).splitlines()[0][:300]}"}
+            continue
+        row.update(env_steps_per_s=rate, ended_mean=mean_end, ended_max=max_end)
+        if roof:
+            cost = step_cost(env, n)
+            row.update(flops_per_env_step=cost["flops"], bytes_per_env_step=cost["bytes"])
+            row["achieved_bytes_per_s"] = cost["bytes"] * rate
+            row["achieved_flops_per_s"] = cost["flops"] * rate
+            row["of_copy_bandwidth"] = row["achieved_bytes_per_s"] / copy_bw
+            if peaks:
+                row["of_peak_bandwidth"] = row["achieved_bytes_per_s"] / peaks[0]
+                row["of_peak_fp32"] = row["achieved_flops_per_s"] / peaks[1]
+        yield row
 
 
 def bench_physics(env, n, steps, reps):
@@ -197,6 +262,15 @@ def linear_fit(x, y):
 
 def _summary_columns(r, key):
     """The `what` and `note` columns of the printed table for one row."""
+    if r["section"] == "cameras":
+        note = f"ends {r['ended_mean']:.4f} (max {r['ended_max']:.4f}) of envs per step"
+        if "of_peak_bandwidth" in r:
+            note += (
+                f"; {r['bytes_per_env_step']:,.0f} B, {r['flops_per_env_step']:,.0f} FLOP per "
+                f"env step: {r['of_peak_bandwidth']:.1%} of peak bandwidth, "
+                f"{r['of_peak_fp32']:.1%} of FP32 peak"
+            )
+        return f"{r['case']} {r['image']}", note
     obstacles = f"{r['num_obstacles']:.4g} obstacles" if "num_obstacles" in r else key
     if "world" in r:
         return f"{r['world']} ({obstacles})", f"{r['over_fixed']:.2f} x fixed"
@@ -245,7 +319,18 @@ def main():
             label: dataclasses.asdict(e.config.world) for label, e in world_envs.items()
         }
         result["world_sweep_sizes"] = SWEEP_SIZES
+    if "cameras" in args.sections:
+        peaks = device_peaks(prov["device"])
+        copy_bw = copy_bandwidth(args.reps)
+        result["roofline"] = {
+            "datasheet_bytes_per_s": peaks[0] if peaks else None,
+            "datasheet_fp32_flops_per_s": peaks[1] if peaks else None,
+            "copy_bandwidth_bytes_per_s": copy_bw,
+        }
     for n in args.num_envs:
+        if "cameras" in args.sections:
+            for row in camera_rows(n, args.steps, args.reps, peaks, copy_bw):
+                record(**row)
         if "full" in args.sections or "worlds" in args.sections:
             # the fixed world's full step, final_obs True / False: the full rows and the worlds
             # section's baseline (one compile each)
@@ -376,6 +461,9 @@ def main():
     print(f"\nwrote {out}")
     print(f"{'section':<20}{'N':>8}  {'what':<40}{'per s':>14}  note")
     for r in result["rows"]:
+        if "error" in r:
+            print(f"{r['section']:<20}{r['num_envs']:>8}  {r['case']} {r['image']}: {r['error']}")
+            continue
         key = next(k for k in r if k.endswith("_per_s"))
         what, note = _summary_columns(r, key)
         print(f"{r['section']:<20}{r['num_envs']:>8}  {what:<40}{r[key]:>14,.0f}  {note}".rstrip())

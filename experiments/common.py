@@ -43,6 +43,8 @@ __all__ = [
     "train_preset",
     "versions",
     "write_result",
+    "step_cost",
+    "device_peaks",
 ]
 
 HERE = pathlib.Path(__file__).resolve().parent
@@ -67,26 +69,73 @@ def timeit(fn, *args, reps: int) -> float:
     return float(np.median(times))
 
 
-def bench_full(env, n, steps, reps, final_obs=True, with_obstacles=False):
-    """Env steps per second of `AutoReset(env, final_obs).step` vmapped over `n` envs, random
+def bench_full(
+    env,
+    n,
+    steps,
+    reps,
+    final_obs=True,
+    with_obstacles=False,
+    batch=True,
+    ended=False,
+    chunk=None,
+):
+    """Env steps per second of `AutoReset(env, final_obs).step_batch` over `n` envs (with
+    `batch=False`, `vmap(AutoReset.step)`: both observations rendered for every env), random
     actions, `steps` per timed scan; with `with_obstacles`, (that, the mean valid obstacle count
-    of the worlds of the N reset states the scan starts from)."""
-    wrapped = uav_rl.AutoReset(env, final_obs=final_obs)
+    of the worlds of the N reset states the scan starts from; with `ended`, (that, the mean and
+    the largest fraction of the envs whose episode ended on one step of the scan). `chunk`:
+    AutoReset's `final_obs_chunk`."""
+    wrapped = uav_rl.AutoReset(env, final_obs=final_obs, final_obs_chunk=chunk)
     state = jax.jit(jax.vmap(wrapped.reset))(jax.random.split(jax.random.PRNGKey(0), n))
+    step = wrapped.step_batch if batch else jax.vmap(wrapped.step)
 
     @jax.jit
     def run(state, key):
         def body(s, k):
             a = jax.random.randint(k, (n,), 0, env.num_actions)
-            return wrapped.step_batch(s, a), None
+            s = step(s, a)
+            return s, jp.sum(s.done)
 
-        s, _ = jax.lax.scan(body, state, jax.random.split(key, steps))
-        return s  # the whole state, so XLA cannot drop the sensor as dead code
+        s, ended = jax.lax.scan(body, state, jax.random.split(key, steps))
+        return s, ended  # the whole state, so XLA cannot drop the sensor as dead code
 
     t = timeit(run, state, jax.random.PRNGKey(1), reps=reps)
+    if ended:
+        counts = np.asarray(run(state, jax.random.PRNGKey(1))[1]) / n
+        return n * steps / t, float(counts.mean()), float(counts.max())
     if with_obstacles:
         return n * steps / t, float(jp.mean(state.info["world"].num_obstacles))
     return n * steps / t
+
+
+def step_cost(env, n, final_obs=True):
+    """XLA's cost analysis of one `AutoReset(env).step_batch` of `n` envs, per env step:
+    {"flops", "bytes"}. The substep loop is unrolled for the count (XLA counts a while loop's body
+    once; unrolled, the same operations appear `substeps` times); the terminal observation's
+    and the overflow's chunk loops are counted once, one pass each, their usual count."""
+    env = type(env)(env.config.replace(substep_unroll=env.config.substeps))
+    wrapped = uav_rl.AutoReset(env, final_obs=final_obs)
+    state = jax.eval_shape(jax.vmap(wrapped.reset), jax.random.split(jax.random.PRNGKey(0), n))
+    action = jax.ShapeDtypeStruct((n,), jp.int32)
+    cost = jax.jit(wrapped.step_batch).lower(state, action).compile().cost_analysis()
+    if isinstance(cost, list | tuple):  # older jax: one dict per program
+        cost = cost[0]
+    return {"flops": cost.get("flops", 0.0) / n, "bytes": cost.get("bytes accessed", 0.0) / n}
+
+
+PEAKS = {  # device name substring -> (memory bandwidth B/s, FP32 non-tensor FLOP/s), datasheets
+    "H100": (3.35e12, 66.9e12),  # H100 SXM5 80 GB HBM3
+    "H200": (4.8e12, 66.9e12),  # H200 SXM 141 GB HBM3e
+}
+
+
+def device_peaks(name: str) -> tuple[float, float] | None:
+    """(bytes/s, FP32 FLOP/s) of the datasheet of the device called `name`, or None."""
+    for key, peaks in PEAKS.items():
+        if key in name:
+            return peaks
+    return None
 
 
 def bench_sensor(env, n, steps, reps):

@@ -47,7 +47,11 @@ COMPILE_DEFAULTS = {
 }
 """`EnvConfig`'s compile options (how a step is compiled, not what it computes), each at one
 value: configs that differ only in these share one scene."""
-OVERFLOW_CHUNK_FRACTION = 16
+FINAL_OBS_CHUNK_FRACTION = 32
+"""`AutoReset.step_batch` renders terminal observations in chunks of ceil(N / this) envs by
+default: one pass where fewer than 1/32 of the envs end on a step, more passes (still exact)
+where more do (`experiments/bench_env.py --sections cameras` reports the fractions)."""
+OVERFLOW_CHUNK_FRACTION = 32
 """`Env.observe_batch` renders the images whose culled cast overflowed in chunks of
 ceil(N / this) envs (`compaction.where_map`)."""
 
@@ -461,9 +465,10 @@ class AutoReset:
         """`vmap(step)` over a batch (state (N,), action (N,)), rendering what is needed once:
         the next observations by `Env.observe_batch` (culled where the config says so), and
         the terminal observations of the envs whose episode ended this step only, in chunks of
-        `final_obs_chunk` envs (default ceil(N / 16); `compaction.where_map`, exact for any
-        count). Every other env's terminal observation is its next observation, which is what
-        `step` renders for it (the same episode at the same pose). The result equals
+        `final_obs_chunk` envs (default ceil(N / `FINAL_OBS_CHUNK_FRACTION`);
+        `compaction.where_map`, exact for any count). Every other env's terminal observation
+        is its next observation, which is what `step` renders for it (the same episode at the
+        same pose). The result equals
         `vmap(step)`'s; with `sensor_culling` the depth images agree to float32 rounding."""
         env = self.env
         data, data_next, reward, done, nxt, info = jax.vmap(self._transition)(state, action)
@@ -471,7 +476,7 @@ class AutoReset:
         if not self.final_obs:
             return State(data_next, obs, reward, done, info)
         n = done.shape[0]
-        chunk = self.final_obs_chunk or -(-n // 16)
+        chunk = self.final_obs_chunk or -(-n // FINAL_OBS_CHUNK_FRACTION)
         seen = {k: nxt[k] for k in OBSERVED_KEYS}
         info["final_obs"] = compaction.where_map(
             env.observe, done > 0, (data.qpos, seen), obs, chunk
