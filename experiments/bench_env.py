@@ -112,9 +112,13 @@ CAMERAS = [  # (label, world family, rows, cols, env overrides, batch step*, roo
 ]
 
 
-def camera_rows(n, steps, reps, peaks, copy_bw):
-    """The cameras section's rows at N (see the module docstring)."""
+def camera_rows(n, steps, reps, peaks, copy_bw, cases=None, roofline=True):
+    """The cameras section's rows at N (see the module docstring); only `cases` ("LABEL:RxC")
+    where given; no cost analysis without `roofline`."""
     for label, family, rows, cols, over, batch, roof in CAMERAS:
+        if cases and f"{label}:{rows}x{cols}" not in cases:
+            continue
+        roof = roof and roofline
         env = uav_rl.make_env(world=family, image_rows=rows, image_cols=cols, **over)
         row = {"section": "cameras", "num_envs": n, "case": label, "world": family}
         row["image"] = f"{rows}x{cols}"
@@ -288,6 +292,8 @@ def main():
     p.add_argument(
         "--sections", nargs="+", default=["full", "physics", "sensor", "scaling", "worlds"]
     )
+    p.add_argument("--cases", nargs="+", default=None, help="cameras: only these LABEL:RxC")
+    p.add_argument("--no-roofline", action="store_true", help="cameras: no cost analysis")
     p.add_argument("--out", default=None)
     args = p.parse_args()
 
@@ -329,7 +335,10 @@ def main():
         }
     for n in args.num_envs:
         if "cameras" in args.sections:
-            for row in camera_rows(n, args.steps, args.reps, peaks, copy_bw):
+            rows = camera_rows(
+                n, args.steps, args.reps, peaks, copy_bw, args.cases, not args.no_roofline
+            )
+            for row in rows:
                 record(**row)
         if "full" in args.sections or "worlds" in args.sections:
             # the fixed world's full step, final_obs True / False: the full rows and the worlds
