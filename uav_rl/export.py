@@ -6,7 +6,8 @@ RUN is a run directory written by `python -m uav_rl.train` or a shipped policy
 `obs` (batch, D) to the action logits `logits` (batch, A), the batch dimension dynamic; the
 deterministic policy is their argmax (as `uav_rl.runs.policies.load_policy`). The conversion is
 jax2onnx's trace of the policy network's own `apply` (`uav_rl/ppo/networks.py`: tanh hidden
-layers, linear output), so the graph is that function, not a re-implementation of it.
+layers, linear output, after the conv layers of a cnn encoder over the depth image taken from
+the flat observation), so the graph is that function, not a re-implementation of it.
 
 The flat observation is `ppo.networks.flatten_obs` of the env's observation dict; the model's
 `metadata_props` say how to build it and what its output means, each as JSON:
@@ -19,7 +20,8 @@ The flat observation is `ppo.networks.flatten_obs` of the env's observation dict
                         at 110 where the run's env observes it
     action_table        [{index, forward_speed_m_s, yaw_rate_rad_s}] from the run's env config
     provenance          the source given and the directory it names, checkpoint step, seed
-                        index, uav_rl version and commit of the exporter, and the run's own
+                        index, the network (hidden_sizes, encoder and a cnn's conv layers),
+                        uav_rl version and commit of the exporter, and the run's own
                         provenance from its config.json
 
 A bad argument (a missing run, one without checkpoints, an unknown shipped name, a seed index
@@ -40,6 +42,7 @@ import sys
 from collections.abc import Callable
 from typing import Annotated, Any
 
+import jax
 import numpy as np
 import tyro
 
@@ -55,8 +58,9 @@ from uav_rl.provenance import commit
 from uav_rl.runs import checkpoint, files, policies
 
 OPSET = 17
-"""ONNX opset of the exported graph: the MLP needs only Gemm and Tanh, and an opset (and IR
-version) a few years old keeps the file readable by the older runtimes of onboard computers."""
+"""ONNX opset of the exported graph: the MLP needs only Gemm and Tanh, the cnn encoder Conv,
+Relu, Reshape and Concat besides, and an opset (and IR version) a few years old keeps the file
+readable by the older runtimes of onboard computers."""
 INPUT, OUTPUT, BATCH = "obs", "logits", "batch"
 """Names of the model's input, its output and their dynamic first dimension."""
 
@@ -165,15 +169,11 @@ def export_model(
     env_config = policies.load_env_config(run)
     saved, _, step = checkpoint.restore_params_step(run / "checkpoints", step, skipped)
     params = policies.seed_params(saved, seed_index)
-    sizes = config.ppo.hidden_sizes
-    kernels = [params["policy"][f"Dense_{i}"]["kernel"] for i in range(len(sizes) + 1)]
-    obs_size, num_actions = kernels[0].shape[0], kernels[-1].shape[1]
-    if (obs_size, num_actions) != (env_config.obs_size, env_config.num_actions):
-        raise ValueError(
-            f"the params take {obs_size} observations to {num_actions} actions; the run's env "
-            f"config has {env_config.obs_size} and {env_config.num_actions}"
-        )
-    networks = nets.make_networks(num_actions, sizes)
+    networks = policies.networks_for(
+        config.ppo, env_config.num_actions, nets.image_shape(env_config)
+    )
+    _check_fits(params["policy"], networks, env_config)
+    obs_size, num_actions = env_config.obs_size, env_config.num_actions
     model = jax2onnx.to_onnx(
         lambda x: networks.logits(params, x),
         [(BATCH, obs_size)],
@@ -191,7 +191,7 @@ def export_model(
             "run_dir": str(run.resolve()),
             "step": step,
             "seed_index": seed_index,
-            "hidden_sizes": list(sizes),
+            **network_record(config.ppo),
             "uav_rl": _version("uav_rl"),
             "jax2onnx": _version("jax2onnx"),
             "commit": commit(),
@@ -208,6 +208,41 @@ def export_model(
     model.ir_version = onnx.helper.find_min_ir_version_for(model.opset_import)
     onnx.checker.check_model(model)
     return model
+
+
+def _check_fits(params: nets.Params, networks: nets.Networks, env_config: EnvConfig) -> None:
+    """ValueError naming the first params leaf whose shape is not the one the run's networks
+    take on its env (`env_config`'s observation, image and actions)."""
+    key = jax.random.PRNGKey(0)
+    want = jax.eval_shape(lambda k: networks.init(k, env_config.obs_size), key)["policy"]
+    have = jax.tree_util.tree_flatten_with_path(params)[0]
+    wanted = dict(jax.tree_util.tree_flatten_with_path(want)[0])
+    if [p for p, _ in have] != list(wanted):
+        raise ValueError(
+            f"the params' layers {[jax.tree_util.keystr(p) for p, _ in have]} are not the "
+            f"run's network's {[jax.tree_util.keystr(p) for p in wanted]}"
+        )
+    for path, leaf in have:
+        if tuple(leaf.shape) != tuple(wanted[path].shape):
+            raise ValueError(
+                f"the params' {jax.tree_util.keystr(path)} is {tuple(leaf.shape)}; the run's "
+                f"env config ({env_config.obs_size} observations, a {env_config.image_rows}x"
+                f"{env_config.image_cols} image, {env_config.num_actions} actions) needs "
+                f"{tuple(wanted[path].shape)}"
+            )
+
+
+def network_record(ppo: PPOConfig) -> dict[str, Any]:
+    """What the provenance says of the network: its hidden sizes and encoder (with the conv
+    layers of a cnn encoder)."""
+    out: dict[str, Any] = {"hidden_sizes": list(ppo.hidden_sizes), "encoder": ppo.encoder}
+    if ppo.encoder == "cnn":
+        out.update(
+            cnn_channels=list(ppo.cnn_channels),
+            cnn_kernels=list(ppo.cnn_kernels),
+            cnn_strides=list(ppo.cnn_strides),
+        )
+    return out
 
 
 def onnx_meta(model) -> dict[str, str]:

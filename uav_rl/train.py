@@ -1,4 +1,4 @@
-"""Train PPO on the navigation task: `python -m uav_rl.train [--preset paper|fast|worlds]
+"""Train PPO on the navigation task: `python -m uav_rl.train [--preset paper|fast|worlds|camera]
 [--world paper|random] [flags]`.
 
 Every `TrainConfig` / `PPOConfig` field is a flag (`--num-envs`, `--lr`, ...) whose default
@@ -12,8 +12,11 @@ actions. `--config-file FILE` takes the defaults from a JSON config (a run's con
 
 `--world random` trains on a new world every episode (`uav_rl/worlds.py`), with the `worlds`
 preset unless --preset or --config-file says otherwise; the test evaluation then flies held-out
-worlds of the same family. The families forest and city are held out for evaluation
-(`python -m uav_rl.evaluate RUN --world forest`): `--world` refuses them.
+worlds of the same family. `--preset camera` trains a conv encoder (`--encoder cnn`) on a 64x64
+depth image of random worlds; its image size and world are its env's defaults, which
+`--env.image-rows`, `--env.image-cols` and `--world` override. The families forest and city
+are held out for evaluation (`python -m uav_rl.evaluate RUN --world forest`): `--world` refuses
+them.
 
 `--resume RUN` continues a run from its newest finalized checkpoint, with the config of
 RUN/config.json: a run killed at any moment ends as the uninterrupted one would, bit for bit
@@ -84,13 +87,14 @@ class Args:
     env: EnvConfig = EnvConfig()
     """The env to train on: the preset's (or the --config-file's), its world --world's. Each
     field is checked by `EnvConfig` and recorded in RUN/config.json's env."""
-    preset: Literal["paper", "fast", "worlds"] = "paper"
-    """Which preset supplies the defaults: paper, fast or worlds (the default with a sampled
-    --world)."""
+    preset: Literal["paper", "fast", "worlds", "camera"] = "paper"
+    """Which preset supplies the defaults: paper, fast, worlds (the default with a sampled
+    --world) or camera (a conv encoder on a 64x64 depth image of random worlds)."""
     world: cli.TrainWorldName = None
     """The world to train on: paper (the fixed map), random (a new world every episode), or a
     world file (one fixed world: .json, .yaml, .xml, docs/worlds.md); forest and city are held
-    out for evaluation. Default: paper, or the --config-file's env."""
+    out for evaluation. Default: the preset's env's (random for camera, else paper), or the
+    --config-file's."""
     config_file: pathlib.Path | None = None
     """A JSON config (a run's config.json, or a TrainConfig dict) that supplies the defaults
     instead of a preset."""
@@ -302,6 +306,10 @@ def main(argv: list[str] | None = None) -> None:
     if args.resume is not None:
         (config, preset_name), out = _resumed(args, argv), args.resume
     else:
+        try:  # before anything is made: an encoder that cannot read the env's image
+            args.config.ppo.check_image(env_config.image_rows, env_config.image_cols)
+        except ConfigError as e:
+            cli.fail(PROG, f"{cli.flag(e.field)} must be {e.allowed}; got {e.value!r}")
         config, preset_name, out = args.config, args.preset, _fresh_out(args)
     print(f"run directory: {out}", flush=True)
     try:

@@ -1,8 +1,10 @@
 """`PPOConfig` (the learner) and `TrainConfig` (sampling, stopping, evaluation), with presets.
 
 `paper` is RLlib 1.x `PPOTrainer`'s defaults with the paper's two changes (a 10,000-step batch
-of complete episodes); `fast` trades fidelity for time to a high test goal rate. Bad values raise
-`ConfigError` (a `ValueError`) naming the field and what it allows.
+of complete episodes); `fast` trades fidelity for time to a high test goal rate; `worlds` is
+`fast` for a new world every episode, and `camera` is `worlds` with a conv encoder on a 64x64
+depth image. Bad values raise `ConfigError` (a `ValueError`) naming the field and what it
+allows.
 """
 
 from __future__ import annotations
@@ -10,11 +12,15 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
+from uav_rl import worlds as world_families
 from uav_rl.config import EnvConfig
 from uav_rl.validation import ConfigError, is_real
 
 BATCH_MODES = ("complete_episodes", "truncate_episodes")
-PRESETS = ("paper", "fast", "worlds")
+ENCODERS = ("mlp", "cnn")
+PRESETS = ("paper", "fast", "worlds", "camera")
+PPO_TUPLES = ("hidden_sizes", "cnn_channels", "cnn_kernels", "cnn_strides")
+"""`PPOConfig` fields that are tuples (JSON writes them as lists; the readers turn them back)."""
 PROCESS_FIELDS = ("coordinator_address", "num_processes", "process_id")
 """`TrainConfig` fields that place this process in a multi-host job (`ppo/distributed.py`)."""
 
@@ -57,6 +63,19 @@ class PPOConfig:
     """Adam epsilon (tf1 `AdamOptimizer`'s, which RLlib 1.x used)."""
     hidden_sizes: tuple[int, ...] = (256, 256)
     """Hidden layer widths of the policy MLP and, separately, of the value MLP (tanh)."""
+    encoder: Literal["mlp", "cnn"] = "mlp"
+    """What reads the depth image (`ppo/networks.py`): mlp, the hidden layers over the whole
+    flat observation (RLlib's fcnet; for the paper's 9x12), or cnn, conv layers (ReLU) over the
+    image whose features join the scalar observations into the hidden layers (for camera-sized
+    images). Policy and value each have their own."""
+    cnn_channels: tuple[int, ...] = (32, 64, 64)
+    """cnn encoder: output channels of each conv layer (Nature DQN's)."""
+    cnn_kernels: tuple[int, ...] = (8, 4, 3)
+    """cnn encoder: each conv layer's square kernel (pixels), one per cnn_channels entry."""
+    cnn_strides: tuple[int, ...] = (4, 2, 1)
+    """cnn encoder: each conv layer's stride (pixels), one per cnn_channels entry. No padding:
+    a layer maps n pixels to (n - kernel) // stride + 1, so (8, 4, 3) / (4, 2, 1) take 64x64 to
+    15x15, 6x6, 4x4; the image must keep at least one pixel through every layer."""
     reward_scale: float = 1.0
     """Rewards are multiplied by this for learning (values, advantages); reported returns stay
     raw. 1.0 is RLlib's."""
@@ -85,9 +104,45 @@ class PPOConfig:
                 raise ConfigError(owner, name, "an int > 0", v)
         if self.grad_clip is not None and not (is_real(self.grad_clip) and self.grad_clip > 0):
             raise ConfigError(owner, "grad_clip", "None or a finite number > 0", self.grad_clip)
-        h = self.hidden_sizes
-        if not (isinstance(h, tuple) and len(h) > 0 and all(_is_int(x) and x > 0 for x in h)):
-            raise ConfigError(owner, "hidden_sizes", "a non-empty tuple of ints > 0", h)
+        for name in PPO_TUPLES:
+            h = getattr(self, name)
+            if not (isinstance(h, tuple) and len(h) > 0 and all(_is_int(x) and x > 0 for x in h)):
+                raise ConfigError(owner, name, "a non-empty tuple of ints > 0", h)
+        if self.encoder not in ENCODERS:
+            raise ConfigError(owner, "encoder", f"one of {ENCODERS}", self.encoder)
+        layers = len(self.cnn_channels)
+        for name in ("cnn_kernels", "cnn_strides"):
+            v = getattr(self, name)
+            if len(v) != layers:
+                where = f"one int per conv layer, {layers} (as cnn_channels {self.cnn_channels})"
+                raise ConfigError(owner, name, where, v)
+
+    def conv_shapes(self, image_rows: int, image_cols: int) -> tuple[tuple[int, int, int], ...]:
+        """(rows, cols, channels) of each conv layer's output on an image_rows x image_cols
+        depth image. ConfigError naming cnn_kernels where a layer's kernel is larger than its
+        input: the strides before it (or the image itself) left fewer pixels than it needs."""
+        rows, cols, out = image_rows, image_cols, []
+        kernels = self.cnn_kernels
+        layers = zip(self.cnn_channels, kernels, self.cnn_strides, strict=True)
+        for i, (c, k, s) in enumerate(layers):
+            if k > min(rows, cols):
+                raise ConfigError(
+                    "PPOConfig",
+                    "cnn_kernels",
+                    f"kernels that fit each conv layer's input: the {image_rows}x{image_cols} "
+                    f"depth image is {rows}x{cols} pixels at layer {i + 1} of {len(kernels)} "
+                    f"(cnn_strides {self.cnn_strides}), smaller than its {k}x{k} kernel",
+                    kernels,
+                )
+            rows, cols = (rows - k) // s + 1, (cols - k) // s + 1
+            out.append((rows, cols, c))
+        return tuple(out)
+
+    def check_image(self, image_rows: int, image_cols: int) -> None:
+        """ConfigError naming the field where this learner's encoder cannot read an image_rows x
+        image_cols depth image (`conv_shapes`); the mlp encoder reads any."""
+        if self.encoder == "cnn":
+            self.conv_shapes(image_rows, image_cols)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -256,7 +311,9 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, d: dict) -> TrainConfig:
         ppo = dict(d["ppo"])
-        ppo["hidden_sizes"] = tuple(ppo["hidden_sizes"])
+        for name in PPO_TUPLES:
+            if name in ppo:
+                ppo[name] = tuple(ppo[name])
         return cls(**{**d, "ppo": PPOConfig(**ppo)})
 
 
@@ -319,7 +376,21 @@ def worlds() -> TrainConfig:
     return fast().replace(max_iterations=400)
 
 
-PRESET_FNS = {"paper": paper, "fast": fast, "worlds": worlds}
+def camera() -> TrainConfig:
+    """`worlds` with the cnn encoder, for a camera-sized depth image: its env (`PRESET_ENV`) is
+    a 64x64 image on random worlds, a new world every episode. The encoder is Nature DQN's
+    three conv layers, 32/64/64 channels, 8/4/3 kernels, 4/2/1 strides (`PPOConfig`'s cnn
+    defaults), which take 64x64 to 4x4x64 = 1,024 features whose receptive field is 36 pixels
+    (half the 90-degree view); a pillar of 0.15 m at 8 m, which 9x12 pixels cannot resolve
+    (7.5 degrees a pixel), spans 1.5 of these (1.4 degrees a pixel). The learner, sampling and
+    stopping rule are `worlds`'s (2048 envs x 32 steps, lr 3e-4, up to 400 iterations); the
+    hidden layers (256, 256) take the conv features with heading and distance. Untuned: the
+    GPU run that measures it is still to come."""
+    base = worlds()
+    return base.replace(ppo=dataclasses.replace(base.ppo, encoder="cnn"))
+
+
+PRESET_FNS = {"paper": paper, "fast": fast, "worlds": worlds, "camera": camera}
 
 
 PRESET_ENV = {
@@ -328,13 +399,21 @@ PRESET_ENV = {
     # (one H200, experiments/results/bench_cold_start_h200_28a9be2*.json)
     "fast": {"substep_unroll": 1},
     "worlds": {"substep_unroll": 1},
+    "camera": {
+        "substep_unroll": 1,
+        "image_rows": 64,
+        "image_cols": 64,
+        "world": world_families.FAMILIES["random"],
+    },
 }
-"""Preset name -> the `EnvConfig` compile options its runs use (`preset_env`): what a preset
-sets of the env besides the learner, never what the env computes."""
+"""Preset name -> what its runs set of the env (`preset_env`): its compile options, and where a
+preset is made for another image or world family (camera), the image size (`image_rows`,
+`image_cols`) and the `world`. `--env.FIELD` and `--world` override each; config.json records
+the env the run flew."""
 
 
 def preset_env(name: str, env: EnvConfig | None = None) -> EnvConfig:
-    """`env` (default `EnvConfig()`) with the compile options of preset `name` (`PRESET_ENV`)."""
+    """`env` (default `EnvConfig()`) with what preset `name` sets of it (`PRESET_ENV`)."""
     if name not in PRESET_ENV:
         raise ConfigError("train", "preset", f"one of {PRESETS}", name)
     return (env or EnvConfig()).replace(**PRESET_ENV[name])

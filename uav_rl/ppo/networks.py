@@ -1,14 +1,33 @@
-"""Policy and value networks: two separate tanh MLPs over the flat observation (RLlib's
-`FullyConnectedNetwork` with `vf_share_layers=False`), and the categorical distribution."""
+"""Policy and value networks over the flat observation, and the categorical distribution.
+
+Two encoders (`PPOConfig.encoder`):
+
+- mlp (the default): two separate tanh MLPs over the whole flat observation, RLlib's
+  `FullyConnectedNetwork` with `vf_share_layers=False`. Right for the paper's 9x12 image (108
+  pixels), where a dense layer over every pixel is small.
+- cnn: convolutional layers over the depth image (`ConvMLP`), their features together with the
+  scalar observations into the same tanh MLP. For camera-sized images (64x64: 4,096 pixels),
+  where a dense first layer would be large and blind to locality.
+
+Policy and value each own their network, encoder included (RLlib's `vf_share_layers=False`,
+as the MLP): no value-loss gradient reaches the policy's features, so `vf_loss_coeff` and the
+reward scale cannot trade the policy's learning against the value's, as they do in a shared
+trunk, and the default's structure (and its checkpoints' tree) stays one network per head. The
+price is a second encoder's params and FLOPs.
+"""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import flax.linen as nn
 import jax
 import jax.numpy as jp
+
+if TYPE_CHECKING:
+    from uav_rl.ppo.config import PPOConfig
 
 Params = Any
 
@@ -39,6 +58,14 @@ def normc(std: float):
     return init
 
 
+def _dense_head(x: jax.Array, hidden_sizes: Sequence[int], out_size: int, out_std: float):
+    """tanh hidden layers, linear output (`Dense_0` .. `Dense_{len(hidden_sizes)}` of the module
+    whose compact method calls it)."""
+    for width in hidden_sizes:
+        x = jp.tanh(nn.Dense(width, kernel_init=normc(1.0))(x))
+    return nn.Dense(out_size, kernel_init=normc(out_std))(x)
+
+
 class MLP(nn.Module):
     """tanh hidden layers, linear output; normc(1.0) hidden, normc(`out_std`) output, zero
     biases, as RLlib's fcnet."""
@@ -49,17 +76,62 @@ class MLP(nn.Module):
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
-        for width in self.hidden_sizes:
-            x = jp.tanh(nn.Dense(width, kernel_init=normc(1.0))(x))
-        return nn.Dense(self.out_size, kernel_init=normc(self.out_std))(x)
+        return _dense_head(x, self.hidden_sizes, self.out_size, self.out_std)
+
+
+class Conv(NamedTuple):
+    """The conv layers of `ConvMLP`: layer i has `channels[i]` output channels, a square
+    `kernels[i]` kernel and stride `strides[i]` (pixels), VALID padding, ReLU. The image is
+    `image_shape` (H, W) pixels, the first H*W features of the flat observation."""
+
+    image_shape: tuple[int, int]
+    channels: tuple[int, ...]
+    kernels: tuple[int, ...]
+    strides: tuple[int, ...]
+
+
+class ConvMLP(nn.Module):
+    """`Conv` layers over the depth image, flattened and concatenated with the observation's
+    scalar features (heading, distance, prev_action), then `MLP`'s tanh layers and linear
+    output. Params: `Conv_0` .. `Conv_{L-1}`, then `Dense_0` .. `Dense_{len(hidden_sizes)}`
+    as the MLP's.
+
+    ReLU in the conv layers (Nature DQN's, RLlib's `VisionNetwork` default, cleanrl's Atari
+    PPO): a depth image is sparse in what matters (a near obstacle is a few bright pixels, the
+    rest is far), and ReLU's features pass that on without tanh's saturation; the dense layers
+    after stay tanh, as the default MLP's. Conv kernels orthogonal with gain sqrt(2) (the gain
+    for ReLU; cleanrl's Atari init), zero biases."""
+
+    conv: Conv
+    hidden_sizes: Sequence[int]
+    out_size: int
+    out_std: float
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        rows, cols = self.conv.image_shape
+        batch = x.shape[:-1]
+        y = x[..., : rows * cols].reshape(batch + (rows, cols, 1))  # (..., H, W, 1)
+        for c, k, s in zip(self.conv.channels, self.conv.kernels, self.conv.strides, strict=True):
+            y = nn.Conv(
+                c,
+                (k, k),
+                strides=(s, s),
+                padding="VALID",
+                kernel_init=nn.initializers.orthogonal(math.sqrt(2.0)),
+            )(y)
+            y = nn.relu(y)  # (..., (h - k) // s + 1, (w - k) // s + 1, c)
+        features = y.reshape(batch + (-1,))  # (..., h_L * w_L * c_L)
+        x = jp.concatenate([features, x[..., rows * cols :]], axis=-1)  # (..., F + scalars)
+        return _dense_head(x, self.hidden_sizes, self.out_size, self.out_std)
 
 
 class Networks(NamedTuple):
     """`init(key, obs_size) -> params` {"policy", "value"}; `logits(params, x) -> (..., A)`;
     `value(params, x) -> (...)` for flat observations x (..., D)."""
 
-    policy: MLP
-    value_net: MLP
+    policy: MLP | ConvMLP
+    value_net: MLP | ConvMLP
 
     def init(self, key: jax.Array, obs_size: int) -> Params:
         k_pi, k_v = jax.random.split(key)
@@ -76,12 +148,41 @@ class Networks(NamedTuple):
         return self.value_net.apply({"params": params["value"]}, x)[..., 0]
 
 
-def make_networks(num_actions: int, hidden_sizes: Sequence[int] = (256, 256)) -> Networks:
+def make_networks(
+    num_actions: int, hidden_sizes: Sequence[int] = (256, 256), conv: Conv | None = None
+) -> Networks:
+    """Policy and value networks: `MLP`s, or with `conv` `ConvMLP`s (each its own encoder)."""
     # RLlib: logits layer normc(0.01) (near-uniform first policy), value output normc(0.01).
+    hidden = tuple(hidden_sizes)
+    if conv is None:
+        return Networks(policy=MLP(hidden, num_actions, 0.01), value_net=MLP(hidden, 1, 0.01))
     return Networks(
-        policy=MLP(tuple(hidden_sizes), num_actions, 0.01),
-        value_net=MLP(tuple(hidden_sizes), 1, 0.01),
+        policy=ConvMLP(conv, hidden, num_actions, 0.01),
+        value_net=ConvMLP(conv, hidden, 1, 0.01),
     )
+
+
+def image_shape(env_config: Any) -> tuple[int, int]:
+    """(H, W) pixels of the depth image of an env's config (an `EnvConfig`, or a test fake's)."""
+    return env_config.image_rows, env_config.image_cols
+
+
+def networks_for(
+    ppo: PPOConfig, num_actions: int, image: tuple[int, int] | None = None
+) -> Networks:
+    """The networks of learner `ppo` on an env of `num_actions` actions whose depth image is
+    `image` (H, W) pixels (`EnvConfig.image_rows`, `image_cols`): the encoder
+    `ppo.encoder` says. The cnn encoder needs `image` (ValueError without it) and
+    refuses, with a `ConfigError` naming the field, layers that shrink the image below a pixel
+    (`PPOConfig.check_image`)."""
+    if ppo.encoder == "mlp":
+        return make_networks(num_actions, ppo.hidden_sizes)
+    if image is None:
+        raise ValueError("the cnn encoder needs the depth image's shape (image_rows, image_cols)")
+    rows, cols = image
+    ppo.check_image(rows, cols)
+    conv = Conv((rows, cols), ppo.cnn_channels, ppo.cnn_kernels, ppo.cnn_strides)
+    return make_networks(num_actions, ppo.hidden_sizes, conv)
 
 
 def log_prob(logits: jax.Array, action: jax.Array) -> jax.Array:

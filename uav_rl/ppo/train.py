@@ -209,7 +209,7 @@ def make_learner(config: TrainConfig, env: Any, mesh: Mesh | None = None) -> Lea
     carry_rows, t_max, rows = buffer_shape(config, env.config.max_episode_steps)
     return Learner(
         config=config,
-        networks=nets.make_networks(env.num_actions, config.ppo.hidden_sizes),
+        networks=nets.networks_for(config.ppo, env.num_actions, nets.image_shape(env.config)),
         env=env,
         optimizer=make_optimizer(config.ppo),
         mesh=mesh,

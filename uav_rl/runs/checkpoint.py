@@ -60,6 +60,10 @@ resumes."""
 MOVED = ("substep_unroll",)
 """Fields a `TrainConfig` once had that now live elsewhere (`EnvConfig.substep_unroll`, a
 compile option of the env): a fingerprint that holds them still fits."""
+ADDED_FIELDS = ("ppo.encoder", "ppo.cnn_channels", "ppo.cnn_kernels", "ppo.cnn_strides")
+"""Config fields (dotted) added since checkpoints were first written, each with a default that
+computes what the config did before it existed (the mlp encoder): a fingerprint without one was
+written with its default."""
 CORRUPT_SUFFIX = ".corrupt"
 """Name suffix of a corrupt step directory moved aside by `move_aside` (orbax lists only the
 directories named by a number, so neither a reader nor retention sees it)."""
@@ -226,10 +230,13 @@ def fingerprint(config: TrainConfig) -> dict[str, Any]:
 
 def check_fingerprint(meta: dict[str, Any], config: TrainConfig, where: str) -> None:
     """IncompatibleCheckpoint naming the first differing field if `meta` (a checkpoint's) was
-    written under another config than `config`; a meta without a fingerprint passes."""
+    written under another config than `config`; a meta without a fingerprint passes, and one
+    without a field of `ADDED_FIELDS` was written with its default."""
     if "fingerprint" not in meta:
         return
     saved = {k: v for k, v in _dotted(meta["fingerprint"]).items() if k not in MOVED}
+    defaults = _dotted(json.loads(json.dumps(fingerprint(TrainConfig()))))
+    saved = {**{k: defaults[k] for k in ADDED_FIELDS}, **saved}
     want = _dotted(json.loads(json.dumps(fingerprint(config))))
     for key in sorted(set(saved) | set(want)):
         if saved.get(key) != want.get(key):

@@ -257,7 +257,7 @@ def evaluate_run(
         config = config.replace(seed=config.seed + seed_index, num_seeds=1)
     env = policies.env_for(run.env, split=split, **({"world": world} if world else {}))
     result = evaluate_params(
-        policies.networks_for(config.ppo, env.num_actions),
+        policies.networks_for(config.ppo, env.num_actions, nets.image_shape(env.config)),
         config.ppo,
         params,
         env,

@@ -21,7 +21,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from uav_rl.config import EnvConfig
-from uav_rl.ppo.config import PRESETS, ConfigError, PPOConfig, TrainConfig
+from uav_rl.ppo.config import PPO_TUPLES, PRESETS, ConfigError, PPOConfig, TrainConfig
 
 
 def json_value(v: Any) -> Any:
@@ -194,8 +194,9 @@ def _train_config(path: pathlib.Path, train: Any, where: str) -> TrainConfig:
                     f"{path}: unknown key {prefix}{key}; allowed: {', '.join(names)}"
                 )
     ppo = dict(ppo)
-    if isinstance(ppo.get("hidden_sizes"), list):
-        ppo["hidden_sizes"] = tuple(ppo["hidden_sizes"])
+    for name in PPO_TUPLES:
+        if isinstance(ppo.get(name), list):
+            ppo[name] = tuple(ppo[name])
     try:
         return TrainConfig(**{**train, "ppo": PPOConfig(**ppo)})
     except ConfigError as e:

@@ -170,9 +170,12 @@ def seed_params(params: Any, seed_index: int) -> Any:
     return jax.tree.map(lambda x: x[seed_index], params)
 
 
-def networks_for(ppo: PPOConfig, num_actions: int) -> nets.Networks:
-    """The networks of a run with learner `ppo` on an env of `num_actions` actions."""
-    return nets.make_networks(num_actions, ppo.hidden_sizes)
+def networks_for(
+    ppo: PPOConfig, num_actions: int, image: tuple[int, int] | None = None
+) -> nets.Networks:
+    """The networks of a run with learner `ppo` on an env of `num_actions` actions and a depth
+    image of `image` (H, W) pixels, which the cnn encoder needs (`nets.networks_for`)."""
+    return nets.networks_for(ppo, num_actions, image)
 
 
 def load_policy(
@@ -185,10 +188,12 @@ def load_policy(
     """The jitted `policy(obs, key) -> action` of a run directory written by `uav_rl.train`, or
     of a shipped policy by name (`pretrained:fast`, `pretrained:random`; `pretrained_names()`);
     it acts on the observations of `make_env_for(run)`."""
-    config = load_config(run)
+    record = run_config(run)
+    config = record.train
     params = load_params(run, seed_index, step)
     num_actions = params["policy"][f"Dense_{len(config.ppo.hidden_sizes)}"]["bias"].shape[0]
-    return make_policy(networks_for(config.ppo, num_actions), params, config.ppo, deterministic)
+    networks = networks_for(config.ppo, num_actions, nets.image_shape(record.env))
+    return make_policy(networks, params, config.ppo, deterministic)
 
 
 class PolicySource(NamedTuple):
@@ -257,7 +262,7 @@ def policy_source(
     config = load_config(run)
     params = load_params(run, seed_index, step, skipped)
     return PolicySource(
-        act_fn(networks_for(config.ppo, env.num_actions), config.ppo),
+        act_fn(networks_for(config.ppo, env.num_actions, nets.image_shape(env.config)), config.ppo),
         f"{run.name} (seed index {seed_index})",
         policy_params=act_params(params, deterministic),
     )
