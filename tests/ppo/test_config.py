@@ -22,6 +22,13 @@ BAD_PPO = [
     ({"hidden_sizes": (256, -1)}, "hidden_sizes", "ints > 0"),
     ({"distance_scale_m": 0}, "distance_scale_m", "> 0"),
     ({"reward_scale": -1.0}, "reward_scale", "> 0"),
+    ({"encoder": "rnn"}, "encoder", "one of ('mlp', 'cnn')"),
+    ({"cnn_channels": ()}, "cnn_channels", "non-empty tuple"),
+    ({"cnn_channels": [32, 64, 64]}, "cnn_channels", "tuple of ints > 0"),
+    ({"cnn_kernels": (8, 0, 3)}, "cnn_kernels", "ints > 0"),
+    ({"cnn_strides": (4, 2.0, 1)}, "cnn_strides", "ints > 0"),
+    ({"cnn_kernels": (8, 4)}, "cnn_kernels", "one int per conv layer, 3"),
+    ({"cnn_strides": (4, 2, 1, 1)}, "cnn_strides", "one int per conv layer, 3"),
 ]
 
 BAD_TRAIN = [
@@ -108,8 +115,52 @@ def test_presets_set_the_envs_substep_unroll(env):
 
 
 def test_dict_round_trip():
-    for cfg in (C.paper(), C.fast()):
+    small = dataclasses.replace(
+        C.camera().ppo, cnn_channels=(4, 8), cnn_kernels=(4, 3), cnn_strides=(2, 1)
+    )
+    for cfg in (C.paper(), C.fast(), C.camera(), C.camera().replace(ppo=small)):
         assert C.TrainConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_conv_shapes_and_the_image_they_refuse():
+    """No padding: n pixels -> (n - kernel) // stride + 1 per layer, rows and columns apart;
+    a kernel larger than what the strides before it left is refused, naming cnn_kernels, the
+    image, the layer and the strides."""
+    cnn = C.PPOConfig(encoder="cnn")
+    assert cnn.conv_shapes(64, 64) == ((15, 15, 32), (6, 6, 64), (4, 4, 64))
+    assert cnn.conv_shapes(48, 64) == ((11, 15, 32), (4, 6, 64), (2, 4, 64))  # a camera's 3:4
+    assert cnn.conv_shapes(36, 36) == ((8, 8, 32), (3, 3, 64), (1, 1, 64))  # the least square
+    for rows, cols, size, layer in [(9, 12, "1x2", 2), (35, 64, "2x6", 3), (7, 64, "7x64", 1)]:
+        with pytest.raises(C.ConfigError) as e:
+            cnn.check_image(rows, cols)
+        assert e.value.field == "cnn_kernels" and e.value.value == (8, 4, 3)
+        assert f"the {rows}x{cols} depth image is {size} pixels at layer {layer} of 3" in str(
+            e.value
+        )
+        assert "cnn_strides (4, 2, 1)" in str(e.value)
+    C.PPOConfig().check_image(9, 12)  # the mlp encoder: any image
+
+
+def test_camera_preset_is_worlds_with_a_cnn_on_64x64_random_worlds():
+    """camera: the worlds learner with the cnn encoder (Nature DQN's layers); its env a 64x64
+    image on random worlds, compiled as fast's. The other presets keep the mlp encoder and the
+    env they had: paper's is EnvConfig() itself."""
+    cam, worlds = C.preset("camera"), C.preset("worlds")
+    assert cam.ppo == dataclasses.replace(worlds.ppo, encoder="cnn")
+    assert cam.replace(ppo=worlds.ppo) == worlds
+    p = cam.ppo
+    assert (p.cnn_channels, p.cnn_kernels, p.cnn_strides) == ((32, 64, 64), (8, 4, 3), (4, 2, 1))
+    env = C.preset_env("camera")
+    assert env == uav_rl.EnvConfig(
+        substep_unroll=1, image_rows=64, image_cols=64, world=uav_rl.FAMILIES["random"]
+    )
+    assert env.obs_size == 64 * 64 + 2
+    cam.ppo.check_image(env.image_rows, env.image_cols)
+    for name in ("paper", "fast", "worlds"):
+        assert C.preset(name).ppo.encoder == "mlp"
+    assert C.preset_env("paper") == uav_rl.EnvConfig()
+    assert C.preset_env("fast") == C.preset_env("worlds") == uav_rl.EnvConfig(substep_unroll=1)
+    assert C.PRESETS == tuple(C.PRESET_FNS) == tuple(C.PRESET_ENV)
 
 
 def test_frozen():
