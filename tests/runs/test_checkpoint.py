@@ -193,3 +193,25 @@ def test_compile_only_fields_do_not_block_a_resume():
     checkpoint.check_fingerprint({"fingerprint": moved}, config, "checkpoint 10")
     with pytest.raises(checkpoint.IncompatibleCheckpoint, match="num_envs=2048"):
         checkpoint.check_fingerprint({"fingerprint": old}, config.replace(num_envs=1024), "ck")
+
+
+def test_a_fingerprint_from_before_the_encoder_fields_is_the_mlps():
+    """A checkpoint written before `ppo.encoder` and the cnn fields existed was an mlp run: it
+    fits the mlp config and not a cnn one, whose first differing field it names."""
+    import dataclasses
+
+    from uav_rl.ppo import config as C
+
+    config = C.worlds()
+    old = json.loads(json.dumps(checkpoint.fingerprint(config)))
+    for key in checkpoint.ADDED_FIELDS:
+        section, name = key.split(".")
+        del old[section][name]
+    checkpoint.check_fingerprint({"fingerprint": old}, config, "checkpoint 2")
+    cnn = config.replace(ppo=dataclasses.replace(config.ppo, encoder="cnn"))
+    with pytest.raises(checkpoint.IncompatibleCheckpoint, match="ppo.encoder='mlp'.*'cnn'"):
+        checkpoint.check_fingerprint({"fingerprint": old}, cnn, "checkpoint 2")
+    wider = cnn.replace(ppo=dataclasses.replace(cnn.ppo, cnn_channels=(16, 32, 32)))
+    new = json.loads(json.dumps(checkpoint.fingerprint(cnn)))
+    with pytest.raises(checkpoint.IncompatibleCheckpoint, match="ppo.cnn_channels"):
+        checkpoint.check_fingerprint({"fingerprint": new}, wider, "checkpoint 2")
