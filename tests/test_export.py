@@ -5,6 +5,7 @@ two checkpoints of random params, written by the run layer's own functions."""
 
 import dataclasses
 import json
+import pathlib
 from types import SimpleNamespace
 
 import jax
@@ -164,3 +165,77 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(case, run_dir, tmp_p
     assert len(err.strip().splitlines()) == 1, err
     assert err.startswith(f"{export.PROG}: error: ") and "Traceback" not in err
     assert not out.exists()
+
+
+CNN_ENV = EnvConfig(image_rows=16, image_cols=12, obs_prev_action=True)  # rows != cols
+CNN_CONFIG = TrainConfig(
+    ppo=PPOConfig(
+        encoder="cnn", cnn_channels=(4, 8), cnn_kernels=(4, 3), cnn_strides=(2, 1),
+        hidden_sizes=(16,),
+    )
+)  # fmt: skip
+
+
+def _cnn_run(root, config: TrainConfig, params) -> pathlib.Path:
+    run = root / "cnn"
+    run.mkdir()
+    loop.write_config(run, config, "camera", SimpleNamespace(config=CNN_ENV))
+    mngr = checkpoint.manager(run / "checkpoints")
+    empty = {f.name: None for f in dataclasses.fields(TrainState)}
+    state = TrainState(**{**empty, "params": params})
+    checkpoint.save(mngr, 1, state, {"wall_s": 0.0, "iteration": 1}, config=config)
+    mngr.close()
+    return run
+
+
+def _cnn_params(ppo: PPOConfig, seed: int):
+    """[1]-stacked params of the cnn networks of `ppo` on CNN_ENV, at O(1) scale."""
+    networks = nets.networks_for(ppo, CNN_ENV.num_actions, (16, 12))
+    shapes = jax.eval_shape(lambda k: networks.init(k, CNN_ENV.obs_size), jax.random.PRNGKey(0))
+    rng = np.random.default_rng(seed)
+    return jax.tree.map(lambda x: rng.normal(0, 0.3, (1, *x.shape)).astype(np.float32), shapes)
+
+
+def test_a_cnn_policy_exports_with_the_jax_networks_logits(tmp_path, capsys):
+    """The cnn encoder's graph (Conv, Relu, the image sliced and reshaped from the flat
+    observation) gives the JAX network's logits on a 16x12 image with the previous action,
+    for any batch; the provenance names the encoder and its layers."""
+    run = _cnn_run(tmp_path, CNN_CONFIG, _cnn_params(CNN_CONFIG.ppo, 0))
+    out = tmp_path / "cnn.onnx"
+    export.main([str(run), "--out", str(out)])
+    assert capsys.readouterr().err == ""  # no warning lines from the conversion
+    model = onnx.load(str(out))
+    assert {"Conv", "Relu", "Tanh", "Gemm"} <= {n.op_type for n in model.graph.node}
+    rng = np.random.default_rng(3)
+    obs = {
+        "depth": rng.uniform(0, 1, (BATCH, 16, 12)).astype(np.float32),
+        "heading": rng.uniform(-np.pi, np.pi, BATCH).astype(np.float32),
+        "distance": rng.uniform(0, 40, BATCH).astype(np.float32),
+        "prev_action": np.eye(15, dtype=np.float32)[rng.integers(0, 15, BATCH)],
+    }
+    flat = np.asarray(nets.flatten_obs(obs, SCALE))
+    networks = nets.networks_for(CNN_CONFIG.ppo, 15, (16, 12))
+    want = np.asarray(networks.logits(load_params(run), flat))
+    got = _onnx_logits(out, flat)
+    assert got.shape == (BATCH, 15) and np.abs(got - want).max() < 1e-5
+    assert np.abs(want).max() > 0.1
+    assert np.abs(_onnx_logits(out, flat[:1]) - want[:1]).max() < 1e-5
+    meta = {k: json.loads(v) for k, v in export.onnx_meta(model).items()}
+    assert meta["observation_layout"]["size"] == 16 * 12 + 2 + 15
+    prov = meta["provenance"]
+    assert (prov["encoder"], prov["hidden_sizes"], prov["cnn_channels"]) == ("cnn", [16], [4, 8])
+    assert (prov["cnn_kernels"], prov["cnn_strides"]) == ([4, 3], [2, 1])
+
+
+def test_params_of_another_network_exit_2_naming_the_layer(tmp_path, capsys):
+    """Params whose conv layers are not the config's (another run's checkpoint) are one line
+    naming the first leaf that differs, before anything is converted."""
+    other = dataclasses.replace(CNN_CONFIG.ppo, cnn_channels=(4, 6))
+    run = _cnn_run(tmp_path, CNN_CONFIG, _cnn_params(other, 0))
+    out = tmp_path / "cnn.onnx"
+    with pytest.raises(SystemExit) as e:
+        export.main([str(run), "--out", str(out)])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "the params' ['Conv_1']['bias'] is (6,)" in err[0], err
+    assert "16x12 image" in err[0] and "needs (8,)" in err[0] and not out.exists()

@@ -37,6 +37,7 @@ from __future__ import annotations
 import dataclasses
 import importlib.metadata
 import json
+import logging
 import pathlib
 import sys
 from collections.abc import Callable
@@ -58,9 +59,10 @@ from uav_rl.provenance import commit
 from uav_rl.runs import checkpoint, files, policies
 
 OPSET = 17
-"""ONNX opset of the exported graph: the MLP needs only Gemm and Tanh, the cnn encoder Conv,
-Relu, Reshape and Concat besides, and an opset (and IR version) a few years old keeps the file
-readable by the older runtimes of onboard computers."""
+"""ONNX opset of the exported graph: the MLP needs only Gemm and Tanh, the cnn encoder Conv and
+Relu besides with the shape ops around them (Slice, Reshape, Transpose, Concat), and an opset
+(and IR version) a few years old keeps the file readable by the older runtimes of onboard
+computers."""
 INPUT, OUTPUT, BATCH = "obs", "logits", "batch"
 """Names of the model's input, its output and their dynamic first dimension."""
 
@@ -174,14 +176,22 @@ def export_model(
     )
     _check_fits(params["policy"], networks, env_config)
     obs_size, num_actions = env_config.obs_size, env_config.num_actions
-    model = jax2onnx.to_onnx(
-        lambda x: networks.logits(params, x),
-        [(BATCH, obs_size)],
-        model_name="uav_rl_policy",
-        opset=OPSET,
-        input_names=[INPUT],
-        output_names=[OUTPUT],
-    )
+    # The cnn encoder's reshapes of the dynamic batch leave onnx_ir shape constants without a
+    # value type, which it skips serializing with a warning line each (the model checks below)
+    serde = logging.getLogger("onnx_ir.serde")
+    level = serde.level
+    serde.setLevel(logging.ERROR)
+    try:
+        model = jax2onnx.to_onnx(
+            lambda x: networks.logits(params, x),
+            [(BATCH, obs_size)],
+            model_name="uav_rl_policy",
+            opset=OPSET,
+            input_names=[INPUT],
+            output_names=[OUTPUT],
+        )
+    finally:
+        serde.setLevel(level)
     record = json.loads((run / "config.json").read_text())
     meta = {
         "observation_layout": observation_layout(env_config, config.ppo),
