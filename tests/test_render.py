@@ -152,3 +152,25 @@ def test_depth_inset_near_is_bright():
     out = rendering.depth_inset(frame, depth, 10.0, 4)
     assert out[6, -6 - 48, 0] == 255  # pixel (0, 0) of the inset: nearest, white
     assert out[6 + 35, -7, 0] == 0  # a far pixel: black
+
+
+def test_inset_scale_keeps_a_camera_image_legible_and_inside_the_frame():
+    """9x12 in the default 640x480 frame: 12 pixels a depth pixel, as before; a 64x64 camera
+    image: 2 (a 128x128 inset, each depth pixel a 2x2 block); a small frame: fewer, never 0,
+    and the inset still fits."""
+    assert rendering.inset_scale_for(640, 480, (9, 12), 12) == 12
+    assert rendering.inset_scale_for(160, 120, (9, 12), 12) == 3  # test_render_cli's frame
+    assert rendering.inset_scale_for(640, 480, (64, 64), 12) == 2
+    assert rendering.inset_scale_for(640, 480, (48, 64), 12) == 2
+    assert rendering.inset_scale_for(160, 120, (64, 64), 12) == 1
+    depth = np.full((64, 64), 10.0)
+    depth[10:20, 30:34] = 2.0  # a near pillar
+    frame = np.zeros((480, 640, 3), np.uint8)
+    out = rendering.depth_inset(
+        frame, depth, 10.0, rendering.inset_scale_for(640, 480, (64, 64), 12)
+    )
+    inset = out[6 : 6 + 128, -6 - 128 : -6, 0]
+    np.testing.assert_array_equal(inset[::2, ::2], inset[1::2, 1::2])  # 2x2 blocks
+    assert (inset[::2, ::2] > 0).sum() == 40 and inset[2 * 15, 2 * 31] == 204  # 255 * (1 - 0.2)
+    small = rendering.depth_inset(np.zeros((120, 160, 3), np.uint8), depth, 10.0, 1)
+    assert small.shape == (120, 160, 3)

@@ -164,8 +164,8 @@ def make_renderer(model, width: int, height: int):
 def draw_frame(renderer, data, config, qpos, depth_m, goal, inset_scale: int = 12) -> np.ndarray:
     """One RGB frame (height, width, 3) uint8 of the quad at `qpos` (7,), from a camera that
     follows it, the goal (3,) m as a green marker and the depth image `depth_m` (rows, cols) in
-    metres inset (`inset_scale` pixels a depth pixel, fewer where the inset would be wider than a
-    quarter of the frame); `data` is an `MjData` of the renderer's model, `config` the env's."""
+    metres inset (`inset_scale` pixels a depth pixel, fewer in a small frame: `inset_scale_for`);
+    `data` is an `MjData` of the renderer's model, `config` the env's."""
     import mujoco
 
     m = renderer.model
@@ -190,8 +190,16 @@ def draw_frame(renderer, data, config, qpos, depth_m, goal, inset_scale: int = 1
             np.array([0.1, 0.8, 0.2, 0.4], np.float32),
         )
         scn.ngeom += 1
-    scale = max(1, min(inset_scale, renderer.width // (4 * depth_m.shape[1])))  # a small frame
+    scale = inset_scale_for(renderer.width, renderer.height, depth_m.shape, inset_scale)
     return depth_inset(renderer.render(), depth_m, config.max_range_m, scale)
+
+
+def inset_scale_for(width: int, height: int, image_shape: tuple[int, int], most: int) -> int:
+    """Pixels a depth pixel in the inset of a width x height frame: `most`, fewer where the
+    inset would be wider than a quarter of the frame or taller than a third, at least 1 (9x12
+    in 640x480: 12, a 108x144 inset; 64x64: 2, 128x128)."""
+    rows, cols = image_shape
+    return max(1, min(most, width // (4 * cols), height // (3 * rows)))
 
 
 def render_frames(scene, qpos, depth, goal, width=640, height=480, inset_scale=12):
