@@ -1,4 +1,4 @@
-"""Videos of test episodes with MuJoCo's own renderer, the 9x12 depth image inset.
+"""Videos of test episodes with MuJoCo's own renderer, the depth image inset (the run's size).
 
     python -m uav_rl.render RUN                              # a trained policy, video into RUN
     python -m uav_rl.render --policy oracle --out video.gif  # a baseline, no run needed
