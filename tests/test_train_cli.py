@@ -319,3 +319,49 @@ def test_the_smoke_run_evaluates_ten_episodes():
     assert (config.eval_episodes + config.extra_eval_episodes, config.eval_sampled) == (10, False)
     paper = train_cli.parse([]).config
     assert (paper.eval_episodes + paper.extra_eval_episodes, paper.eval_sampled) == (1100, True)
+
+
+def test_the_camera_preset_sets_the_image_and_the_world_and_flags_override_them(tmp_path):
+    """--preset camera: the cnn learner on a 64x64 image of random worlds (its env's defaults,
+    as config.json records them); --env.image-rows / --env.image-cols and --world override
+    them, and the cnn flags the encoder's layers. fast, paper and worlds keep their envs."""
+    args = train_cli.parse(["--preset", "camera"])
+    assert args.config == train_cli.preset("camera") and args.config.ppo.encoder == "cnn"
+    env = args.env
+    assert (env.image_rows, env.image_cols, env.world.family, env.substep_unroll) == (
+        64, 64, "random", 1
+    )  # fmt: skip
+    args = train_cli.parse(
+        ["--preset", "camera", "--env.image-rows", "48", "--world", "paper",
+         "--cnn-channels", "16", "32", "32", "--cnn-strides", "2", "2", "1"]
+    )  # fmt: skip
+    assert (args.env.image_rows, args.env.image_cols, args.env.world.family) == (48, 64, "paper")
+    assert (args.config.ppo.cnn_channels, args.config.ppo.cnn_strides) == ((16, 32, 32), (2, 2, 1))
+    assert train_cli.parse(["--preset", "fast"]).env == EnvConfig(substep_unroll=1)
+    assert train_cli.parse(["--world", "random"]).env == EnvConfig(
+        substep_unroll=1, world=train_cli.worlds.family("random")
+    )
+
+
+@pytest.mark.parametrize(
+    ("argv", "names"),
+    [
+        (["--encoder", "cnn"], ["--cnn-kernels must be", "9x12 depth image is 1x2 pixels"]),
+        (
+            ["--preset", "camera", "--env.image-rows", "32"],
+            ["--cnn-kernels must be", "32x64 depth image is 2x6 pixels at layer 3 of 3"],
+        ),
+        (["--encoder", "conv"], ["--encoder", "mlp", "cnn"]),
+        (["--preset", "camera", "--cnn-kernels", "8", "4"], ["--cnn-kernels", "3"]),
+    ],
+)
+def test_a_cnn_that_cannot_read_the_image_exits_2_before_the_run_exists(
+    argv, names, tmp_path, capsys
+):
+    out = tmp_path / "run"
+    with pytest.raises(SystemExit) as e:
+        train_cli.main([*argv, "--out", str(out)])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and all(n in err[0] for n in names), err
+    assert not out.exists()
