@@ -27,7 +27,7 @@ SMALL = TrainConfig(ppo=PPOConfig(minibatch_size=64, hidden_sizes=(16,)), num_en
 CASES = [
     # presets, unknown flags and stray values
     (["--preset", "slow"], ["--preset", "paper", "fast", "'slow'"]),
-    (["--preset"], ["--preset needs a value: one of ('paper', 'fast', 'worlds')"]),
+    (["--preset"], ["--preset needs a value: one of ('paper', 'fast', 'worlds', 'camera')"]),
     (["--config-file"], ["--config-file needs a value: a JSON config file"]),
     (["--no-such-flag"], ["unknown flag --no-such-flag"]),
     (["--nm-envs", "3"], ["unknown flag --nm-envs", "did you mean --num-envs?"]),
@@ -63,6 +63,15 @@ CASES = [
     (["--hidden-sizes", "64", "0"], ["--hidden-sizes must be a non-empty tuple of ints > 0"]),
     (["--reward-scale", "0"], ["--reward-scale must be a finite number > 0"]),
     (["--distance-scale-m", "-30"], ["--distance-scale-m must be a finite number > 0"]),
+    (["--encoder", "rnn"], ["--encoder must be one of ('mlp', 'cnn'); got 'rnn'"]),
+    (["--cnn-kernels", "8", "4"], ["--cnn-kernels must be one int per conv layer, 3"]),
+    (["--cnn-channels", "32", "0", "64"], ["--cnn-channels must be a non-empty tuple of ints"]),
+    # an encoder that cannot read the env's image, refused before the run directory is made
+    (["--encoder", "cnn"], ["--cnn-kernels must be", "9x12 depth image is 1x2 pixels at layer 2"]),
+    (
+        ["--preset", "camera", "--env.image-rows", "32"],
+        ["--cnn-kernels must be", "32x64 depth image is 2x6 pixels at layer 3 of 3"],
+    ),
     # ranges: TrainConfig
     (["--seed", "-1"], ["--seed must be an int >= 0"]),
     (["--seed", "99999999999"], ["--seed must be an int < 2**31"]),
@@ -337,7 +346,7 @@ BROKEN_CONFIGS = {
     ),
     "unknown preset": (
         {**RECORD, "preset": "slow"},
-        "preset must be one of ('paper', 'fast', 'worlds') or null; got 'slow'",
+        "preset must be one of ('paper', 'fast', 'worlds', 'camera') or null; got 'slow'",
     ),
     "unknown top-level key": (
         {**RECORD, "bogus": 1},

@@ -24,6 +24,10 @@ COMMANDS = {
 }
 
 
+PARAGRAPH_CHARS = 200
+"""Characters of a docstring that `test_every_field_help_is_one_paragraph` finds on one line."""
+
+
 def help_text(module, capsys, monkeypatch, columns=2000) -> str:
     monkeypatch.setenv("COLUMNS", str(columns))
     with pytest.raises(SystemExit) as e:
@@ -56,7 +60,10 @@ def test_help_names_run_and_says_what_the_command_does(prog, capsys, monkeypatch
 
 @pytest.mark.parametrize("prog", COMMANDS)
 def test_every_field_help_is_one_paragraph(prog, capsys, monkeypatch):
-    """At a width no text reaches, each field's docstring is on one line of the help."""
+    """At a wide terminal, each field's docstring starts as one line of the help: its first
+    `PARAGRAPH_CHARS` characters, twice a source line, are never broken where the source broke
+    them. (Not the whole docstring: tyro may lay the boxes out in columns, a fraction of the
+    width each, where a long docstring wraps.)"""
     module, classes = COMMANDS[prog]
     lines = lines_of(help_text(module, capsys, monkeypatch))
     hidden = {(EnvConfig, name) for name in train_cli.ENV_NOT_FLAGS}
@@ -68,7 +75,7 @@ def test_every_field_help_is_one_paragraph(prog, capsys, monkeypatch):
     for (cls, name), doc in docs.items():
         if (cls, name) in hidden or name in ("ppo", "config"):
             continue
-        assert any(doc in line for line in lines), (cls.__name__, name, doc)
+        assert any(doc[:PARAGRAPH_CHARS] in line for line in lines), (cls.__name__, name, doc)
     assert len(docs) >= 4
 
 
@@ -102,7 +109,7 @@ def test_help_says_which_seeds_fly(prog, says, capsys, monkeypatch):
 
 def test_train_help_lists_the_env_flags(capsys, monkeypatch):
     text = help_text(train_cli, capsys, monkeypatch)
-    assert "--preset {paper,fast,worlds}" in text and "--world {paper,random}" in text
+    assert "--preset {paper,fast,worlds,camera}" in text and "--world {paper,random}" in text
     for f in dataclasses.fields(EnvConfig):
         flag = "--env." + f.name.replace("_", "-")
         assert (flag in text) is (f.name not in train_cli.ENV_NOT_FLAGS), flag
