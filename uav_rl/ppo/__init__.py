@@ -1,8 +1,9 @@
 """PPO for the navigation task: RLlib 1.x's algorithm (the paper's `PPOTrainer`) in JAX.
 
-- `config`: `PPOConfig` / `TrainConfig` and the `paper`, `fast` and `worlds` presets.
-- `networks`: separate policy and value MLPs over the flat observation (depth raveled,
-  heading rad, distance / 30 m), categorical policy.
+- `config`: `PPOConfig` / `TrainConfig` and the `paper`, `fast`, `worlds` and `camera` presets.
+- `networks`: separate policy and value networks over the flat observation (depth raveled,
+  heading rad, distance / 30 m): MLPs, or with the cnn encoder conv layers over the depth
+  image before the MLP layers; categorical policy.
 - `losses`: RLlib's surrogate + KL penalty + clipped value loss - entropy, adaptive KL.
 - `gae`: GAE as a reverse scan.
 - `state`: the static `Learner` bundle, `TrainState`, `Transition` (its outcome fields from
