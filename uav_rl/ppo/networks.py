@@ -10,10 +10,10 @@ Two encoders (`PPOConfig.encoder`):
   where a dense first layer would be large and blind to locality.
 
 Policy and value each own their network, encoder included (RLlib's `vf_share_layers=False`,
-as the MLP): no value-loss gradient reaches the policy's features, so `vf_loss_coeff` and the
-reward scale cannot trade the policy's learning against the value's, as they do in a shared
-trunk, and the default's structure (and its checkpoints' tree) stays one network per head. The
-price is a second encoder's params and FLOPs.
+as the MLP): no value-loss gradient reaches the policy's features, so the value loss's scale
+(`vf_loss_coeff`, the returns' size) cannot swamp the policy's gradient in a shared trunk, and
+the params keep the default's layout, one network per head. The price is a second encoder's
+params and FLOPs.
 """
 
 from __future__ import annotations
@@ -96,11 +96,12 @@ class ConvMLP(nn.Module):
     output. Params: `Conv_0` .. `Conv_{L-1}`, then `Dense_0` .. `Dense_{len(hidden_sizes)}`
     as the MLP's.
 
-    ReLU in the conv layers (Nature DQN's, RLlib's `VisionNetwork` default, cleanrl's Atari
-    PPO): a depth image is sparse in what matters (a near obstacle is a few bright pixels, the
-    rest is far), and ReLU's features pass that on without tanh's saturation; the dense layers
-    after stay tanh, as the default MLP's. Conv kernels orthogonal with gain sqrt(2) (the gain
-    for ReLU; cleanrl's Atari init), zero biases."""
+    ReLU in the conv layers, tanh after: ReLU is what conv stacks that learn from pixels with
+    PPO or DQN use (Nature DQN, RLlib's `VisionNetwork` default `conv_activation`, cleanrl's
+    Atari PPO), with the orthogonal gain-sqrt(2) init that keeps a ReLU stack's activations at
+    scale, and it does not saturate however many layers are stacked; the dense layers stay the
+    default MLP's tanh (RLlib's fcnet), so that the head is the same network in both encoders.
+    Conv kernels orthogonal with gain sqrt(2), zero biases (cleanrl's Atari init)."""
 
     conv: Conv
     hidden_sizes: Sequence[int]
