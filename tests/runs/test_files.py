@@ -8,7 +8,7 @@ import pytest
 
 from tests import behaviour
 from uav_rl.config import EnvConfig
-from uav_rl.ppo.config import TrainConfig, fast
+from uav_rl.ppo.config import TrainConfig, camera, fast, preset_env
 from uav_rl.runs import files
 
 
@@ -43,10 +43,14 @@ def test_config_reader_reads_runs_old_and_new(tmp_path):
     old = files.read_config(behaviour.OLD_RUN / "config.json")
     assert old.preset == "worlds" and old.env.world.family == "random"
     assert old.train.ppo.hidden_sizes == (16,) and old.record["train"]["num_envs"] == 8
+    assert old.train.ppo.encoder == "mlp"  # written before the encoder fields: their defaults
     path = tmp_path / "config.json"
     record = {"preset": "fast", "train": fast().to_dict(), "env": EnvConfig().to_dict()}
     path.write_text(json.dumps(record))
     assert files.read_config(path)[:3] == (fast(), EnvConfig(), "fast")
+    cam = {"preset": "camera", "train": camera().to_dict(), "env": preset_env("camera").to_dict()}
+    path.write_text(json.dumps(cam))  # lists in JSON, tuples again
+    assert files.read_config(path)[:3] == (camera(), preset_env("camera"), "camera")
     path.write_text(json.dumps({"num_envs": 8}))  # a bare TrainConfig, fields left out
     assert files.read_config(path)[:3] == (TrainConfig(num_envs=8), EnvConfig(), None)
 
