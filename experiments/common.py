@@ -79,13 +79,16 @@ def bench_full(
     batch=True,
     ended=False,
     chunk=None,
+    warmup=None,
 ):
     """Env steps per second of `AutoReset(env, final_obs).step_batch` over `n` envs (with
     `batch=False`, `vmap(AutoReset.step)`: both observations rendered for every env), random
     actions, `steps` per timed scan; with `with_obstacles`, (that, the mean valid obstacle count
     of the worlds of the N reset states the scan starts from; with `ended`, (that, the mean and
     the largest fraction of the envs whose episode ended on one step of the scan). `chunk`:
-    AutoReset's `final_obs_chunk`."""
+    AutoReset's `final_obs_chunk`. The timed scans start after `warmup` env steps (default the
+    episode limit, `max_episode_steps`), so that episodes are at every phase and end on every
+    step as they do in training, not all at their first steps as after a reset."""
     wrapped = uav_rl.AutoReset(env, final_obs=final_obs, final_obs_chunk=chunk)
     state = jax.jit(jax.vmap(wrapped.reset))(jax.random.split(jax.random.PRNGKey(0), n))
     step = wrapped.step_batch if batch else jax.vmap(wrapped.step)
@@ -100,6 +103,9 @@ def bench_full(
         s, ended = jax.lax.scan(body, state, jax.random.split(key, steps))
         return s, ended  # the whole state, so XLA cannot drop the sensor as dead code
 
+    warmup = env.config.max_episode_steps if warmup is None else warmup
+    for i in range(-(-warmup // steps)):  # the timed program itself: no second compile
+        state = run(state, jax.random.PRNGKey(100 + i))[0]
     t = timeit(run, state, jax.random.PRNGKey(1), reps=reps)
     if ended:
         counts = np.asarray(run(state, jax.random.PRNGKey(1))[1]) / n
