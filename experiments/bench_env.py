@@ -314,9 +314,12 @@ def main():
         "rows": [],
     }
 
-    def record(**row):
+    out = result_path("bench_env", args.out)
+
+    def record(**row):  # written after every row: a run cut short keeps what it measured
         result["rows"].append(row)
         print(json.dumps(row), flush=True)
+        write_result(out, result)
 
     world_envs = {}
     if "worlds" in args.sections:
@@ -465,7 +468,6 @@ def main():
             print(key, {k: round(v, 3) for k, v in result[key].items()})
         print(f"memory bound: {bound:,.0f} env steps/s ({nbytes} B/env, {bw / 1e12:.2f} TB/s)")
 
-    out = result_path("bench_env", args.out)
     write_result(out, result)
     print(f"\nwrote {out}")
     print(f"{'section':<20}{'N':>8}  {'what':<40}{'per s':>14}  note")
