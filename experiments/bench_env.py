@@ -24,6 +24,10 @@ compile-and-warm-up run):
             roofline: XLA's flops and bytes per env step (`step_cost`), what the measured rate
             implies of them per second, and its fraction of the card's datasheet memory bandwidth
             and FP32 peak (`device_peaks`) and of the measured copy bandwidth.
+  culling:  no timing: per world family, 64x64, 1x4 and 1x16 tiles, the primitives that reach
+            into each tile's frustum (`sensor.candidate_counts`) at `--culling-poses` poses
+            anywhere over the arena (any yaw, level), and the fraction of images that overflow
+            at 1-6 candidates: what `culling_tiles` and `culling_candidates` are chosen from.
   worlds:   the full step (final_obs=True, and False: worlds_no_final_obs) of a world per env
             against the fixed paper world: the "random" family with the paper's counts (19 boxes,
             14 pillars) and the default "random" family, each with its ratio to "paper"; and at
@@ -141,6 +145,40 @@ def camera_rows(n, steps, reps, peaks, copy_bw, cases=None, roofline=True):
                 row["of_peak_bandwidth"] = row["achieved_bytes_per_s"] / peaks[0]
                 row["of_peak_fp32"] = row["achieved_flops_per_s"] / peaks[1]
         yield row
+
+
+def culling_rows(poses: int, seed: int = 0):
+    """The culling section's rows (see the module docstring)."""
+    for family in ("random", "forest", "city", "paper"):
+        env = uav_rl.make_env(world=family, image_rows=64, image_cols=64)
+        k_world, k_xy, k_yaw = jax.random.split(jax.random.PRNGKey(seed), 3)
+        world = jax.vmap(env.worlds.sample)(jax.random.split(k_world, poses))
+        half = env.config.world.arena_half_extent_m - 2.0
+        xy = jax.random.uniform(k_xy, (poses, 2), minval=-half, maxval=half)
+        yaw = jax.random.uniform(k_yaw, (poses,), minval=-jp.pi, maxval=jp.pi)
+        pos = jp.concatenate([xy, jp.full((poses, 1), env.config.flight_altitude_m)], -1)
+        zero = jp.zeros_like(yaw)
+        quat = jp.stack([jp.cos(yaw / 2), zero, zero, jp.sin(yaw / 2)], -1)
+        for tiles in ((1, 4), (1, 16)):
+
+            def counts(w, p, q, tiles=tiles, env=env):
+                geom = env.worlds.geometry(w)
+                return sensor.candidate_counts(geom, env.camera, p, q, tiles)
+
+            boxes, caps = (np.asarray(x) for x in jax.jit(jax.vmap(counts))(world, pos, quat))
+            worst = np.maximum(boxes, caps).max(-1)  # (poses,) the fullest tile of each image
+            yield {
+                "section": "culling",
+                "world": family,
+                "image": "64x64",
+                "tiles": list(sensor.tile_grid(64, 64, tiles)),
+                "poses": poses,
+                "mean_boxes_per_tile": float(boxes.mean()),
+                "mean_capsules_per_tile": float(caps.mean()),
+                "overflow_fraction_by_candidates": {
+                    str(m): float(np.mean(worst > m)) for m in range(1, 7)
+                },
+            }
 
 
 def bench_physics(env, n, steps, reps):
@@ -294,6 +332,7 @@ def main():
     )
     p.add_argument("--cases", nargs="+", default=None, help="cameras: only these LABEL:RxC")
     p.add_argument("--no-roofline", action="store_true", help="cameras: no cost analysis")
+    p.add_argument("--culling-poses", type=int, default=4096, help="culling: poses per family")
     p.add_argument("--out", default=None)
     args = p.parse_args()
 
@@ -336,6 +375,9 @@ def main():
             "datasheet_fp32_flops_per_s": peaks[1] if peaks else None,
             "copy_bandwidth_bytes_per_s": copy_bw,
         }
+    if "culling" in args.sections:
+        for row in culling_rows(args.culling_poses):
+            record(**row)
     for n in args.num_envs:
         if "cameras" in args.sections:
             rows = camera_rows(
@@ -472,6 +514,14 @@ def main():
     print(f"\nwrote {out}")
     print(f"{'section':<20}{'N':>8}  {'what':<40}{'per s':>14}  note")
     for r in result["rows"]:
+        if r["section"] == "culling":
+            over = " ".join(f"{v:.3f}" for v in r["overflow_fraction_by_candidates"].values())
+            print(
+                f"culling {r['world']:<7} tiles {r['tiles']}: candidates per tile "
+                f"{r['mean_boxes_per_tile']:.2f} boxes, {r['mean_capsules_per_tile']:.2f} "
+                f"capsules; images overflowing at 1-6: {over}"
+            )
+            continue
         if "error" in r:
             print(f"{r['section']:<20}{r['num_envs']:>8}  {r['case']} {r['image']}: {r['error']}")
             continue

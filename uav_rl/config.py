@@ -262,8 +262,8 @@ class EnvConfig:
     one tile is rendered in full (`Env.observe_batch`). The same images (to float32 rounding:
     tested against the full caster and `mj_ray`); the work per ray grows with what the ray can
     hit, not with the world's slots. Used by `AutoReset.step_batch` (the trainer); a single env's
-    `observe` casts against every primitive. Pays for large images (NOTES.md, "Sensor
-    culling")."""
+    `observe` casts against every primitive. Meant for large images (NOTES.md, "The terminal
+    observation and sensor culling")."""
     culling_tiles: tuple[int, int] = (1, 16)
     """Tiles (rows, cols) of the image for `sensor_culling`, each lowered to a divisor of the
     image's size (`sensor.tile_grid`)."""

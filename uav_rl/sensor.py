@@ -329,6 +329,40 @@ def _pick(mask: jax.Array, m: int):
     return idx, jp.sum(mask, -1)
 
 
+def _candidate_masks(g: Geometry, cam: Camera, pos: jax.Array, rot: jax.Array, grid):
+    """(boxes (T, B), capsules (T, C)) bool: which primitives reach into each tile's frustum,
+    for a camera at world position `pos` (3,) with camera-to-world `rot` (3, 3); None for a kind
+    the geometry has none of."""
+    n_cam, offset = _frustum_planes(_tiles(cam.rays, grid), cam.max_range_m)
+    n_w = jp.sum(rot * n_cam[..., None, :], -1)  # (T, 6, 3) world normals
+    boxes = caps = None
+    if g.box_pos.shape[0]:
+        ext = sum(
+            g.box_half[None, None, :, i] * _abs_dot(n_w, g.box_rot[:, :, i]) for i in range(3)
+        )
+        boxes = _in_frustum(n_w, offset, g.box_pos - pos, ext)
+    if g.cap_pos.shape[0]:
+        norm = jp.sqrt(jp.sum(n_w * n_w, -1))[..., None]  # (T, 6, 1)
+        ext = g.cap_half[None, None] * _abs_dot(n_w, g.cap_rot[:, :, 2])
+        ext = ext + g.cap_radius[None, None] * norm
+        caps = _in_frustum(n_w, offset, g.cap_pos - pos, ext)
+    return boxes, caps
+
+
+def candidate_counts(
+    g: Geometry, cam: Camera, body_pos: jax.Array, body_quat: jax.Array, tiles: tuple[int, int]
+) -> tuple[jax.Array, jax.Array]:
+    """(boxes (T,), capsules (T,)) int32: how many primitives of each kind reach into each tile
+    of `tile_grid(H, W, tiles)` (what `depth_image_culled` compares with its `candidates`)."""
+    h, w, _ = cam.rays.shape
+    grid = tile_grid(h, w, tiles)
+    pos, rot = camera_pose(cam, body_pos, body_quat)
+    boxes, caps = _candidate_masks(g, cam, pos, rot, grid)
+    none = jp.zeros((grid[0] * grid[1],), jp.int32)
+    count = lambda m: none if m is None else jp.sum(m, -1, dtype=jp.int32)
+    return count(boxes), count(caps)
+
+
 def depth_image_culled(
     g: Geometry,
     cam: Camera,
@@ -350,23 +384,14 @@ def depth_image_culled(
     pos, rot = camera_pose(cam, body_pos, body_quat)
     rays = _tiles(cam.rays, grid)  # (T, R, 3) camera frame
     dirs = jp.sum(rot * rays[..., None, :], -1)  # (T, R, 3) world, as depth_image's
-    n_cam, offset = _frustum_planes(rays, cam.max_range_m)
-    n_w = jp.sum(rot * n_cam[..., None, :], -1)  # (T, 6, 3) world normals
+    box_mask, cap_mask = _candidate_masks(g, cam, pos, rot, grid)
     gathered, overflow = {}, jp.bool_(False)  # per tile (T, m, ...): the candidates
-    if g.box_pos.shape[0]:
-        ext = sum(
-            g.box_half[None, None, :, i] * _abs_dot(n_w, g.box_rot[:, :, i]) for i in range(3)
-        )
-        mask = _in_frustum(n_w, offset, g.box_pos - pos, ext)  # (T, B)
-        idx, count = _pick(mask, min(candidates, g.box_pos.shape[0]))
+    if box_mask is not None:
+        idx, count = _pick(box_mask, min(candidates, g.box_pos.shape[0]))
         overflow |= jp.any(count > idx.shape[1])
         gathered.update(box_pos=g.box_pos[idx], box_rot=g.box_rot[idx], box_half=g.box_half[idx])
-    if g.cap_pos.shape[0]:
-        axis = g.cap_rot[:, :, 2]  # (C, 3)
-        norm = jp.sqrt(jp.sum(n_w * n_w, -1))[..., None]  # (T, 6, 1)
-        ext = g.cap_half[None, None] * _abs_dot(n_w, axis) + g.cap_radius[None, None] * norm
-        mask = _in_frustum(n_w, offset, g.cap_pos - pos, ext)  # (T, C)
-        idx, count = _pick(mask, min(candidates, g.cap_pos.shape[0]))
+    if cap_mask is not None:
+        idx, count = _pick(cap_mask, min(candidates, g.cap_pos.shape[0]))
         overflow |= jp.any(count > idx.shape[1])
         gathered.update(
             cap_pos=g.cap_pos[idx],
