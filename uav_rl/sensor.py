@@ -403,6 +403,10 @@ def depth_image_culled(
     def one_tile(sub, tile_dirs):  # the tile's candidates (m, ...), its rays (R, 3)
         return cast(g.replace(**sub), pos, tile_dirs)
 
+    # the candidates materialised before the cast: their gathers are not fused (and copied)
+    # into the cast's elementwise kernels (NOTES.md, "The terminal observation and sensor
+    # culling": the culled step's GPU compile)
+    gathered = jax.lax.optimization_barrier(gathered)
     t = jax.vmap(one_tile)(gathered, dirs)  # (T, R)
     t = _untile(t, grid, h, w)
     return jp.clip(jp.where(t >= _BIG, cam.max_range_m, t), 0.0, cam.max_range_m), overflow
