@@ -128,13 +128,15 @@ def camera_rows(n, steps, reps, peaks, copy_bw, cases=None, roofline=True):
         row["image"] = f"{rows}x{cols}"
         try:
             chunk = -(-n // batch) if batch is not True and batch else None
-            rate, mean_end, max_end = bench_full(
+            rate, mean_end, max_end, compile_s = bench_full(
                 env, n, steps, reps, batch=bool(batch), ended=True, chunk=chunk
             )
         except Exception as e:  # e.g. out of memory: the row says so, the others still run
             yield {**row, "error": f"{type(e).__name__}: {str(e).splitlines()[0][:300]}"}
             continue
-        row.update(env_steps_per_s=rate, ended_mean=mean_end, ended_max=max_end)
+        row.update(
+            env_steps_per_s=rate, ended_mean=mean_end, ended_max=max_end, compile_s=compile_s
+        )
         if roof:
             cost = step_cost(env, n)
             row.update(flops_per_env_step=cost["flops"], bytes_per_env_step=cost["bytes"])
@@ -306,6 +308,7 @@ def _summary_columns(r, key):
     """The `what` and `note` columns of the printed table for one row."""
     if r["section"] == "cameras":
         note = f"ends {r['ended_mean']:.4f} (max {r['ended_max']:.4f}) of envs per step"
+        note += f", compiled in {r['compile_s']:.1f} s"
         if "of_peak_bandwidth" in r:
             note += (
                 f"; {r['bytes_per_env_step']:,.0f} B, {r['flops_per_env_step']:,.0f} FLOP per "

@@ -85,7 +85,8 @@ def bench_full(
     `batch=False`, `vmap(AutoReset.step)`: both observations rendered for every env), random
     actions, `steps` per timed scan; with `with_obstacles`, (that, the mean valid obstacle count
     of the worlds of the N reset states the scan starts from; with `ended`, (that, the mean and
-    the largest fraction of the envs whose episode ended on one step of the scan). `chunk`:
+    the largest fraction of the envs whose episode ended on one step of the scan, and the
+    seconds the scan's program took to compile). `chunk`:
     AutoReset's `final_obs_chunk`. The timed scans start after `warmup` env steps (default the
     episode limit, `max_episode_steps`), so that episodes are at every phase and end on every
     step as they do in training, not all at their first steps as after a reset."""
@@ -103,13 +104,16 @@ def bench_full(
         s, ended = jax.lax.scan(body, state, jax.random.split(key, steps))
         return s, ended  # the whole state, so XLA cannot drop the sensor as dead code
 
+    start = time.perf_counter()
+    run = run.lower(state, jax.random.PRNGKey(1)).compile()
+    compile_s = time.perf_counter() - start
     warmup = env.config.max_episode_steps if warmup is None else warmup
     for i in range(-(-warmup // steps)):  # the timed program itself: no second compile
         state = run(state, jax.random.PRNGKey(100 + i))[0]
     t = timeit(run, state, jax.random.PRNGKey(1), reps=reps)
     if ended:
         counts = np.asarray(run(state, jax.random.PRNGKey(1))[1]) / n
-        return n * steps / t, float(counts.mean()), float(counts.max())
+        return n * steps / t, float(counts.mean()), float(counts.max()), compile_s
     if with_obstacles:
         return n * steps / t, float(jp.mean(state.info["world"].num_obstacles))
     return n * steps / t
