@@ -6,10 +6,10 @@ on the machine and versions that recorded them; a run directory written before t
 
 Elsewhere (another CPU, other jax/jaxlib/mujoco/numpy versions) float rounding may differ, so
 the bitwise comparison is skipped with the reason; the old run's load/evaluate/resume is checked
-everywhere. `python -m tests.behaviour` records the figures anew. They were recorded with the code of
-940784a for the renovation, and again when the trainer's batch step began to render terminal
-observations only where an episode ends: the same function, rounded differently (NOTES.md,
-"The terminal observation and sensor culling").
+everywhere. `python -m tests.behaviour` records the figures anew. They were recorded with the
+code of 940784a for the renovation, and again when the trainer's batch step began to render
+terminal observations only where an episode ends: the same function, rounded differently
+(NOTES.md, "The terminal observation and sensor culling").
 """
 
 import json
