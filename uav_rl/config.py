@@ -200,6 +200,28 @@ class WorldConfig:
 
 PHYSICS = ("rigid", "mjx")
 """The `physics` choices (`uav_rl/physics.py`)."""
+DEPTH_NOISE_FIELDS = (
+    "depth_noise_std",
+    "depth_dropout",
+    "depth_quantization_m",
+    "depth_min_range_m",
+)
+"""`EnvConfig`'s depth sensor imperfections, each 0 (off) by default."""
+REALISTIC_SENSOR = {
+    # Intel RealSense D400 Series datasheet: D435 depth RMS error < 2% at 2 m (taken as a
+    # fraction of the depth at every range; the real error grows with depth).
+    "depth_noise_std": 0.02,
+    # Aerial Gym Simulator's default (`BaseDepthCameraConfig.sensor_noise.pixel_dropout_prob`).
+    "depth_dropout": 0.01,
+    # librealsense's default depth unit for the D400 series: 1 mm per z16 count.
+    "depth_quantization_m": 0.001,
+    # Intel RealSense D400 Series datasheet: D435 minimum depth (Min-Z) ~0.28 m at its maximum
+    # resolution (1280x720); lower at lower resolutions.
+    "depth_min_range_m": 0.28,
+}
+"""`EnvConfig` overrides of a realistic depth camera (a RealSense D435 behind the 9x12 image),
+each value's source beside it: `EnvConfig(**REALISTIC_SENSOR)` or
+`make_env(**REALISTIC_SENSOR)`."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -255,6 +277,23 @@ class EnvConfig:
     """Horizontal field of view (deg); the camera's fovy follows from the aspect ratio."""
     max_range_m: float = 10.0
     """Depth range (m): no hit reads as this; depths are clipped to [0, max_range_m]."""
+    depth_noise_std: float = 0.0
+    """Multiplicative Gaussian depth noise (a fraction of the depth, >= 0; 0 = off): each pixel
+    that returns reads depth * (1 + depth_noise_std * N(0, 1)), drawn afresh every step, then
+    clipped to [depth_min_range_m, max_range_m]. A pixel with no return stays at max range.
+    `sensor.noisy_depth` applies this and the three fields below."""
+    depth_dropout: float = 0.0
+    """Probability (in [0, 1]; 0 = off) that a pixel reads "no return" on a step, drawn per
+    pixel and step: it reads max_range_m, as a ray that hits nothing does."""
+    depth_quantization_m: float = 0.0
+    """Depth resolution (m, >= 0; 0 = off): returned depths are rounded to the nearest multiple
+    of this (after the noise, before the clip to the range's ends)."""
+    depth_min_range_m: float = 0.0
+    """Minimum range (m, in [0, max_range_m); 0 = off): a pixel whose true depth is below this
+    reads "no return" (max_range_m), the value of a dropout. A real depth camera returns no
+    data there (the RealSense D435 writes 0, its invalid value, both for too near and for no
+    return); this env's one "no return" value is the max range, so a too-near surface looks
+    like open space, as it does to a policy that reads the camera's invalid pixels as far."""
     sensor_culling: bool = False
     """A compile option of batched steps: cast each tile of the depth image (`culling_tiles`)
     only against the boxes and capsules whose bounds reach into the tile's frustum within range
@@ -375,6 +414,23 @@ class EnvConfig:
             "3 finite numbers (m)",
             self.camera_offset_m,
         )
+        for name in ("depth_noise_std", "depth_quantization_m"):
+            v = getattr(self, name)
+            _check(is_real(v) and v >= 0, name, "a finite number >= 0 (0 = off)", v)
+        _check(
+            is_real(self.depth_dropout) and 0 <= self.depth_dropout <= 1,
+            "depth_dropout",
+            "a probability in [0, 1] (0 = off)",
+            self.depth_dropout,
+        )
+        _check(
+            is_real(self.depth_min_range_m)
+            and 0 <= self.depth_min_range_m
+            and self.depth_min_range_m < self.max_range_m,
+            "depth_min_range_m",
+            f"in [0, max_range_m={self.max_range_m}) m (0 = off)",
+            self.depth_min_range_m,
+        )
         _check(isinstance(self.world, WorldConfig), "world", "a WorldConfig", self.world)
         if self.world.fixed_layout is not None:
             _check_layout(self, self.world.fixed_layout)
@@ -392,6 +448,13 @@ class EnvConfig:
     def half_extent_m(self) -> float:
         """The arena is |x|, |y| <= this (m): the layout's for "paper", else the world's."""
         return self.world.arena_half_extent_m
+
+    @property
+    def depth_noisy(self) -> bool:
+        """Whether any of the depth sensor's imperfections is on (`depth_noise_std`,
+        `depth_dropout`, `depth_quantization_m`, `depth_min_range_m`); off, an observation
+        draws no random numbers and is the exact depth."""
+        return any(getattr(self, name) > 0 for name in DEPTH_NOISE_FIELDS)
 
     @property
     def obs_size(self) -> int:
@@ -449,7 +512,16 @@ class EnvConfig:
         return cls(**d)
 
 
-__all__ = ["KINDS", "SPLITS", "ConfigError", "EnvConfig", "WorldConfig", "is_real"]
+__all__ = [
+    "DEPTH_NOISE_FIELDS",
+    "KINDS",
+    "REALISTIC_SENSOR",
+    "SPLITS",
+    "ConfigError",
+    "EnvConfig",
+    "WorldConfig",
+    "is_real",
+]
 
 
 def _known(cls, d, prefix: str, legacy: tuple[str, ...] = ()) -> dict:

@@ -37,8 +37,12 @@ refused on the host, being traced (inside jit, vmap or scan): that step flies a 
 (forward speed 0, yaw rate 0) and sets `prev_action` to -1 (`Env.advance`)."""
 STEP_FLAGS = (*OUTCOME_FLAGS, INVALID_ACTION)
 """The info flags (float32 0/1) that describe one step: the outcome flags and `INVALID_ACTION`."""
-OBSERVED_KEYS = ("goal", "world", "prev_action")
-"""The info keys an observation reads (`Env.observe`), besides the quad's qpos."""
+OBSERVED_KEYS = ("goal", "world", "prev_action", "rng", "steps")
+"""The info keys an observation reads (`Env.observe`), besides the quad's qpos: rng and steps
+key the depth sensor's noise (`EnvConfig.depth_noisy`; unread without it)."""
+SENSOR_STREAM = 0x5E750
+"""Folded into an episode's `info["rng"]` for the depth sensor's noise, a stream of its own
+beside the splits that `AutoReset` takes of the same key."""
 COMPILE_DEFAULTS = {
     "substep_unroll": 1,
     "sensor_culling": False,
@@ -222,7 +226,8 @@ class Env:
 
     def observe(self, qpos: jax.Array, info: dict[str, Any]) -> dict[str, jax.Array]:
         """The observation of a quad at `qpos` (nq,) in the episode of `info`, of which it reads
-        the `OBSERVED_KEYS`: depth (H, W) in [0, 1], heading () rad, distance () m, and
+        the `OBSERVED_KEYS`: depth (H, W) in [0, 1] (with the sensor noise of the config's
+        `depth_*` fields, drawn from `sensor_key(info)`), heading () rad, distance () m, and
         prev_action (A,) one-hot where the config observes it."""
         return self._observation(qpos, info, self._depth(qpos, info))
 
@@ -232,7 +237,20 @@ class Env:
         return sensor.depth_image(geom, self.camera, *self._pose(qpos))
 
     def _observation(self, qpos, info, depth: jax.Array) -> dict[str, jax.Array]:
-        """`observe`'s dict with the depth image (H, W) in metres already cast."""
+        """`observe`'s dict with the exact depth image (H, W) in metres already cast; the
+        sensor's noise, where the config has some, is drawn here, so that every path
+        (`observe`, `observe_batch`, `AutoReset`'s terminal observations) reads the same."""
+        cfg = self.config
+        if cfg.depth_noisy:
+            depth = sensor.noisy_depth(
+                depth,
+                self.sensor_key(info),
+                cfg.max_range_m,
+                noise_std=cfg.depth_noise_std,
+                dropout=cfg.depth_dropout,
+                quantization_m=cfg.depth_quantization_m,
+                min_range_m=cfg.depth_min_range_m,
+            )
         pos, quat = self._pose(qpos)
         goal = info["goal"]
         obs = {
@@ -243,6 +261,14 @@ class Env:
         if self.config.obs_prev_action:  # one_hot(-1) is all zeros
             obs["prev_action"] = jax.nn.one_hot(info["prev_action"], self.num_actions)
         return obs
+
+    def sensor_key(self, info: dict[str, Any]) -> jax.Array:
+        """The key of the depth noise of an observation in the episode of `info`: its rng
+        (split every step by `AutoReset`) with its step count folded in, so that steps differ
+        under a plain `step` too (whose rng stays the episode's), and so do the terminal
+        observation and the next episode's first, which `AutoReset` keys alike."""
+        stream = jax.random.fold_in(info["rng"], SENSOR_STREAM)
+        return jax.random.fold_in(stream, info["steps"])
 
     def observe_batch(self, qpos: jax.Array, info: dict[str, Any]) -> dict[str, jax.Array]:
         """`observe` of a batch: qpos (N, nq), info with a leading env axis N. With

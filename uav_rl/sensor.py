@@ -250,6 +250,36 @@ def depth_image(g: Geometry, cam: Camera, body_pos: jax.Array, body_quat: jax.Ar
     return jp.clip(jp.where(t >= _BIG, cam.max_range_m, t), 0.0, cam.max_range_m).reshape(h, w)
 
 
+def noisy_depth(
+    depth: jax.Array,
+    key: jax.Array,
+    max_range_m: float,
+    *,
+    noise_std: float = 0.0,
+    dropout: float = 0.0,
+    quantization_m: float = 0.0,
+    min_range_m: float = 0.0,
+) -> jax.Array:
+    """The exact z-depth `depth` (any shape, m, in [0, max_range_m]) as an imperfect sensor
+    reads it, drawn from `key` (`EnvConfig`'s `depth_*` fields say what each does). A pixel
+    returns where its true depth is in [min_range_m, max_range_m); a return reads
+    depth * (1 + noise_std * N(0, 1)), rounded to a multiple of quantization_m, clipped to
+    [min_range_m, max_range_m]; a pixel without a return (a miss, too near, or dropped with
+    probability `dropout`) reads max_range_m. A part whose value is 0 draws nothing."""
+    k_noise, k_drop = jax.random.split(key)
+    returns = depth < max_range_m
+    if min_range_m > 0:
+        returns &= depth >= min_range_m
+    if noise_std > 0:
+        depth = depth * (1 + noise_std * jax.random.normal(k_noise, depth.shape, depth.dtype))
+    if quantization_m > 0:
+        depth = jp.round(depth / quantization_m) * quantization_m
+    depth = jp.clip(depth, min_range_m, max_range_m)
+    if dropout > 0:
+        returns &= ~jax.random.bernoulli(k_drop, dropout, depth.shape)
+    return jp.where(returns, depth, jp.asarray(max_range_m, depth.dtype))
+
+
 # --- Culling: each tile of the image cast only against the primitives that can reach it ---------
 
 _CULL_MARGIN_M = 1e-3  # a primitive this close outside a tile's frustum is kept (float32 slack)
