@@ -178,3 +178,16 @@ def test_noisy_depth_at_the_range_ends():
     out = np.asarray(out)
     assert out[0] == 10.0 and out[3] == 10.0
     assert np.all((out >= 0.3) & (out <= 10.0))
+
+
+def test_the_published_depth_is_the_observed_one(start):
+    """What the ROS 2 sim publishes (`Env.sensed_depth_m`, `ros2.command.depth_m`) is the
+    observation's depth in metres, noise and all."""
+    from uav_rl.ros2 import command
+
+    env = uav_rl.make_env(depth_noise_std=0.05, depth_dropout=0.1)
+    qpos, info, exact = start
+    published = jax.jit(lambda q, i: command.depth_m(env, q, i))(qpos, info)
+    observed = jax.jit(env.observe)(qpos, info)["depth"]
+    np.testing.assert_allclose(published / env.config.max_range_m, observed, rtol=1e-6)
+    assert not np.allclose(published, exact)

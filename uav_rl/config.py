@@ -291,9 +291,10 @@ class EnvConfig:
     depth_min_range_m: float = 0.0
     """Minimum range (m, in [0, max_range_m); 0 = off): a pixel whose true depth is below this
     reads "no return" (max_range_m), the value of a dropout. A real depth camera returns no
-    data there (the RealSense D435 writes 0, its invalid value, both for too near and for no
-    return); this env's one "no return" value is the max range, so a too-near surface looks
-    like open space, as it does to a policy that reads the camera's invalid pixels as far."""
+    data there: the RealSense D435 writes 0, its one invalid value, for too near and for no
+    return alike, so this env keeps one "no return" value too, the max range (chosen; Aerial
+    Gym gives too near a value of its own). A too-near surface then reads as open space, and a
+    policy flown on a real camera reads its invalid pixels as the max range likewise."""
     sensor_culling: bool = False
     """A compile option of batched steps: cast each tile of the depth image (`culling_tiles`)
     only against the boxes and capsules whose bounds reach into the tile's frustum within range

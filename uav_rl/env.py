@@ -240,17 +240,7 @@ class Env:
         """`observe`'s dict with the exact depth image (H, W) in metres already cast; the
         sensor's noise, where the config has some, is drawn here, so that every path
         (`observe`, `observe_batch`, `AutoReset`'s terminal observations) reads the same."""
-        cfg = self.config
-        if cfg.depth_noisy:
-            depth = sensor.noisy_depth(
-                depth,
-                self.sensor_key(info),
-                cfg.max_range_m,
-                noise_std=cfg.depth_noise_std,
-                dropout=cfg.depth_dropout,
-                quantization_m=cfg.depth_quantization_m,
-                min_range_m=cfg.depth_min_range_m,
-            )
+        depth = self._sensed(depth, info)
         pos, quat = self._pose(qpos)
         goal = info["goal"]
         obs = {
@@ -261,6 +251,27 @@ class Env:
         if self.config.obs_prev_action:  # one_hot(-1) is all zeros
             obs["prev_action"] = jax.nn.one_hot(info["prev_action"], self.num_actions)
         return obs
+
+    def sensed_depth_m(self, qpos: jax.Array, info: dict[str, Any]) -> jax.Array:
+        """(H, W) z-depth in metres as the config's sensor reads it at `qpos` in the episode of
+        `info`: what `observe` divides by the max range (the exact image where every `depth_*`
+        field is off). The ROS 2 sim publishes it."""
+        return self._sensed(self._depth(qpos, info), info)
+
+    def _sensed(self, depth: jax.Array, info: dict[str, Any]) -> jax.Array:
+        """The exact image `depth` (H, W) m with the config's sensor noise; itself without."""
+        cfg = self.config
+        if not cfg.depth_noisy:
+            return depth
+        return sensor.noisy_depth(
+            depth,
+            self.sensor_key(info),
+            cfg.max_range_m,
+            noise_std=cfg.depth_noise_std,
+            dropout=cfg.depth_dropout,
+            quantization_m=cfg.depth_quantization_m,
+            min_range_m=cfg.depth_min_range_m,
+        )
 
     def sensor_key(self, info: dict[str, Any]) -> jax.Array:
         """The key of the depth noise of an observation in the episode of `info`: its rng

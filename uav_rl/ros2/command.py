@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jp
 import numpy as np
 
-from uav_rl import sensor, task
+from uav_rl import task
 from uav_rl.config import EnvConfig
 from uav_rl.env import Env, State
 from uav_rl.quadrotor import quat_to_mat, yaw_of
@@ -62,10 +62,9 @@ def action_of(table: np.ndarray, forward: np.float32, yaw_rate: np.float32) -> n
 
 
 def depth_m(env: Env, qpos: jax.Array, info: dict[str, Any]) -> jax.Array:
-    """(H, W) z-depth in metres of the quad at `qpos` in the episode of `info`: what
-    `env.observe` divides by `max_range_m`."""
-    pos, quat = qpos[0:3], qpos[3:7]
-    return sensor.depth_image(env.worlds.geometry(info["world"]), env.camera, pos, quat)
+    """(H, W) z-depth in metres of the quad at `qpos` in the episode of `info`, with the
+    config's sensor noise: what `env.observe` divides by `max_range_m`."""
+    return env.sensed_depth_m(qpos, info)
 
 
 def observation(
