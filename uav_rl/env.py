@@ -224,9 +224,15 @@ class Env:
         geom = self.worlds.geometry(world)
         return sensor.depth_image(geom, self.camera, *self.quad_pose(data))
 
+    @property
+    def observed_keys(self) -> tuple[str, ...]:
+        """The info keys `observe` reads under this config (`OBSERVED_KEYS`, and those of the
+        config's options that an observation depends on): what the batched paths pass it."""
+        return OBSERVED_KEYS
+
     def observe(self, qpos: jax.Array, info: dict[str, Any]) -> dict[str, jax.Array]:
         """The observation of a quad at `qpos` (nq,) in the episode of `info`, of which it reads
-        the `OBSERVED_KEYS`: depth (H, W) in [0, 1] (with the sensor noise of the config's
+        the `observed_keys`: depth (H, W) in [0, 1] (with the sensor noise of the config's
         `depth_*` fields, drawn from `sensor_key(info)`), heading () rad, distance () m, and
         prev_action (A,) one-hot where the config observes it."""
         return self._observation(qpos, info, self._depth(qpos, info))
@@ -289,7 +295,7 @@ class Env:
         cfg = self.config
         if not cfg.sensor_culling:
             return jax.vmap(self.observe)(qpos, info)
-        seen = {k: info[k] for k in OBSERVED_KEYS}
+        seen = {k: info[k] for k in self.observed_keys}
 
         def culled(q, i):
             geom = self.worlds.geometry(i["world"])
@@ -420,7 +426,10 @@ class Env:
         return State(data, self.observe_batch(data.qpos, info), reward, done, info)
 
 
-_EPISODE_KEYS = ("goal", "start", "world", "steps", "prev_action", "return", "path_length")
+_STEP_KEYS = (*STEP_FLAGS, "rng")
+"""The info keys of a step rather than of an episode: every other key of `Env.initial`'s info
+(goal, start, world, steps, prev_action, return, path_length, and those of the config's
+options) is the episode's, and `AutoReset` takes the next episode's where one ends."""
 
 
 class AutoReset:
@@ -478,8 +487,9 @@ class AutoReset:
         fresh_data, fresh = env.initial(key_reset)
         ended = done > 0
         pick = lambda a, b: jax.tree.map(lambda x, y: jp.where(ended, x, y), a, b)
+        episode = [k for k in fresh if k not in _STEP_KEYS]
         info = {
-            **pick({k: fresh[k] for k in _EPISODE_KEYS}, {k: nxt[k] for k in _EPISODE_KEYS}),
+            **pick({k: fresh[k] for k in episode}, {k: nxt[k] for k in episode}),
             **{k: nxt[k] for k in STEP_FLAGS},
             "rng": nxt["rng"],
             "final_return": nxt["return"],
@@ -514,7 +524,7 @@ class AutoReset:
             return State(data_next, obs, reward, done, info)
         n = done.shape[0]
         chunk = self.final_obs_chunk or -(-n // FINAL_OBS_CHUNK_FRACTION)
-        seen = {k: nxt[k] for k in OBSERVED_KEYS}
+        seen = {k: nxt[k] for k in env.observed_keys}
         info["final_obs"] = compaction.where_map(
             env.observe, done > 0, (data.qpos, seen), obs, chunk
         )
