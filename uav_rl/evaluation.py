@@ -11,7 +11,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jp
@@ -24,9 +24,21 @@ EVAL_KEY = 0
 """Evaluation episode i is drawn from fold_in(jax.random.key(EVAL_KEY), i): the same test
 starts, goals and worlds for every run, every command's default `--eval-key` and the baselines."""
 
-ActFn = Callable[..., jax.Array]
+
+class StatefulAct(NamedTuple):
+    """An act function with memory, for `run_episodes` (a policy with a GRU): each episode's
+    carry starts as `initial_carry()` (a pytree for one env) and every step is `step(carry,
+    state, key[, params]) -> (carry, action)` () int32, the carry handed on to the next step
+    of the same episode."""
+
+    initial_carry: Callable[[], Any]
+    step: Callable[..., tuple[Any, jax.Array]]
+
+
+ActFn = Callable[..., jax.Array] | StatefulAct
 """`act_fn(state, key) -> action` () int32 for one env, or `act_fn(state, key, params)` when
-`run_episodes` gets per-episode `act_params`."""
+`run_episodes` gets per-episode `act_params` or shared `policy_params`; or a `StatefulAct`,
+whose step takes and returns the episode's carry besides."""
 
 EPISODE_NAMES = {name: "goal_reached" if name == "goal" else name for name in task.OUTCOMES}
 """Outcome (`task.OUTCOMES`' report name) -> its key in `run_episodes`' arrays: the report name,
@@ -82,23 +94,26 @@ def _rollout(
     """Runs the batch (B,) to the end of every episode. Returns the frozen final states,
     {name: (T + 1, B, ...)} of each of `record` (names of `RECORDABLE`) in the reset states and
     after each step, and the number of steps (B,) int32 of each episode that the env flew as
-    hovers for an invalid action (`INVALID_ACTION`)."""
+    hovers for an invalid action (`INVALID_ACTION`). A `StatefulAct`'s carry (B, ...) travels
+    beside the states, frozen with them."""
+    initial, act = _with_carry(act_fn)
     if shared is not None:  # one pytree for every episode: not batched
-        one = lambda s, k, _: act_fn(s, k, shared)
+        one = lambda c, s, k, _: act(c, s, k, shared)
     else:
-        one = act_fn if params is not None else lambda s, k, _: act_fn(s, k)
+        one = act if params is not None else lambda c, s, k, _: act(c, s, k)
     batched_act = jax.vmap(one)
     # vmap(env.step), with the batch's renders culled where the config says so
     step = getattr(env, "step_batch", None) or jax.vmap(env.step)
     recorded = lambda s: {name: RECORDABLE[name](s) for name in record}
 
     def advance(carry, t):
-        state, invalid = carry
+        state, memory, invalid = carry
         keys = jax.vmap(jax.random.fold_in, (0, None))(act_keys, t)
-        nxt = step(state, batched_act(state, keys, params))
+        next_memory, action = batched_act(memory, state, keys, params)
+        nxt = step(state, action)
         frozen = state.done > 0
         invalid = invalid + (~frozen & (nxt.info[INVALID_ACTION] > 0)).astype(jp.int32)
-        return _select(frozen, state, nxt), invalid
+        return _select(frozen, state, nxt), _select(frozen, memory, next_memory), invalid
 
     def body(carry, t):
         done = jp.all(carry[0].done > 0)
@@ -106,10 +121,28 @@ def _rollout(
         return carry, recorded(carry[0])
 
     invalid = jp.zeros(state.done.shape, jp.int32)
+    batch = state.done.shape[0]
+    memory = jax.tree.map(lambda x: jp.broadcast_to(x, (batch, *jp.shape(x))), initial())
     steps = jp.arange(env.config.max_episode_steps)
-    (final, invalid), path = jax.lax.scan(body, (state, invalid), steps)
+    (final, _, invalid), path = jax.lax.scan(body, (state, memory, invalid), steps)
     first = recorded(state)
     return final, {k: jp.concatenate([first[k][None], path[k]]) for k in record}, invalid
+
+
+def _stateless_carry() -> tuple[()]:
+    return ()
+
+
+def _with_carry(act_fn: ActFn) -> tuple[Callable[[], Any], Callable[..., Any]]:
+    """(initial_carry, step) of `act_fn` as a `StatefulAct`'s; an act function without memory
+    carries the empty pytree (), which adds nothing to the compiled rollout."""
+    if isinstance(act_fn, StatefulAct):
+        return act_fn.initial_carry, act_fn.step
+
+    def step(carry: tuple[()], state: State, key: jax.Array, *params: Any):
+        return carry, act_fn(state, key, *params)
+
+    return _stateless_carry, step
 
 
 def _batches(env: Env, key: jax.Array, num_episodes: int, batch_size: int):
@@ -135,9 +168,11 @@ def run_episodes(
     policy_params: Any = None,
     batch_size: int = 2048,
 ) -> dict[str, np.ndarray]:
-    """Runs exactly `num_episodes` episodes of `act_fn`, `batch_size` at a time (the last batch
-    is padded with repeats, then cut): a test set of up to `batch_size` episodes is one batch,
-    one compiled program whatever its policy, and on a GPU as fast as one episode's steps.
+    """Runs exactly `num_episodes` episodes of `act_fn` (a function, or a `StatefulAct` whose
+    carry each episode starts afresh and hands from step to step), `batch_size` at a time (the
+    last batch is padded with repeats, then cut): a test set of up to `batch_size` episodes is
+    one batch, one compiled program whatever its policy, and on a GPU as fast as one episode's
+    steps.
 
     `act_params`, optional, is either a pytree of per-episode arrays with leading axis
     `num_episodes`, or a host function `(start (B, 3), goal (B, 3), world) -> pytree` with

@@ -5,6 +5,13 @@ episode, then chunks of `chunk_steps` new rows until the episodes that ended in 
 >= train_batch_size steps (at most T_max rows); the steps of the episode still running at the
 end are the next iteration's carry. truncate_episodes: T = train_batch_size / N rows, the tail
 bootstrapped from the value of the last observation.
+
+With memory (`PPOConfig.memory`, truncate_episodes only), the networks' hidden state travels
+with the env states: each step feeds it the observation, and where the step ended an episode
+it restarts from zeros for the next episode's first observation. A truncation bootstraps from
+the value of its final observation fed after the step's own hidden state (the state the
+episode would have gone on with), and the tail from the last observation's after the last
+row's.
 """
 
 from __future__ import annotations
@@ -69,12 +76,26 @@ def env_step(spec: Learner, params, env_state: State, key: jax.Array) -> tuple[S
     value = networks.value(params, x)
     action = nets.sample_action(key, logits)
     nxt = on_envs(spec, step_envs(spec.env, env_state, action))
-    info, done = nxt.info, nxt.done
+    info = nxt.info
     if spec.config.bootstrap_truncated:
         trunc_value = networks.value(params, flat_obs(spec, info["final_obs"])) * info["truncated"]
     else:
         trunc_value = jp.zeros_like(value)
-    return nxt, Transition(
+    return nxt, transition(x, action, logits, value, nxt, trunc_value)
+
+
+def transition(
+    x: jax.Array,
+    action: jax.Array,
+    logits: jax.Array,
+    value: jax.Array,
+    nxt: State,
+    trunc_value: jax.Array,
+) -> Transition:
+    """The `Transition` row (N,) of a step from observations x (N, D) by `action` (N,) to the
+    env states `nxt` (N,)."""
+    info, done = nxt.info, nxt.done
+    return Transition(
         obs=x,
         action=action,
         logits=logits,
@@ -88,12 +109,42 @@ def env_step(spec: Learner, params, env_state: State, key: jax.Array) -> tuple[S
     )
 
 
+def recurrent_env_step(
+    spec: Learner, params, c: tuple[State, nets.Hidden], key: jax.Array
+) -> tuple[tuple[State, nets.Hidden], Transition]:
+    """`env_step` of networks with memory: from the env states (N,) and the hidden state (N, G)
+    each, the next of both (zeros where the step ended an episode) and the step's row (N,)."""
+    env_state, hidden = c
+    networks = spec.networks
+    x = flat_obs(spec, env_state.obs)  # (N, D)
+    hidden, logits, value = networks.step(params, hidden, x)
+    action = nets.sample_action(key, logits)
+    nxt = on_envs(spec, step_envs(spec.env, env_state, action))
+    info = nxt.info
+    if spec.config.bootstrap_truncated:
+        final = flat_obs(spec, info["final_obs"])
+        trunc_value = networks.value_step(params, hidden["value"], final)[1] * info["truncated"]
+    else:
+        trunc_value = jp.zeros_like(value)
+    hidden = on_envs(spec, nets.reset_where(nxt.done, hidden))
+    return (nxt, hidden), transition(x, action, logits, value, nxt, trunc_value)
+
+
 def scan_steps(
     spec: Learner, params, env_state: State, key: jax.Array, length: int
 ) -> tuple[State, Transition]:
     """`length` env steps: the states after them and their rows [length, N]."""
     step = functools.partial(env_step, spec, params)
     return jax.lax.scan(step, env_state, jax.random.split(key, length))
+
+
+def scan_recurrent_steps(
+    spec: Learner, params, env_state: State, hidden: nets.Hidden, key: jax.Array, length: int
+) -> tuple[tuple[State, nets.Hidden], Transition]:
+    """`scan_steps` of networks with memory: the env and hidden states after `length` steps
+    and their rows [length, N]."""
+    step = functools.partial(recurrent_env_step, spec, params)
+    return jax.lax.scan(step, (env_state, hidden), jax.random.split(key, length))
 
 
 def rollout(spec: Learner, ts: TrainState, key: jax.Array) -> Rollout:
@@ -153,11 +204,27 @@ def rollout_complete(spec: Learner, ts: TrainState, key: jax.Array) -> Rollout:
 
 def rollout_truncate(spec: Learner, ts: TrainState, key: jax.Array) -> Rollout:
     """truncate_episodes' rollout: T rows of every env, the value of the last observation."""
+    if nets.is_recurrent(spec.networks):
+        return rollout_recurrent(spec, ts, key)
     env_state, buf = scan_steps(spec, ts.params, ts.env_state, key, spec.new_rows)
     last_value = spec.networks.value(ts.params, flat_obs(spec, env_state.obs))
     mask = jp.ones((spec.rows, spec.num_envs), bool)
     steps = jp.int32(spec.new_rows * spec.num_envs)
     return Rollout(env_state, buf, mask, last_value, ts.carry, ts.carry_present, steps)
+
+
+def rollout_recurrent(spec: Learner, ts: TrainState, key: jax.Array) -> Rollout:
+    """`rollout_truncate` of networks with memory, from the hidden state `ts.hidden`; the tail's
+    value is the last observation's after the last row's hidden state, and the hidden state
+    after the last row is the rollout's."""
+    (env_state, hidden), buf = scan_recurrent_steps(
+        spec, ts.params, ts.env_state, ts.hidden, key, spec.new_rows
+    )
+    x = flat_obs(spec, env_state.obs)
+    last_value = spec.networks.value_step(ts.params, hidden["value"], x)[1]
+    mask = jp.ones((spec.rows, spec.num_envs), bool)
+    steps = jp.int32(spec.new_rows * spec.num_envs)
+    return Rollout(env_state, buf, mask, last_value, ts.carry, ts.carry_present, steps, hidden)
 
 
 def where_rows(keep: jax.Array, x: jax.Array) -> jax.Array:

@@ -18,6 +18,7 @@ from uav_rl.validation import ConfigError, is_real
 
 BATCH_MODES = ("complete_episodes", "truncate_episodes")
 ENCODERS = ("mlp", "cnn")
+MEMORIES = ("none", "gru")
 PRESETS = ("paper", "fast", "worlds", "camera")
 PPO_TUPLES = ("hidden_sizes", "cnn_channels", "cnn_kernels", "cnn_strides")
 """`PPOConfig` fields that are tuples (JSON writes them as lists; the readers turn them back)."""
@@ -76,6 +77,20 @@ class PPOConfig:
     """cnn encoder: each conv layer's stride (pixels), one per cnn_channels entry. No padding:
     a layer maps n pixels to (n - kernel) // stride + 1, so (8, 4, 3) / (4, 2, 1) take 64x64 to
     15x15, 6x6, 4x4; the image must keep at least one pixel through every layer."""
+    memory: Literal["none", "gru"] = "none"
+    """Whether the networks remember (`ppo/networks.py`): none, each acts on the current
+    observation alone; gru, a GRU cell of `gru_size` units between the encoder's hidden layers
+    and the linear output of the policy and, separately, of the value network (RLlib's
+    `use_lstm` wrapper with a GRU), its hidden state carried through the rollout and reset to
+    zeros after an episode's last step, so a policy can recall what its view no longer shows
+    (the wall it turned away from). Trained on whole sequences: it needs batch_mode
+    truncate_episodes, and an SGD minibatch is then minibatch_size / T whole length-T
+    sequences of as many envs (T = train_batch_size / num_envs, the GRU re-run from each
+    sequence's first hidden state), so minibatch_size must be a multiple of T and num_envs a
+    multiple of minibatch_size / T; an epoch still has train_batch_size / minibatch_size
+    minibatches (num_envs / the sequences of one)."""
+    gru_size: int = 128
+    """memory gru: units of the hidden state of each network's GRU."""
     reward_scale: float = 1.0
     """Rewards are multiplied by this for learning (values, advantages); reported returns stay
     raw. 1.0 is RLlib's."""
@@ -98,7 +113,7 @@ class PPOConfig:
             v = getattr(self, name)
             if not (is_real(v) and v >= 0):
                 raise ConfigError(owner, name, "a finite number >= 0", v)
-        for name in ("num_sgd_epochs", "minibatch_size"):
+        for name in ("num_sgd_epochs", "minibatch_size", "gru_size"):
             v = getattr(self, name)
             if not (_is_int(v) and v > 0):
                 raise ConfigError(owner, name, "an int > 0", v)
@@ -110,6 +125,8 @@ class PPOConfig:
                 raise ConfigError(owner, name, "a non-empty tuple of ints > 0", h)
         if self.encoder not in ENCODERS:
             raise ConfigError(owner, "encoder", f"one of {ENCODERS}", self.encoder)
+        if self.memory not in MEMORIES:
+            raise ConfigError(owner, "memory", f"one of {MEMORIES}", self.memory)
         layers = len(self.cnn_channels)
         for name in ("cnn_kernels", "cnn_strides"):
             v = getattr(self, name)
@@ -286,6 +303,8 @@ class TrainConfig:
                 raise ConfigError(owner, "num_envs", where, self.num_envs)
             if self.ppo.minibatch_size % total:
                 raise ConfigError(owner, "ppo.minibatch_size", where, self.ppo.minibatch_size)
+        if self.ppo.memory != "none":
+            self._check_sequences()
         if self.ppo.minibatch_size > self.train_batch_size:
             raise ConfigError(
                 owner,
@@ -294,10 +313,40 @@ class TrainConfig:
                 self.ppo.minibatch_size,
             )
 
+    def _check_sequences(self) -> None:
+        """ConfigError naming the field where a recurrent learner (`PPOConfig.memory`) cannot
+        cut the batch into minibatches of whole env sequences (`sequences_per_minibatch`)."""
+        owner, memory = "TrainConfig", self.ppo.memory
+        if self.batch_mode != "truncate_episodes":
+            where = f"truncate_episodes with ppo.memory {memory} (minibatches of whole sequences)"
+            raise ConfigError(owner, "batch_mode", where, self.batch_mode)
+        t, n, mb = self.rollout_length, self.num_envs, self.ppo.minibatch_size
+        if mb % t or n % (mb // t):
+            where = (
+                f"with ppo.memory {memory}, a multiple of the rollout length T={t} "
+                f"(train_batch_size / num_envs) whose sequences (minibatch_size / T) divide "
+                f"num_envs={n}"
+            )
+            raise ConfigError(owner, "ppo.minibatch_size", where, mb)
+        if self.devices is not None:
+            total = self.devices * (self.num_processes or 1)
+            if self.sequences_per_minibatch % total:
+                where = (
+                    f"with ppo.memory {memory}, T={t} times a multiple of devices x processes "
+                    f"= {total} (each device takes whole sequences)"
+                )
+                raise ConfigError(owner, "ppo.minibatch_size", where, mb)
+
     @property
     def rollout_length(self) -> int:
         """truncate_episodes: steps of every env per iteration."""
         return self.train_batch_size // self.num_envs
+
+    @property
+    def sequences_per_minibatch(self) -> int:
+        """A recurrent learner's (`PPOConfig.memory`) SGD minibatch: this many envs' whole
+        length-`rollout_length` sequences, `ppo.minibatch_size` steps."""
+        return self.ppo.minibatch_size // self.rollout_length
 
     def replace(self, **changes) -> TrainConfig:
         return dataclasses.replace(self, **changes)

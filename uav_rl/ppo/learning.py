@@ -8,6 +8,14 @@ vector each (`ravel_pytree`; the state keeps their trees): Adam is elementwise, 
 same arithmetic in one pass per step instead of one per layer. The loss statistics reported, and
 the KL that adapts `kl_coeff`, are the means over the last epoch's minibatches (what RLlib's
 learner stats held).
+
+With memory (`PPOConfig.memory`) the SGD data are the rollout's N whole length-T sequences,
+env-major [N, T] with the hidden state each began with (`sequences`), and the same epochs
+permute the N envs instead of the steps: a minibatch is `TrainConfig.sequences_per_minibatch`
+whole sequences (`ppo.minibatch_size` steps, never cut or shuffled in time), whose networks
+the loss re-runs from their first hidden state with the resets at the recorded dones
+(`losses.sequence_loss`), so that before any update it recomputes the rollout's log-probs and
+values.
 """
 
 from __future__ import annotations
@@ -23,6 +31,7 @@ from jax.flatten_util import ravel_pytree
 from jax.sharding import PartitionSpec as P
 
 from uav_rl.ppo import losses
+from uav_rl.ppo import networks as nets
 from uav_rl.ppo.config import TrainConfig
 from uav_rl.ppo.distributed import AXIS, constrain
 from uav_rl.ppo.gae import compute_gae
@@ -35,7 +44,8 @@ def learn(spec: Learner, ts: TrainState, ro: Rollout) -> tuple[TrainState, dict[
     the iteration's metrics."""
     config, ppo, mesh = spec.config, spec.config.ppo, spec.mesh
     rng, _, k_sgd = jax.random.split(ts.rng, 3)  # the middle key drew `ro`
-    env_state, buf, mask, last_value, carry, carry_present, steps = ro
+    env_state, buf, mask, last_value = ro.env_state, ro.buffer, ro.mask, ro.last_value
+    steps = ro.env_steps
 
     next_values = jp.concatenate([buf.value[1:], last_value[None]])
     next_values = jp.where(buf.done > 0, buf.trunc_value, next_values)
@@ -48,28 +58,30 @@ def learn(spec: Learner, ts: TrainState, ro: Rollout) -> tuple[TrainState, dict[
         ppo.gae_lambda,
     )
     adv = losses.standardize(adv, mask)
-    # Replicated: every device gathers its part of any minibatch locally.
-    data = constrain(
-        mesh,
-        P(),
-        losses.Minibatch(
+    num_valid = jp.sum(mask).astype(jp.int32)
+    if nets.is_recurrent(spec.networks):  # SGD over whole sequences, all of them valid
+        data = sequences(buf, ts.hidden, adv, targets)
+        units_mask = jp.ones((spec.num_envs,), bool)
+        units = jp.int32(spec.num_envs)
+    else:
+        data = losses.Minibatch(
             obs=flat_rows(buf.obs),
             action=flat_rows(buf.action),
             behaviour_logp=flat_rows(jax.nn.log_softmax(buf.logits)),
             value_old=flat_rows(buf.value),
             advantage=flat_rows(adv),
             value_target=flat_rows(targets),
-        ),
-    )
-    num_valid = jp.sum(mask).astype(jp.int32)
+        )
+        units_mask, units = flat_rows(mask), num_valid
+    # Replicated: every device gathers its part of any minibatch locally.
     params, opt_state, stats = sgd(
         spec,
         ts.params,
         ts.opt_state,
         ts.kl_coeff,
-        data,
-        constrain(mesh, P(), flat_rows(mask)),
-        num_valid,
+        constrain(mesh, P(), data),
+        constrain(mesh, P(), units_mask),
+        units,
         k_sgd,
     )
     if ppo.kl_coeff > 0:
@@ -109,14 +121,15 @@ def learn(spec: Learner, ts: TrainState, ro: Rollout) -> tuple[TrainState, dict[
         params=params,
         opt_state=opt_state,
         env_state=env_state,
-        carry=carry,
-        carry_present=carry_present,
+        carry=ro.carry,
+        carry_present=ro.carry_present,
         rng=rng,
         iteration=it,
         env_steps=env_steps,
         kl_coeff=kl_coeff,
         streak=streak,
         stop_code=stop_code,
+        hidden=ro.hidden,
     )
     return new, metrics
 
@@ -124,6 +137,43 @@ def learn(spec: Learner, ts: TrainState, ro: Rollout) -> tuple[TrainState, dict[
 def flat_rows(x: jax.Array) -> jax.Array:
     """x [R, N, ...] as [R * N, ...]."""
     return x.reshape((x.shape[0] * x.shape[1],) + x.shape[2:])
+
+
+def env_major(x: jax.Array) -> jax.Array:
+    """x [T, N, ...] as [N, T, ...]: env n's sequence in row n."""
+    return jp.swapaxes(x, 0, 1)
+
+
+def sequences(
+    buf: Any, hidden: nets.Hidden, adv: jax.Array, targets: jax.Array
+) -> losses.SequenceMinibatch:
+    """The SGD data of a recurrent learner: the N sequences of the rollout `buf` [T, N] with
+    the hidden state (N, G) each began with, standardised advantages and value targets [T, N],
+    env-major [N, T]."""
+    return losses.SequenceMinibatch(
+        obs=env_major(buf.obs),
+        action=env_major(buf.action),
+        behaviour_logp=env_major(jax.nn.log_softmax(buf.logits)),
+        value_old=env_major(buf.value),
+        advantage=env_major(adv),
+        value_target=env_major(targets),
+        done=env_major(buf.done),
+        hidden=hidden,
+    )
+
+
+def minibatch_units(spec: Learner) -> int:
+    """Rows of the SGD data in one minibatch: `ppo.minibatch_size` steps, or with memory
+    `sequences_per_minibatch` whole sequences."""
+    if nets.is_recurrent(spec.networks):
+        return spec.config.sequences_per_minibatch
+    return spec.config.ppo.minibatch_size
+
+
+def loss_of(spec: Learner) -> Callable:
+    """The loss of an SGD minibatch: `losses.ppo_loss` of steps, or with memory
+    `losses.sequence_loss` of whole sequences."""
+    return losses.sequence_loss if nets.is_recurrent(spec.networks) else losses.ppo_loss
 
 
 def sgd(
@@ -137,11 +187,12 @@ def sgd(
     key: jax.Array,
 ) -> tuple[Any, Any, dict[str, jax.Array]]:
     """(params, opt_state, the last epoch's mean loss statistics) after `num_sgd_epochs` epochs
-    over the valid steps (`mask` (S,)) of `data` [S]."""
-    num_mb = num_valid // spec.config.ppo.minibatch_size
+    over the valid rows (`mask` (S,)) of `data` [S]: steps, or with memory whole sequences."""
+    num_mb = num_valid // minibatch_units(spec)
     opt_state, unravel_opt = ravel_moments(opt_state, params)
     params, unravel = ravel_pytree(params)  # (P,)
-    loss_grad = jax.value_and_grad(functools.partial(flat_loss, unravel), has_aux=True)
+    loss = functools.partial(flat_loss, unravel, loss_fn=loss_of(spec))
+    loss_grad = jax.value_and_grad(loss, has_aux=True)
     epoch = functools.partial(sgd_epoch, spec, loss_grad, data, mask, num_mb, kl_coeff)
     (params, opt_state), stats = jax.lax.scan(
         epoch, (params, opt_state), jax.random.split(key, spec.config.ppo.num_sgd_epochs)
@@ -149,9 +200,15 @@ def sgd(
     return unravel(params), unravel_opt(opt_state), jax.tree.map(lambda s: s[-1], stats)
 
 
-def flat_loss(unravel: Callable[[jax.Array], Any], flat_params: jax.Array, *args, **kwargs):
-    """`losses.ppo_loss` of raveled params (P,)."""
-    return losses.ppo_loss(unravel(flat_params), *args, **kwargs)
+def flat_loss(
+    unravel: Callable[[jax.Array], Any],
+    flat_params: jax.Array,
+    *args,
+    loss_fn: Callable = losses.ppo_loss,
+    **kwargs,
+):
+    """`loss_fn` (`losses.ppo_loss` or `losses.sequence_loss`) of raveled params (P,)."""
+    return loss_fn(unravel(flat_params), *args, **kwargs)
 
 
 def sgd_epoch(
@@ -165,7 +222,8 @@ def sgd_epoch(
     key: jax.Array,
 ) -> tuple[tuple[jax.Array, Any], dict[str, jax.Array]]:
     """One epoch: `num_mb` minibatches of a fresh permutation (drawn with `key`) of the valid
-    steps; ((flat params, flat opt_state), the epoch's mean loss statistics)."""
+    rows (steps, or with memory sequences); ((flat params, flat opt_state), the epoch's mean
+    loss statistics)."""
     params, opt_state = carry
     order = minibatch_order(mask, key)
     # the epoch's rows in minibatch order, gathered once: minibatch i is rows
@@ -202,7 +260,7 @@ def sgd_update(
     """One Adam step on minibatch `i` of `shuffled`, its statistics added to the sums."""
     ppo = spec.config.ppo
     params, opt_state, acc = c
-    mb = ppo.minibatch_size
+    mb = minibatch_units(spec)
     batch = jax.tree.map(lambda x: jax.lax.dynamic_slice_in_dim(x, i * mb, mb), shuffled)
     batch = constrain(spec.mesh, P(AXIS), batch)
     (_, stats), grads = loss_grad(

@@ -25,6 +25,20 @@ class Minibatch(NamedTuple):
     value_target: jax.Array  # (M,)
 
 
+class SequenceMinibatch(NamedTuple):
+    """One SGD minibatch of a recurrent learner: M whole length-T sequences, env-major, with
+    `Minibatch`'s fields per step, the dones and the hidden state each sequence began with."""
+
+    obs: jax.Array  # (M, T, D) flat observations
+    action: jax.Array  # (M, T) int32
+    behaviour_logp: jax.Array  # (M, T, A) as Minibatch's
+    value_old: jax.Array  # (M, T)
+    advantage: jax.Array  # (M, T)
+    value_target: jax.Array  # (M, T)
+    done: jax.Array  # (M, T) 1.0 on an episode's last step: the hidden state resets after it
+    hidden: nets.Hidden  # {"policy", "value"} (M, G) at each sequence's first step
+
+
 def ppo_loss(
     params: nets.Params,
     networks: nets.Networks,
@@ -41,6 +55,59 @@ def ppo_loss(
     Returns (total, stats) with stats policy_loss, vf_loss, kl, entropy (minibatch means)."""
     logits = networks.logits(params, batch.obs)
     value = networks.value(params, batch.obs)
+    return loss_terms(
+        logits,
+        value,
+        batch,
+        kl_coeff,
+        clip_param=clip_param,
+        vf_clip_param=vf_clip_param,
+        vf_loss_coeff=vf_loss_coeff,
+        entropy_coeff=entropy_coeff,
+    )
+
+
+def sequence_loss(
+    params: nets.Params,
+    networks: nets.RecurrentNetworks,
+    batch: SequenceMinibatch,
+    kl_coeff: jax.Array,
+    *,
+    clip_param: float,
+    vf_clip_param: float,
+    vf_loss_coeff: float,
+    entropy_coeff: float,
+) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """`ppo_loss` of whole sequences: the networks re-run over each sequence from its first
+    hidden state, reset after every done step (`RecurrentNetworks.unroll`, one scan over T),
+    the loss's means over all M x T steps."""
+    x, done = jp.swapaxes(batch.obs, 0, 1), jp.swapaxes(batch.done, 0, 1)  # time-major
+    logits, value = networks.unroll(params, batch.hidden, x, done)  # (T, M, A), (T, M)
+    return loss_terms(
+        jp.swapaxes(logits, 0, 1),
+        jp.swapaxes(value, 0, 1),
+        batch,
+        kl_coeff,
+        clip_param=clip_param,
+        vf_clip_param=vf_clip_param,
+        vf_loss_coeff=vf_loss_coeff,
+        entropy_coeff=entropy_coeff,
+    )
+
+
+def loss_terms(
+    logits: jax.Array,
+    value: jax.Array,
+    batch: Minibatch | SequenceMinibatch,
+    kl_coeff: jax.Array,
+    *,
+    clip_param: float,
+    vf_clip_param: float,
+    vf_loss_coeff: float,
+    entropy_coeff: float,
+) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """`ppo_loss` from the networks' outputs on the batch's steps: logits (..., A) and values
+    (...), the batch's fields of the same leading shape."""
     logp = jax.nn.log_softmax(logits)
     ratio = jp.exp(nets.pick(logp, batch.action) - nets.pick(batch.behaviour_logp, batch.action))
     surrogate = jp.minimum(

@@ -14,6 +14,11 @@ as the MLP): no value-loss gradient reaches the policy's features, so the value 
 (`vf_loss_coeff`, the returns' size) cannot swamp the policy's gradient in a shared trunk, and
 the params keep the default's layout, one network per head. The price is a second encoder's
 params and FLOPs.
+
+With memory (`PPOConfig.memory` gru, `RecurrentNetworks`), each network has a GRU cell between
+its encoder's hidden layers and its linear output (RLlib's `use_lstm` wrapper, with a GRU), each
+its own as the encoders are: the hidden state {"policy", "value"} (..., G) is an input and an
+output of every step, zeros at an episode's start.
 """
 
 from __future__ import annotations
@@ -58,11 +63,18 @@ def normc(std: float):
     return init
 
 
+def _hidden_layers(x: jax.Array, hidden_sizes: Sequence[int]) -> jax.Array:
+    """tanh hidden layers (`Dense_0` .. `Dense_{len(hidden_sizes) - 1}` of the module whose
+    compact method calls it)."""
+    for width in hidden_sizes:
+        x = jp.tanh(nn.Dense(width, kernel_init=normc(1.0))(x))
+    return x
+
+
 def _dense_head(x: jax.Array, hidden_sizes: Sequence[int], out_size: int, out_std: float):
     """tanh hidden layers, linear output (`Dense_0` .. `Dense_{len(hidden_sizes)}` of the module
     whose compact method calls it)."""
-    for width in hidden_sizes:
-        x = jp.tanh(nn.Dense(width, kernel_init=normc(1.0))(x))
+    x = _hidden_layers(x, hidden_sizes)
     return nn.Dense(out_size, kernel_init=normc(out_std))(x)
 
 
@@ -110,21 +122,51 @@ class ConvMLP(nn.Module):
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
-        rows, cols = self.conv.image_shape
-        batch = x.shape[:-1]
-        y = x[..., : rows * cols].reshape(batch + (rows, cols, 1))  # (..., H, W, 1)
-        for c, k, s in zip(self.conv.channels, self.conv.kernels, self.conv.strides, strict=True):
-            y = nn.Conv(
-                c,
-                (k, k),
-                strides=(s, s),
-                padding="VALID",
-                kernel_init=nn.initializers.orthogonal(math.sqrt(2.0)),
-            )(y)
-            y = nn.relu(y)  # (..., (h - k) // s + 1, (w - k) // s + 1, c)
-        features = y.reshape(batch + (-1,))  # (..., h_L * w_L * c_L)
-        x = jp.concatenate([features, x[..., rows * cols :]], axis=-1)  # (..., F + scalars)
-        return _dense_head(x, self.hidden_sizes, self.out_size, self.out_std)
+        return _dense_head(
+            _conv_features(self.conv, x), self.hidden_sizes, self.out_size, self.out_std
+        )
+
+
+def _conv_features(conv: Conv, x: jax.Array) -> jax.Array:
+    """(..., F + scalars): `conv`'s layers over the image of flat observations x (..., D)
+    (`Conv_0` .. `Conv_{L-1}` of the module whose compact method calls it), flattened and
+    joined by the observation's scalar features."""
+    rows, cols = conv.image_shape
+    batch = x.shape[:-1]
+    y = x[..., : rows * cols].reshape(batch + (rows, cols, 1))  # (..., H, W, 1)
+    for c, k, s in zip(conv.channels, conv.kernels, conv.strides, strict=True):
+        y = nn.Conv(
+            c,
+            (k, k),
+            strides=(s, s),
+            padding="VALID",
+            kernel_init=nn.initializers.orthogonal(math.sqrt(2.0)),
+        )(y)
+        y = nn.relu(y)  # (..., (h - k) // s + 1, (w - k) // s + 1, c)
+    features = y.reshape(batch + (-1,))  # (..., h_L * w_L * c_L)
+    return jp.concatenate([features, x[..., rows * cols :]], axis=-1)  # (..., F + scalars)
+
+
+class RecurrentNet(nn.Module):
+    """One step of a network with memory: the encoder (`conv`'s layers where given, as
+    `ConvMLP`, then the tanh hidden layers), a GRU cell of `gru_size` units, the linear output.
+    `(h (..., G), x (..., D)) -> (h' (..., G), out (..., out_size))`. Params: `Conv_*` (cnn),
+    `Dense_0` .. `Dense_{L-1}`, `GRUCell_0`, `Dense_L` (the output, named as the MLP's). The GRU
+    is flax's (`nn.GRUCell`: lecun-normal input kernels, orthogonal recurrent kernels, zero
+    biases)."""
+
+    conv: Conv | None
+    hidden_sizes: Sequence[int]
+    gru_size: int
+    out_size: int
+    out_std: float
+
+    @nn.compact
+    def __call__(self, h: jax.Array, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+        if self.conv is not None:
+            x = _conv_features(self.conv, x)
+        h, y = nn.GRUCell(self.gru_size)(h, _hidden_layers(x, self.hidden_sizes))
+        return h, nn.Dense(self.out_size, kernel_init=normc(self.out_std))(y)
 
 
 class Networks(NamedTuple):
@@ -149,6 +191,70 @@ class Networks(NamedTuple):
         return self.value_net.apply({"params": params["value"]}, x)[..., 0]
 
 
+Hidden = dict[str, jax.Array]
+"""The hidden state of `RecurrentNetworks`: {"policy": (..., G), "value": (..., G)}."""
+
+
+class RecurrentNetworks(NamedTuple):
+    """Policy and value `RecurrentNet`s, each with its GRU of `gru_size` units. `init(key,
+    obs_size) -> params` {"policy", "value"}; `initial_hidden(batch) -> Hidden` zeros;
+    `step(params, hidden, x (..., D)) -> (hidden, logits (..., A), value (...))`, one step;
+    `unroll(params, hidden (B, G), x [T, B, D], done [T, B]) -> (logits [T, B, A], value
+    [T, B])`, T steps whose hidden state resets to zeros after each done step."""
+
+    policy: RecurrentNet
+    value_net: RecurrentNet
+    gru_size: int
+
+    def init(self, key: jax.Array, obs_size: int) -> Params:
+        k_pi, k_v = jax.random.split(key)
+        x = jp.zeros((1, obs_size), jp.float32)
+        h = jp.zeros((1, self.gru_size), jp.float32)
+        return {
+            "policy": self.policy.init(k_pi, h, x)["params"],
+            "value": self.value_net.init(k_v, h, x)["params"],
+        }
+
+    def initial_hidden(self, batch: tuple[int, ...] = ()) -> Hidden:
+        """Zeros (*batch, G) for each network: the state at an episode's start."""
+        zeros = jp.zeros((*batch, self.gru_size), jp.float32)
+        return {"policy": zeros, "value": zeros}
+
+    def logits_step(
+        self, params: Params, h: jax.Array, x: jax.Array
+    ) -> tuple[jax.Array, jax.Array]:
+        """The policy's (h' (..., G), logits (..., A)) from its state h and observations x."""
+        return self.policy.apply({"params": params["policy"]}, h, x)
+
+    def value_step(self, params: Params, h: jax.Array, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """The value network's (h' (..., G), value (...)) from its state h and observations x."""
+        h, v = self.value_net.apply({"params": params["value"]}, h, x)
+        return h, v[..., 0]
+
+    def step(
+        self, params: Params, hidden: Hidden, x: jax.Array
+    ) -> tuple[Hidden, jax.Array, jax.Array]:
+        h_pi, logits = self.logits_step(params, hidden["policy"], x)
+        h_v, value = self.value_step(params, hidden["value"], x)
+        return {"policy": h_pi, "value": h_v}, logits, value
+
+    def unroll(
+        self, params: Params, hidden: Hidden, x: jax.Array, done: jax.Array
+    ) -> tuple[jax.Array, jax.Array]:
+        def one(hidden: Hidden, step: tuple[jax.Array, jax.Array]):
+            x_t, done_t = step  # (B, D), (B,)
+            hidden, logits, value = self.step(params, hidden, x_t)
+            return reset_where(done_t, hidden), (logits, value)
+
+        _, (logits, value) = jax.lax.scan(one, hidden, (x, done))
+        return logits, value
+
+
+def reset_where(done: jax.Array, hidden: Hidden) -> Hidden:
+    """`hidden` (B, G) with zeros where `done` (B,) > 0: the state the next step starts from."""
+    return jax.tree.map(lambda h: jp.where(done[..., None] > 0, 0.0, h), hidden)
+
+
 def make_networks(
     num_actions: int, hidden_sizes: Sequence[int] = (256, 256), conv: Conv | None = None
 ) -> Networks:
@@ -163,6 +269,22 @@ def make_networks(
     )
 
 
+def make_recurrent_networks(
+    num_actions: int,
+    hidden_sizes: Sequence[int],
+    gru_size: int,
+    conv: Conv | None = None,
+) -> RecurrentNetworks:
+    """Policy and value `RecurrentNet`s (each its own encoder and GRU), outputs initialised as
+    `make_networks`'."""
+    hidden = tuple(hidden_sizes)
+    return RecurrentNetworks(
+        policy=RecurrentNet(conv, hidden, gru_size, num_actions, 0.01),
+        value_net=RecurrentNet(conv, hidden, gru_size, 1, 0.01),
+        gru_size=gru_size,
+    )
+
+
 def image_shape(env_config: Any) -> tuple[int, int]:
     """(H, W) pixels of the depth image of an env's config (an `EnvConfig`, or a test fake's)."""
     return env_config.image_rows, env_config.image_cols
@@ -170,20 +292,29 @@ def image_shape(env_config: Any) -> tuple[int, int]:
 
 def networks_for(
     ppo: PPOConfig, num_actions: int, image: tuple[int, int] | None = None
-) -> Networks:
+) -> Networks | RecurrentNetworks:
     """The networks of learner `ppo` on an env of `num_actions` actions whose depth image is
     `image` (H, W) pixels (`EnvConfig.image_rows`, `image_cols`): the encoder
-    `ppo.encoder` says. The cnn encoder needs `image` (ValueError without it) and
-    refuses, with a `ConfigError` naming the field, layers that shrink the image below a pixel
-    (`PPOConfig.check_image`)."""
-    if ppo.encoder == "mlp":
-        return make_networks(num_actions, ppo.hidden_sizes)
-    if image is None:
-        raise ValueError("the cnn encoder needs the depth image's shape (image_rows, image_cols)")
-    rows, cols = image
-    ppo.check_image(rows, cols)
-    conv = Conv((rows, cols), ppo.cnn_channels, ppo.cnn_kernels, ppo.cnn_strides)
+    `ppo.encoder` says, with a GRU where `ppo.memory` says (`RecurrentNetworks`). The cnn
+    encoder needs `image` (ValueError without it) and refuses, with a `ConfigError` naming the
+    field, layers that shrink the image below a pixel (`PPOConfig.check_image`)."""
+    conv = None
+    if ppo.encoder == "cnn":
+        if image is None:
+            raise ValueError(
+                "the cnn encoder needs the depth image's shape (image_rows, image_cols)"
+            )
+        rows, cols = image
+        ppo.check_image(rows, cols)
+        conv = Conv((rows, cols), ppo.cnn_channels, ppo.cnn_kernels, ppo.cnn_strides)
+    if ppo.memory == "gru":
+        return make_recurrent_networks(num_actions, ppo.hidden_sizes, ppo.gru_size, conv)
     return make_networks(num_actions, ppo.hidden_sizes, conv)
+
+
+def is_recurrent(networks: Any) -> bool:
+    """Whether `networks` carry a hidden state (`RecurrentNetworks`)."""
+    return isinstance(networks, RecurrentNetworks)
 
 
 def log_prob(logits: jax.Array, action: jax.Array) -> jax.Array:

@@ -53,6 +53,8 @@ class Rollout(NamedTuple):
     carry: Transition  # [C, N] the next iteration's carry rows
     carry_present: jax.Array  # (C, N) bool
     env_steps: jax.Array  # () int32, env steps taken (all envs)
+    hidden: nets.Hidden | None = None  # (N, G) each, the GRU states after the last row
+    # (`PPOConfig.memory`; None without)
 
 
 @struct.dataclass
@@ -68,6 +70,8 @@ class TrainState:
     kl_coeff: jax.Array  # () float32, current KL penalty weight
     streak: jax.Array  # () int32, consecutive iterations with goal rate > stop_goal_rate
     stop_code: jax.Array  # () int32, index into STOP_REASONS; > 0 once stopped
+    hidden: nets.Hidden | None = None  # {"policy", "value"} (N, G) GRU states the next step
+    # starts from (`PPOConfig.memory` gru; None without, which adds no leaf to a checkpoint)
 
 
 @struct.dataclass

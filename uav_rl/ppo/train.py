@@ -16,7 +16,9 @@ Batching (`TrainConfig.batch_mode`):
   truncations are terminal (RLlib 1.x) unless `bootstrap_truncated`.
 - truncate_episodes: T = train_batch_size / N steps of every env, the tail bootstrapped with
   the value of the last observation; with `bootstrap_truncated`, a time-limit truncation
-  bootstraps from the value of its final observation.
+  bootstraps from the value of its final observation. The only mode of a recurrent learner
+  (`PPOConfig.memory`), whose hidden state the state carries from step to step and from
+  iteration to iteration (`TrainState.hidden`), and whose minibatches are whole sequences.
 
 SGD is in `learning.py`.
 
@@ -118,21 +120,22 @@ def _env_axis_tree(tree: Any, mesh: Mesh, lead: int, axis: int) -> Any:
 
 def state_sharding(state: TrainState, mesh: Mesh, lead: int = 0) -> TrainState:
     """NamedShardings of `state` (concrete or abstract, with `lead` leading seed axes): the env
-    axis on `AXIS` (axis 0 of env_state's leaves, axis 1 of carry and carry_present), the rest
-    replicated."""
+    axis on `AXIS` (axis 0 of env_state's and hidden's leaves, axis 1 of carry and
+    carry_present), the rest replicated."""
     out = jax.tree.map(lambda _: NamedSharding(mesh, P()), state)
     return out.replace(
         env_state=_env_axis_tree(state.env_state, mesh, lead, 0),
         carry=_env_axis_tree(state.carry, mesh, lead, 1),
         carry_present=_env_axis_on(mesh, lead, 1),
+        hidden=_env_axis_tree(state.hidden, mesh, lead, 0),
     )
 
 
 def rollout_sharding(ro: Rollout, mesh: Mesh, lead: int = 0) -> Rollout:
     """NamedShardings of a `Rollout` (concrete or abstract, with `lead` leading seed axes), as
     `state_sharding` lays out the state it comes from: the env axis on `AXIS` (axis 0 of
-    env_state's leaves and last_value, axis 1 of buffer, mask, carry and carry_present),
-    env_steps replicated."""
+    env_state's and hidden's leaves and last_value, axis 1 of buffer, mask, carry and
+    carry_present), env_steps replicated."""
     return Rollout(
         env_state=_env_axis_tree(ro.env_state, mesh, lead, 0),
         buffer=_env_axis_tree(ro.buffer, mesh, lead, 1),
@@ -141,6 +144,7 @@ def rollout_sharding(ro: Rollout, mesh: Mesh, lead: int = 0) -> Rollout:
         carry=_env_axis_tree(ro.carry, mesh, lead, 1),
         carry_present=_env_axis_on(mesh, lead, 1),
         env_steps=NamedSharding(mesh, P()),
+        hidden=_env_axis_tree(ro.hidden, mesh, lead, 0),
     )
 
 
@@ -152,6 +156,9 @@ def init(spec: Learner, key: jax.Array) -> TrainState:
     env_state = jax.vmap(spec.env.reset)(acting.on_envs(spec, jax.random.split(k_env, n)))
     # Strong dtypes (reset leaves some weak-typed), so `iteration` compiles once.
     env_state = acting.on_envs(spec, jax.tree.map(lambda x: jp.asarray(x, x.dtype), env_state))
+    hidden = None
+    if nets.is_recurrent(spec.networks):
+        hidden = acting.on_envs(spec, spec.networks.initial_hidden((n,)))
     return TrainState(
         params=params,
         opt_state=spec.optimizer.init(params),
@@ -164,6 +171,7 @@ def init(spec: Learner, key: jax.Array) -> TrainState:
         kl_coeff=jp.asarray(spec.config.ppo.kl_coeff, jp.float32),
         streak=jp.asarray(0, jp.int32),
         stop_code=jp.asarray(0, jp.int32),
+        hidden=hidden,
     )
 
 

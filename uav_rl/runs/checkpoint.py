@@ -60,10 +60,17 @@ resumes."""
 MOVED = ("substep_unroll",)
 """Fields a `TrainConfig` once had that now live elsewhere (`EnvConfig.substep_unroll`, a
 compile option of the env): a fingerprint that holds them still fits."""
-ADDED_FIELDS = ("ppo.encoder", "ppo.cnn_channels", "ppo.cnn_kernels", "ppo.cnn_strides")
+ADDED_FIELDS = (
+    "ppo.encoder",
+    "ppo.cnn_channels",
+    "ppo.cnn_kernels",
+    "ppo.cnn_strides",
+    "ppo.memory",
+    "ppo.gru_size",
+)
 """Config fields (dotted) added since checkpoints were first written, each with a default that
-computes what the config did before it existed (the mlp encoder): a fingerprint without one was
-written with its default."""
+computes what the config did before it existed (the mlp encoder, no memory): a fingerprint
+without one was written with its default."""
 CORRUPT_SUFFIX = ".corrupt"
 """Name suffix of a corrupt step directory moved aside by `move_aside` (orbax lists only the
 directories named by a number, so neither a reader nor retention sees it)."""

@@ -9,7 +9,10 @@ everything that can fly an episode of `evaluation.run_episodes`: a run, a shippe
 A policy sees the observation dict of one env (depth (H, W), heading (), distance (), and
 prev_action (A,) where the run's env observes it) and returns an int32 action (); it is jitted
 and works under `jax.vmap`. Deterministic (argmax of the logits) by default;
-`deterministic=False` samples, as RLlib's `compute_action` did by default.
+`deterministic=False` samples, as RLlib's `compute_action` did by default. A run with memory
+(`PPOConfig.memory` gru) loads as a `RecurrentPolicy` instead, which takes and returns its
+hidden state besides (`initial_carry()` at an episode's start), and flies `run_episodes` as an
+`evaluation.StatefulAct`.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from flax import struct
 from uav_rl import baselines
 from uav_rl.config import EnvConfig
 from uav_rl.env import Env, make_env
+from uav_rl.evaluation import StatefulAct
 from uav_rl.ppo import networks as nets
 from uav_rl.ppo.config import PPOConfig, TrainConfig
 from uav_rl.runs import checkpoint, files
@@ -43,19 +47,52 @@ RUN_OBSERVATION = ("obs_prev_action", "image_rows", "image_cols")
 """EnvConfig fields a run's policy takes its input from: an env made for the run keeps them."""
 
 
+class RecurrentPolicy(NamedTuple):
+    """A run's policy with memory: `initial_carry()` is its hidden state (G,) at an episode's
+    start, `apply(carry, obs, key) -> (carry, action)` () int32 one step (jitted, works under
+    `jax.vmap`), the carry handed to the episode's next step; a new episode starts from
+    `initial_carry()` again."""
+
+    initial_carry: Callable[[], jax.Array]
+    apply: Callable[[jax.Array, dict[str, jax.Array], jax.Array], tuple[jax.Array, jax.Array]]
+
+
 def make_policy(
-    networks: nets.Networks,
+    networks: nets.Networks | nets.RecurrentNetworks,
     params: nets.Params,
     ppo: PPOConfig,
     deterministic: bool = True,
-) -> Policy:
-    """`policy(obs, key) -> action` () int32 for the params of one run (no seed axis)."""
+) -> Policy | RecurrentPolicy:
+    """`policy(obs, key) -> action` () int32 for the params of one run (no seed axis); for
+    networks with memory a `RecurrentPolicy`."""
+    if nets.is_recurrent(networks):
+        return _recurrent_policy(networks, params, ppo, deterministic)
 
     def policy(obs: dict[str, jax.Array], key: jax.Array) -> jax.Array:
         logits = networks.logits(params, nets.flatten_obs(obs, ppo.distance_scale_m))
         return nets.sample_action(key, logits, deterministic)
 
     return jax.jit(policy)
+
+
+def _recurrent_policy(
+    networks: nets.RecurrentNetworks, params: nets.Params, ppo: PPOConfig, deterministic: bool
+) -> RecurrentPolicy:
+    def apply(h: jax.Array, obs: dict[str, jax.Array], key: jax.Array):
+        x = nets.flatten_obs(obs, ppo.distance_scale_m)
+        h, logits = networks.logits_step(params, h, x)
+        return h, nets.sample_action(key, logits, deterministic)
+
+    return RecurrentPolicy(_policy_hidden(networks), jax.jit(apply))
+
+
+def _policy_hidden(networks: nets.RecurrentNetworks) -> Callable[[], jax.Array]:
+    """The policy network's hidden state (G,) at an episode's start, as a function."""
+
+    def initial_carry() -> jax.Array:
+        return networks.initial_hidden()["policy"]
+
+    return initial_carry
 
 
 @struct.dataclass
@@ -77,7 +114,10 @@ def act_fn(networks: nets.Networks, ppo: PPOConfig, deterministic: bool = True):
     `evaluation.run_episodes(..., policy_params=params)`: one function object per network (and
     `deterministic`), so every policy of that network shares one compiled rollout. Given
     `ActParams` (`act_params(params, deterministic)`) the mode comes from them instead, and one
-    compiled rollout serves both modes."""
+    compiled rollout serves both modes. For networks with memory, an `evaluation.StatefulAct`
+    whose carry is the policy network's hidden state (G,)."""
+    if nets.is_recurrent(networks):
+        return _recurrent_act(networks, ppo, deterministic)
 
     def act(state, key: jax.Array, params: nets.Params | ActParams) -> jax.Array:
         mode = deterministic
@@ -87,6 +127,22 @@ def act_fn(networks: nets.Networks, ppo: PPOConfig, deterministic: bool = True):
         return nets.sample_action(key, logits, mode)
 
     return act
+
+
+def _recurrent_act(
+    networks: nets.RecurrentNetworks, ppo: PPOConfig, deterministic: bool
+) -> StatefulAct:
+    """`act_fn` of networks with memory: `step(h, state, key, params) -> (h, action)`."""
+
+    def step(h: jax.Array, state, key: jax.Array, params: nets.Params | ActParams):
+        mode = deterministic
+        if isinstance(params, ActParams):
+            params, mode = params.net, params.deterministic
+        x = nets.flatten_obs(state.obs, ppo.distance_scale_m)
+        h, logits = networks.logits_step(params, h, x)
+        return h, nets.sample_action(key, logits, mode)
+
+    return StatefulAct(_policy_hidden(networks), step)
 
 
 def pretrained_names() -> tuple[str, ...]:
@@ -172,7 +228,7 @@ def seed_params(params: Any, seed_index: int) -> Any:
 
 def networks_for(
     ppo: PPOConfig, num_actions: int, image: tuple[int, int] | None = None
-) -> nets.Networks:
+) -> nets.Networks | nets.RecurrentNetworks:
     """The networks of a run with learner `ppo` on an env of `num_actions` actions and a depth
     image of `image` (H, W) pixels, which the cnn encoder needs (`nets.networks_for`)."""
     return nets.networks_for(ppo, num_actions, image)
@@ -184,10 +240,11 @@ def load_policy(
     deterministic: bool = True,
     seed_index: int = 0,
     step: int | None = None,
-) -> Policy:
+) -> Policy | RecurrentPolicy:
     """The jitted `policy(obs, key) -> action` of a run directory written by `uav_rl.train`, or
     of a shipped policy by name (`pretrained:fast`, `pretrained:random`; `pretrained_names()`);
-    it acts on the observations of `make_env_for(run)`."""
+    it acts on the observations of `make_env_for(run)`. A run with memory gives a
+    `RecurrentPolicy`."""
     record = run_config(run)
     config = record.train
     params = load_params(run, seed_index, step)
