@@ -323,17 +323,16 @@ class TrainConfig:
         t, n, mb = self.rollout_length, self.num_envs, self.ppo.minibatch_size
         if mb % t or n % (mb // t):
             where = (
-                f"with ppo.memory {memory}, a multiple of the rollout length T={t} "
-                f"(train_batch_size / num_envs) whose sequences (minibatch_size / T) divide "
-                f"num_envs={n}"
+                f"a multiple of the rollout length T={t} (train_batch_size / num_envs) whose "
+                f"sequences (minibatch_size / T) divide num_envs={n}, with ppo.memory {memory}"
             )
             raise ConfigError(owner, "ppo.minibatch_size", where, mb)
         if self.devices is not None:
             total = self.devices * (self.num_processes or 1)
             if self.sequences_per_minibatch % total:
                 where = (
-                    f"with ppo.memory {memory}, T={t} times a multiple of devices x processes "
-                    f"= {total} (each device takes whole sequences)"
+                    f"T={t} times a multiple of devices x processes = {total} (each device "
+                    f"takes whole sequences), with ppo.memory {memory}"
                 )
                 raise ConfigError(owner, "ppo.minibatch_size", where, mb)
 
