@@ -9,6 +9,11 @@ jax2onnx's trace of the policy network's own `apply` (`uav_rl/ppo/networks.py`: 
 layers, linear output, after the conv layers of a cnn encoder over the depth image taken from
 the flat observation), so the graph is that function, not a re-implementation of it.
 
+A run with memory (`PPOConfig.memory` gru) exports one step of its policy network: inputs `obs`
+(batch, D) and `hidden` (batch, G), outputs `logits` (batch, A) and `next_hidden` (batch, G).
+The caller keeps the hidden state: zeros at an episode's start, then each step's
+`next_hidden` fed back as the next step's `hidden` (`provenance.memory` says so in the file).
+
 The flat observation is `ppo.networks.flatten_obs` of the env's observation dict; the model's
 `metadata_props` say how to build it and what its output means, each as JSON:
 
@@ -35,6 +40,7 @@ file is written atomically (a temporary file beside --out, renamed over it).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib.metadata
 import json
 import logging
@@ -65,6 +71,9 @@ Relu besides with the shape ops around them (Slice, Reshape, Transpose, Concat),
 computers."""
 INPUT, OUTPUT, BATCH = "obs", "logits", "batch"
 """Names of the model's input, its output and their dynamic first dimension."""
+HIDDEN_IN, HIDDEN_OUT = "hidden", "next_hidden"
+"""A recurrent policy's extra input (the hidden state the step starts from) and output (the one
+the next step starts from)."""
 
 _DESCRIPTIONS = {
     "depth": "z-depth image / max_range_m, in [0, 1] (1: nothing within max_range_m); row 0 is "
@@ -181,14 +190,27 @@ def export_model(
     serde = logging.getLogger("onnx_ir.serde")
     level = serde.level
     serde.setLevel(logging.ERROR)
+    if nets.is_recurrent(networks):
+        size = networks.gru_size
+        fn, inputs = _recurrent_step(networks, params), [(BATCH, obs_size), (BATCH, size)]
+        names, outputs = [INPUT, HIDDEN_IN], [OUTPUT, HIDDEN_OUT]
+        signature = (
+            f"{INPUT} ({BATCH}, {obs_size}), {HIDDEN_IN} ({BATCH}, {size}) float32 -> {OUTPUT} "
+            f"({BATCH}, {num_actions}), {HIDDEN_OUT} ({BATCH}, {size}); {HIDDEN_IN} zeros at "
+            f"an episode's start, then the step before's {HIDDEN_OUT}"
+        )
+    else:
+        fn, inputs = functools.partial(networks.logits, params), [(BATCH, obs_size)]
+        names, outputs = [INPUT], [OUTPUT]
+        signature = f"{INPUT} ({BATCH}, {obs_size}) float32 -> {OUTPUT} ({BATCH}, {num_actions})"
     try:
         model = jax2onnx.to_onnx(
-            lambda x: networks.logits(params, x),
-            [(BATCH, obs_size)],
+            fn,
+            inputs,
             model_name="uav_rl_policy",
             opset=OPSET,
-            input_names=[INPUT],
-            output_names=[OUTPUT],
+            input_names=names,
+            output_names=outputs,
         )
     finally:
         serde.setLevel(level)
@@ -210,14 +232,24 @@ def export_model(
     }
     onnx.helper.set_model_props(model, {k: json.dumps(v) for k, v in meta.items()})
     model.doc_string = (
-        f"uav_rl policy network: {INPUT} ({BATCH}, {obs_size}) float32 -> {OUTPUT} ({BATCH}, "
-        f"{num_actions}); argmax is the action. metadata_props: observation_layout, "
-        "action_table, provenance (JSON)."
+        f"uav_rl policy network: {signature}; argmax of {OUTPUT} is the action. "
+        "metadata_props: observation_layout, action_table, provenance (JSON)."
     )
     # jax2onnx writes its newest IR version; declare the least the opset needs (no newer features)
     model.ir_version = onnx.helper.find_min_ir_version_for(model.opset_import)
     onnx.checker.check_model(model)
     return model
+
+
+def _recurrent_step(networks: nets.RecurrentNetworks, params: nets.Params) -> Callable:
+    """`(obs (B, D), hidden (B, G)) -> (logits (B, A), next_hidden (B, G))`: one step of the
+    policy network with memory, in the model's input and output order."""
+
+    def step(x, h):
+        h, logits = networks.logits_step(params, h, x)
+        return logits, h
+
+    return step
 
 
 def _check_fits(params: nets.Params, networks: nets.Networks, env_config: EnvConfig) -> None:
@@ -244,7 +276,8 @@ def _check_fits(params: nets.Params, networks: nets.Networks, env_config: EnvCon
 
 def network_record(ppo: PPOConfig) -> dict[str, Any]:
     """What the provenance says of the network: its hidden sizes and encoder (with the conv
-    layers of a cnn encoder)."""
+    layers of a cnn encoder), and where it has memory, the GRU's size and how to carry its
+    hidden state."""
     out: dict[str, Any] = {"hidden_sizes": list(ppo.hidden_sizes), "encoder": ppo.encoder}
     if ppo.encoder == "cnn":
         out.update(
@@ -252,6 +285,14 @@ def network_record(ppo: PPOConfig) -> dict[str, Any]:
             cnn_kernels=list(ppo.cnn_kernels),
             cnn_strides=list(ppo.cnn_strides),
         )
+    if ppo.memory != "none":
+        out["memory"] = {
+            "kind": ppo.memory,
+            "hidden_size": ppo.gru_size,
+            "input": HIDDEN_IN,
+            "output": HIDDEN_OUT,
+            "reset": f"{HIDDEN_IN} zeros at an episode's start; then each step's {HIDDEN_OUT}",
+        }
     return out
 
 

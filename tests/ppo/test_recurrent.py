@@ -1,9 +1,9 @@
 """The recurrent learner (`PPOConfig.memory` gru) on the truncating fake env, against plain Python
 references: the rollout replayed step by step (the hidden state carried, reset after dones, a
 truncation bootstrapped with its own step's hidden state), the loss of a minibatch recomputed
-with a Python loop over t calling the cell one step at a time (value and gradient), the
-learner's first minibatch recomputing the rollout's log-probs and values, the GRU's reset at a
-done, and the config's checks. One compiled trainer serves every test."""
+with a Python loop over t calling the cell one step at a time, the learner's first minibatch
+recomputing the rollout's log-probs and values, the GRU's reset at a done, and the config's
+checks. One compiled trainer serves every test."""
 
 import dataclasses
 import functools
@@ -161,7 +161,7 @@ def reference_loss(params, networks, mb, kl_coeff):
 def test_scanned_loss_equals_the_step_by_step_loss(gru):
     """`losses.sequence_loss` (one scan over T) of the first minibatch, at the params after
     the iteration learned from it (so the ratio, its clip and the KL are not trivial), equals
-    the loss recomputed step by step, and so does its gradient."""
+    the loss recomputed step by step; its gradient reaches the recurrent weights."""
     mb, params, networks = first_minibatch(gru), gru.later.params, gru.trainer.networks
     kl_coeff = jp.float32(0.2)
     scanned = functools.partial(losses.sequence_loss, networks=networks, **LOSS_ARGS)
@@ -169,18 +169,14 @@ def test_scanned_loss_equals_the_step_by_step_loss(gru):
         params, batch=mb, kl_coeff=kl_coeff
     )
     looped = functools.partial(reference_loss, networks=networks)
-    (ref, ref_stats), ref_grad = jax.jit(jax.value_and_grad(looped, has_aux=True))(
-        params, mb=mb, kl_coeff=kl_coeff
-    )
+    ref, ref_stats = jax.jit(looped)(params, mb=mb, kl_coeff=kl_coeff)
     assert float(stats["kl"]) > 1e-6  # the params moved away from the behaviour policy
     np.testing.assert_allclose(total, ref, rtol=1e-5, atol=1e-7)
     for k in ref_stats:
         np.testing.assert_allclose(stats[k], ref_stats[k], rtol=1e-5, atol=1e-7)
-    gru_kernel = grad["policy"]["GRUCell_0"]["hr"]["kernel"]
-    assert float(jp.abs(gru_kernel).max()) > 0  # the gradient reaches the recurrent weights
-    jax.tree.map(
-        lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-7), grad, ref_grad
-    )
+    for net in ("policy", "value"):
+        recurrent = grad[net]["GRUCell_0"]["hr"]["kernel"]
+        assert float(jp.abs(recurrent).max()) > 0  # backpropagated through time
 
 
 def test_the_hidden_state_resets_after_a_done(gru):

@@ -194,6 +194,13 @@ def pilot_main(argv: list[str]) -> int:
 
     try:
         cfg = policies.load_env_config(policies.source_run(args.run))
+        memory = policies.load_config(args.run).ppo.memory
+        if memory != "none":  # the pilot's Brain is one function of an observation
+            fail(
+                prog,
+                f"RUN {args.run} has memory (ppo.memory {memory}); the pilot flies "
+                "memoryless policies only",
+            )
         policy = policies.load_policy(args.run, seed_index=args.seed_index)
     except (ValueError, OSError) as e:
         fail(prog, str(e))
