@@ -25,7 +25,8 @@ The flat observation is `ppo.networks.flatten_obs` of the env's observation dict
                         at 110 where the run's env observes it
     action_table        [{index, forward_speed_m_s, yaw_rate_rad_s}] from the run's env config
     provenance          the source given and the directory it names, checkpoint step, seed
-                        index, the network (hidden_sizes, encoder and a cnn's conv layers),
+                        index, the network (hidden_sizes, encoder and a cnn's conv layers,
+                        and memory: the GRU's hidden_size and its input and output names),
                         uav_rl version and commit of the exporter, and the run's own
                         provenance from its config.json
 

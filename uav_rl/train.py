@@ -18,6 +18,11 @@ depth image of random worlds; its image size and world are its env's defaults, w
 are held out for evaluation (`python -m uav_rl.evaluate RUN --world forest`): `--world` refuses
 them.
 
+`--memory gru` gives both networks a GRU (`--gru-size` units) between their hidden layers and
+their outputs, its hidden state carried through each episode (`PPOConfig.memory`); it trains on
+whole sequences, so it needs truncate_episodes (the fast, worlds and camera presets) and a
+--minibatch-size that is whole sequences of train_batch_size / num_envs steps.
+
 `--resume RUN` continues a run from its newest finalized checkpoint, with the config of
 RUN/config.json: a run killed at any moment ends as the uninterrupted one would, bit for bit
 on the CPU (`docs/robustness.md`). A corrupt checkpoint (a file of it truncated or emptied) is

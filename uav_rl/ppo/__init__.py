@@ -3,8 +3,10 @@
 - `config`: `PPOConfig` / `TrainConfig` and the `paper`, `fast`, `worlds` and `camera` presets.
 - `networks`: separate policy and value networks over the flat observation (depth raveled,
   heading rad, distance / 30 m): MLPs, or with the cnn encoder conv layers over the depth
-  image before the MLP layers; categorical policy.
-- `losses`: RLlib's surrogate + KL penalty + clipped value loss - entropy, adaptive KL.
+  image before the MLP layers; with `memory` gru a GRU cell between each network's hidden
+  layers and its output (`RecurrentNetworks`); categorical policy.
+- `losses`: RLlib's surrogate + KL penalty + clipped value loss - entropy, adaptive KL; of
+  whole sequences for networks with memory (`sequence_loss`).
 - `gae`: GAE as a reverse scan.
 - `state`: the static `Learner` bundle, `TrainState`, `Transition` (its outcome fields from
   `uav_rl.task.OUTCOMES`), `Rollout`.
