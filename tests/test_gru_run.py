@@ -2,14 +2,13 @@
 --memory gru` (2 iterations of 8 envs x 8 steps, episodes capped at 8 steps) trains,
 checkpoints its hidden state and evaluates; it resumes bit for bit; `run_episodes` carries the
 hidden state through an episode as a step-by-step replay of `load_policy`'s `RecurrentPolicy`
-does; `evaluate`, `plot`, `render` fly it and `export` converts it (ONNX parity over steps
-with the hidden state fed back). One run, trained in process, serves every test."""
+does; `evaluate` and `plot` fly it and `export` converts it (ONNX parity over steps with the
+hidden state fed back). `render` flies its episodes through the same `policy_source` and
+`run_episodes` as `plot` (tests/test_render.py tests the video itself). One run, trained in
+process, serves every test."""
 
 import json
-import re
 import shutil
-import subprocess
-import sys
 
 import jax
 import numpy as np
@@ -22,8 +21,6 @@ from uav_rl import train as train_cli
 from uav_rl.ppo import networks as nets
 from uav_rl.runs import checkpoint, policies
 from uav_rl.runs.files import read_jsonl
-
-from .test_render import gl_env
 
 GRU = 8
 TINY_GRU = [
@@ -84,17 +81,16 @@ def test_a_gru_run_resumes_bit_for_bit(gru_run, tmp_path):
 
 @pytest.mark.slow
 def test_episodes_carry_the_hidden_state_as_a_step_by_step_replay(gru_run):
-    """`run_episodes` with the run's act (an `evaluation.StatefulAct`) takes the actions that
-    `load_policy`'s `RecurrentPolicy`, its hidden state handed from step to step by hand,
-    takes on the same episodes; and the hidden state changes the action somewhere (a policy
+    """`run_episodes` with the run's act (an `evaluation.StatefulAct`) flies the trajectories
+    that `load_policy`'s `RecurrentPolicy`, its hidden state handed from step to step by hand,
+    flies on the same episodes; and the hidden state changes the action somewhere (a policy
     fed zeros each step acts otherwise)."""
     env = policies.make_env_for(gru_run, split="test")
     source = policies.policy_source(gru_run, env)
     assert isinstance(source.act, evaluation.StatefulAct)
     key = jax.random.key(evaluation.EVAL_KEY)
-    eps = evaluation.run_episodes(
-        env, source.act, key, 2, True, record_actions=True, **source.episode_kwargs
-    )
+    # what `plot` runs (record_trajectory): the test after it finds this compiled
+    eps = evaluation.run_episodes(env, source.act, key, 2, True, **source.episode_kwargs)
     policy = policies.load_policy(gru_run)
     assert isinstance(policy, policies.RecurrentPolicy)
     reset, step = jax.jit(env.reset), jax.jit(env.step)
@@ -105,39 +101,25 @@ def test_episodes_carry_the_hidden_state_as_a_step_by_step_replay(gru_run):
         for t in range(int(eps["length"][i])):
             k = jax.random.fold_in(act_key, t)
             h_next, a = policy.apply(h, state.obs, k)
-            assert int(a) == eps["action"][i, t + 1], (i, t)
             forgets += int(policy.apply(policy.initial_carry(), state.obs, k)[1] != a)
             state, h = step(state, a), h_next
-        assert bool(state.done) and eps["valid"][i].sum() == eps["length"][i] + 1
+            np.testing.assert_allclose(eps["qpos"][i, t + 1], state.data.qpos, atol=1e-4)
+        assert bool(state.done)
     assert forgets > 0
 
 
 @pytest.mark.slow
 def test_evaluate_and_plot_fly_a_gru_run(gru_run, tmp_path, capsys):
-    out = tmp_path / "forest.json"
-    eval_cli.main([str(gru_run), "--world", "forest", "--episodes", "3", "--out", str(out)])
+    """The CLIs on the run's own test split (the programs the run's evaluation and the replay
+    above compiled)."""
+    out = tmp_path / "eval.json"
+    eval_cli.main([str(gru_run), "--episodes", "3", "--out", str(out)])
     ev = json.loads(out.read_text())
-    assert ev["world"] == "forest" and ev["num_episodes"] == 3 and ev["checkpoint_step"] == 2
+    assert ev["split"] == "test" and ev["num_episodes"] == 3 and ev["checkpoint_step"] == 2
     png = tmp_path / "flights.png"
     plot_cli.main([str(gru_run), "--episodes", "2", "--out", str(png)])
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     assert "/2 goals; wrote" in capsys.readouterr().out
-
-
-@pytest.mark.slow
-def test_render_flies_a_gru_run(gru_run, tmp_path):
-    from PIL import Image
-
-    out = tmp_path / "gru.gif"
-    cmd = [
-        sys.executable, "-m", "uav_rl.render", str(gru_run), "--episodes", "1",
-        "--width", "80", "--height", "60", "--out", str(out),
-    ]  # fmt: skip
-    res = subprocess.run(cmd, env=gl_env(), capture_output=True, text=True, timeout=600)
-    assert res.returncode == 0, res.stderr[-2000:]
-    (steps,) = re.findall(r"episode 0: \w+ after (\d+) steps", res.stdout)
-    with Image.open(out) as im:
-        assert im.size == (80, 60) and im.n_frames == int(steps) + 1 <= 9
 
 
 @pytest.mark.slow
