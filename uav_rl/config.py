@@ -222,6 +222,39 @@ REALISTIC_SENSOR = {
 """`EnvConfig` overrides of a realistic depth camera (a RealSense D435 behind the 9x12 image),
 each value's source beside it: `EnvConfig(**REALISTIC_SENSOR)` or
 `make_env(**REALISTIC_SENSOR)`."""
+CAMERA_RANGE_FIELDS = (
+    "camera_roll_deg",
+    "camera_pitch_deg",
+    "camera_yaw_deg",
+    "horizontal_fov_offset_deg",
+)
+"""`EnvConfig`'s per-episode camera ranges (mount offsets and field of view), each (0.0, 0.0)
+(off) by default."""
+REALISTIC_CAMERA = {
+    # Aerial Gym Simulator's default (`BaseDepthCameraConfig`: randomize_placement with
+    # min/max_euler_rotation_deg = -5/+5 about each axis, drawn per reset).
+    "camera_roll_deg": (-5.0, 5.0),
+    "camera_pitch_deg": (-5.0, 5.0),
+    "camera_yaw_deg": (-5.0, 5.0),
+    # Intel RealSense D400 Series datasheet: D435 depth field of view 87 deg +- 3 deg
+    # (horizontal), the tolerance of one unit's lens.
+    "horizontal_fov_offset_deg": (-3.0, 3.0),
+}
+"""`EnvConfig` overrides of a depth camera mounted and built with realistic tolerances, each
+value's source beside it: `EnvConfig(**REALISTIC_CAMERA)`."""
+LATENCY_STEPS_MAX = 50
+"""The largest latency (control steps) `obs_latency_steps` and `action_latency_steps` accept: it
+sizes their per-env queues in `info`."""
+REALISTIC_TIMING = {
+    # DiffPhysDrone (`main_cuda.py`: act_lag = 1): the command chosen on one control step is
+    # flown from the next.
+    "action_latency_steps": (1, 1),
+    # Own choice: a 30 fps depth camera's frame is up to 33 ms old, plus transfer and
+    # inference, less than one 0.1 s control step: the image is of this step or of the last.
+    "obs_latency_steps": (0, 1),
+}
+"""`EnvConfig` overrides of realistic observation and action latency, each value's source beside
+it: `EnvConfig(**REALISTIC_TIMING)`."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -311,6 +344,23 @@ class EnvConfig:
     """Boxes and capsules (each) a tile is cast against with `sensor_culling`."""
     camera_offset_m: tuple[float, float, float] = (0.1, 0.0, 0.0)
     """Camera position in the body frame (m), looking along body +x."""
+    camera_roll_deg: tuple[float, float] = (0.0, 0.0)
+    """Range (low, high) in [-90, 90] deg of the camera's roll on its mount, drawn uniformly per
+    episode (default (0, 0): off): a turn about the optical axis, right-handed about body +x
+    (positive lowers the camera's right side). Applied after pitch and yaw
+    (`sensor.mount_rotation`)."""
+    camera_pitch_deg: tuple[float, float] = (0.0, 0.0)
+    """Range (low, high) in [-90, 90] deg of the camera's pitch on its mount, drawn uniformly per
+    episode (default (0, 0): off): positive tilts the optical axis up from body +x."""
+    camera_yaw_deg: tuple[float, float] = (0.0, 0.0)
+    """Range (low, high) in [-90, 90] deg of the camera's yaw on its mount, drawn uniformly per
+    episode (default (0, 0): off): positive turns the optical axis left, towards body +y."""
+    horizontal_fov_offset_deg: tuple[float, float] = (0.0, 0.0)
+    """Range (low, high) deg added to `horizontal_fov_deg`, drawn uniformly per episode (default
+    (0, 0): off); the field of view stays in (0, 180) and the pixels square (the vertical FOV
+    follows from the aspect ratio). With any of the four camera ranges on, each episode's
+    `info` holds its draws: camera_mount_rad (3,) (roll, pitch, yaw) and camera_hfov_rad ().
+    Every rendering path, `sensor_culling` included, casts the episode's camera."""
 
     progress_reward_scale: float = 20.0
     """Reward per metre of progress towards the goal (the paper's scaling factor)."""
@@ -325,6 +375,23 @@ class EnvConfig:
     """Add the previous action, one-hot (num_actions,), to the observation as
     `obs["prev_action"]` (zeros on an episode's first step): a step of memory for worlds where
     what left the camera's view still matters. The paper's observation leaves it out."""
+    obs_latency_steps: tuple[int, int] = (0, 0)
+    """Range (low, high) of the observation's latency in control steps, ints in
+    [0, LATENCY_STEPS_MAX], drawn uniformly per episode (default (0, 0): off): the observation
+    after step t shows the quad's pose after step t - d (the start pose while t < d): its depth
+    image, heading and distance. The depth noise is still drawn per step and prev_action is
+    the one chosen last; the reward's progress term reads the true distances. Each episode's
+    `info` holds obs_latency_steps () int32 and qpos_history (high, nq), the poses after steps
+    t - 1, t - 2, ... (`Env.observe` reads them)."""
+    action_latency_steps: tuple[int, int] = (0, 0)
+    """Range (low, high) of the action's latency in control steps, ints in
+    [0, LATENCY_STEPS_MAX], drawn uniformly per episode (default (0, 0): off): the command of
+    the action chosen at step t is flown at step t + d, and hover (forward 0, yaw rate 0) is
+    flown while t < d. A velocity command (`Env.advance_command`, ROS 2) is delayed alike.
+    `info["prev_action"]` (and `obs["prev_action"]`) stays the action chosen, not the one
+    flown: the policy knows what it chose. Each episode's `info` holds action_latency_steps ()
+    int32 and command_queue (high, 2), the commands (forward m/s, yaw rate rad/s) chosen at
+    steps t - 1, t - 2, ...."""
 
     def __post_init__(self):
         _check(self.split in SPLITS, "split", f"one of {SPLITS}", self.split)
@@ -405,6 +472,32 @@ class EnvConfig:
             "a bool",
             self.obs_prev_action,
         )
+        for name in ("obs_latency_steps", "action_latency_steps"):
+            v = getattr(self, name)
+            _check(
+                isinstance(v, tuple)
+                and len(v) == 2
+                and all(is_int(x) for x in v)
+                and 0 <= v[0] <= v[1] <= LATENCY_STEPS_MAX,
+                name,
+                f"(low, high) ints, 0 <= low <= high <= {LATENCY_STEPS_MAX} (control steps)",
+                v,
+            )
+        for name in CAMERA_RANGE_FIELDS[:3]:
+            v = getattr(self, name)
+            _check(
+                _is_range(v) and -90 <= v[0] <= v[1] <= 90,
+                name,
+                "(low, high) numbers, -90 <= low <= high <= 90 (deg)",
+                v,
+            )
+        v, fov = self.horizontal_fov_offset_deg, self.horizontal_fov_deg
+        _check(
+            _is_range(v) and is_real(fov) and 0 < fov + v[0] and fov + v[1] < 180,
+            "horizontal_fov_offset_deg",
+            f"(low, high) numbers, low <= high, with horizontal_fov_deg={fov} + each in (0, 180)",
+            v,
+        )
         for name in ("goal_reward", "collision_reward", "step_reward"):
             _check(is_real(getattr(self, name)), name, "a finite number", getattr(self, name))
         _check(
@@ -456,6 +549,22 @@ class EnvConfig:
         `depth_dropout`, `depth_quantization_m`, `depth_min_range_m`); off, an observation
         draws no random numbers and is the exact depth."""
         return any(getattr(self, name) > 0 for name in DEPTH_NOISE_FIELDS)
+
+    @property
+    def obs_delayed(self) -> bool:
+        """Whether `obs_latency_steps` is on (its high end > 0)."""
+        return self.obs_latency_steps[1] > 0
+
+    @property
+    def action_delayed(self) -> bool:
+        """Whether `action_latency_steps` is on (its high end > 0)."""
+        return self.action_latency_steps[1] > 0
+
+    @property
+    def camera_randomized(self) -> bool:
+        """Whether any camera range (`CAMERA_RANGE_FIELDS`) is on; off, every episode flies the
+        nominal camera and draws no random numbers for it."""
+        return any(getattr(self, name) != (0.0, 0.0) for name in CAMERA_RANGE_FIELDS)
 
     @property
     def obs_size(self) -> int:
@@ -514,9 +623,13 @@ class EnvConfig:
 
 
 __all__ = [
+    "CAMERA_RANGE_FIELDS",
     "DEPTH_NOISE_FIELDS",
     "KINDS",
+    "LATENCY_STEPS_MAX",
+    "REALISTIC_CAMERA",
     "REALISTIC_SENSOR",
+    "REALISTIC_TIMING",
     "SPLITS",
     "ConfigError",
     "EnvConfig",
@@ -562,6 +675,11 @@ def _items(kind, items, name: str) -> tuple:
         except TypeError:  # a required key left out
             raise ConfigError("EnvConfig", name, f"objects with {fields}", x) from None
     return tuple(out)
+
+
+def _is_range(v) -> bool:
+    """A (low, high) tuple of finite numbers, low <= high."""
+    return isinstance(v, tuple) and len(v) == 2 and all(is_real(x) for x in v) and v[0] <= v[1]
 
 
 def _check(ok: bool, field: str, allowed: str, value) -> None:

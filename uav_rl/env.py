@@ -26,7 +26,7 @@ from flax import struct
 from mujoco import mjx
 
 from uav_rl import compaction, physics, scene, sensor, task, worlds
-from uav_rl.config import ConfigError, EnvConfig
+from uav_rl.config import CAMERA_RANGE_FIELDS, ConfigError, EnvConfig
 from uav_rl.quadrotor import GRAVITY_M_S2, MASS_KG, quat_to_mat, yaw_of
 
 OUTCOME_FLAGS = tuple(task.OUTCOMES.values())
@@ -43,6 +43,15 @@ key the depth sensor's noise (`EnvConfig.depth_noisy`; unread without it)."""
 SENSOR_STREAM = 0x5E750
 """Folded into an episode's `info["rng"]` for the depth sensor's noise, a stream of its own
 beside the splits that `AutoReset` takes of the same key."""
+OBS_LATENCY_STREAM = 0x0B5DE1
+"""Folded into an episode's key (`Env.initial`) for its observation latency
+(`EnvConfig.obs_latency_steps`)."""
+ACTION_LATENCY_STREAM = 0xAC7DE1
+"""Folded into an episode's key (`Env.initial`) for its action latency
+(`EnvConfig.action_latency_steps`)."""
+CAMERA_STREAM = 0xCA3E7A
+"""Folded into an episode's key (`Env.initial`) for its camera's mount offsets and field of
+view (`EnvConfig.camera_randomized`)."""
 COMPILE_DEFAULTS = {
     "substep_unroll": 1,
     "sensor_culling": False,
@@ -87,7 +96,9 @@ class State:
     # info: goal (3,), start (3,), world (`worlds.World`, the episode's), goal_reached,
     # collision, truncated, nonfinite, invalid_action () float32; steps () int32; prev_action
     # () int32 (-1 before the first and after an invalid one); return (), path_length () of the
-    # episode so far; rng (2,) uint32.
+    # episode so far; rng (2,) uint32. Only with the config's options on (`EnvConfig`):
+    # obs_latency_steps () int32, qpos_history (D_obs, nq); action_latency_steps () int32,
+    # command_queue (D_act, 2); camera_mount_rad (3,), camera_hfov_rad ().
 
 
 _MODELS: dict[tuple[EnvConfig, Any], tuple[mujoco.MjModel, mjx.Model]] = {}
@@ -228,19 +239,46 @@ class Env:
     def observed_keys(self) -> tuple[str, ...]:
         """The info keys `observe` reads under this config (`OBSERVED_KEYS`, and those of the
         config's options that an observation depends on): what the batched paths pass it."""
-        return OBSERVED_KEYS
+        cfg, keys = self.config, OBSERVED_KEYS
+        if cfg.obs_delayed:
+            keys += ("obs_latency_steps", "qpos_history")
+        if cfg.camera_randomized:
+            keys += ("camera_mount_rad", "camera_hfov_rad")
+        return keys
 
     def observe(self, qpos: jax.Array, info: dict[str, Any]) -> dict[str, jax.Array]:
         """The observation of a quad at `qpos` (nq,) in the episode of `info`, of which it reads
         the `observed_keys`: depth (H, W) in [0, 1] (with the sensor noise of the config's
         `depth_*` fields, drawn from `sensor_key(info)`), heading () rad, distance () m, and
-        prev_action (A,) one-hot where the config observes it."""
+        prev_action (A,) one-hot where the config observes it. With `obs_latency_steps` on,
+        the depth, heading and distance are those of the pose `obs_latency_steps` steps before
+        `qpos` (`observed_qpos`)."""
+        qpos = self.observed_qpos(qpos, info)
         return self._observation(qpos, info, self._depth(qpos, info))
+
+    def observed_qpos(self, qpos: jax.Array, info: dict[str, Any]) -> jax.Array:
+        """The pose (nq,) an observation at `qpos` shows in the episode of `info`: `qpos` itself,
+        or with `obs_latency_steps` on the one of info's `obs_latency_steps` steps earlier
+        (from its `qpos_history`; the start pose before the episode's first steps)."""
+        if not self.config.obs_delayed:
+            return qpos
+        poses = jp.concatenate([qpos[None], info["qpos_history"]])  # (D + 1, nq), newest first
+        return poses[info["obs_latency_steps"]]
+
+    def episode_camera(self, info: dict[str, Any]) -> sensor.Camera:
+        """The depth camera of the episode of `info`: `camera`, or with the config's camera
+        ranges on (`EnvConfig.camera_randomized`) it turned on its mount by info's
+        camera_mount_rad and with its horizontal FOV camera_hfov_rad (`sensor.mounted`)."""
+        if not self.config.camera_randomized:
+            return self.camera
+        nominal = np.tan(np.radians(self.config.horizontal_fov_deg) / 2)
+        scale = jp.tan(info["camera_hfov_rad"] / 2) / nominal
+        return sensor.mounted(self.camera, info["camera_mount_rad"], scale)
 
     def _depth(self, qpos: jax.Array, info: dict[str, Any]) -> jax.Array:
         """(H, W) z-depth in metres, every ray against every primitive."""
         geom = self.worlds.geometry(info["world"])
-        return sensor.depth_image(geom, self.camera, *self._pose(qpos))
+        return sensor.depth_image(geom, self.episode_camera(info), *self._pose(qpos))
 
     def _observation(self, qpos, info, depth: jax.Array) -> dict[str, jax.Array]:
         """`observe`'s dict with the exact depth image (H, W) in metres already cast; the
@@ -261,8 +299,9 @@ class Env:
     def sensed_depth_m(self, qpos: jax.Array, info: dict[str, Any]) -> jax.Array:
         """(H, W) z-depth in metres as the config's sensor reads it at `qpos` in the episode of
         `info`: what `observe` divides by the max range (the exact image where every `depth_*`
-        field is off). The ROS 2 sim publishes it."""
-        return self._sensed(self._depth(qpos, info), info)
+        field is off; of the delayed pose with `obs_latency_steps`). The ROS 2 sim publishes
+        it."""
+        return self._sensed(self._depth(self.observed_qpos(qpos, info), info), info)
 
     def _sensed(self, depth: jax.Array, info: dict[str, Any]) -> jax.Array:
         """The exact image `depth` (H, W) m with the config's sensor noise; itself without."""
@@ -296,11 +335,12 @@ class Env:
         if not cfg.sensor_culling:
             return jax.vmap(self.observe)(qpos, info)
         seen = {k: info[k] for k in self.observed_keys}
+        qpos = jax.vmap(self.observed_qpos)(qpos, seen)
 
         def culled(q, i):
-            geom = self.worlds.geometry(i["world"])
+            geom, cam = self.worlds.geometry(i["world"]), self.episode_camera(i)
             return sensor.depth_image_culled(
-                geom, self.camera, *self._pose(q), cfg.culling_tiles, cfg.culling_candidates
+                geom, cam, *self._pose(q), cfg.culling_tiles, cfg.culling_candidates
             )
 
         depth, overflow = jax.vmap(culled)(qpos, seen)  # (N, H, W), (N,)
@@ -338,7 +378,35 @@ class Env:
             "path_length": zero,
             "rng": k_next,
         }
+        info.update(self._timing_and_camera(key, qpos))
         return data, info
+
+    def _timing_and_camera(self, key: jax.Array, qpos: jax.Array) -> dict[str, Any]:
+        """The info entries of the config's latency and camera options for an episode drawn
+        from `key` (a stream of its own per option) and starting at `qpos` (nq,); none for an
+        option that is off (`EnvConfig.obs_latency_steps`, `action_latency_steps`,
+        `camera_randomized`)."""
+        cfg, out = self.config, {}
+
+        def steps(stream, low_high):  # () int32 uniform in [low, high]
+            low, high = low_high
+            return jax.random.randint(jax.random.fold_in(key, stream), (), low, high + 1)
+
+        if cfg.obs_delayed:
+            out["obs_latency_steps"] = steps(OBS_LATENCY_STREAM, cfg.obs_latency_steps)
+            out["qpos_history"] = jp.tile(qpos, (cfg.obs_latency_steps[1], 1))
+        if cfg.action_delayed:
+            out["action_latency_steps"] = steps(ACTION_LATENCY_STREAM, cfg.action_latency_steps)
+            out["command_queue"] = jp.zeros((cfg.action_latency_steps[1], 2), jp.float32)
+        if cfg.camera_randomized:
+            low, high = np.radians(
+                [getattr(cfg, name) for name in CAMERA_RANGE_FIELDS], dtype=np.float32
+            ).T  # (4,) each: roll, pitch, yaw, FOV offset
+            u = jax.random.uniform(jax.random.fold_in(key, CAMERA_STREAM), (4,), jp.float32)
+            draw = low + u * (high - low)
+            out["camera_mount_rad"] = draw[:3]
+            out["camera_hfov_rad"] = np.radians(np.float32(cfg.horizontal_fov_deg)) + draw[3]
+        return out
 
     def where_data(self, cond: jax.Array, a: mjx.Data, b: mjx.Data) -> mjx.Data:
         """Physics state `a` where `cond` () else `b` (`physics`' select)."""
@@ -382,8 +450,11 @@ class Env:
         collision test, reward and termination (a ROS 2 `Twist`, `uav_rl.ros2`). The caller
         keeps the command within the vehicle's limits. `prev_action` () int32 is recorded as
         the step's previous action (-1: none of the discrete ones), `invalid` as
-        `info["invalid_action"]`."""
+        `info["invalid_action"]`. With `action_latency_steps` on, the command is queued and the
+        one chosen `action_latency_steps` steps earlier flies (hover before the first).
+        """
         cfg, geom = self.config, self.worlds.geometry(state.info["world"])
+        forward, yaw_rate, queued = self._flown_command(state.info, forward, yaw_rate)
         data, hit = self.physics.substeps(state.data, forward, yaw_rate, geom)
         finite = jp.all(jp.isfinite(data.qpos)) & jp.all(jp.isfinite(data.qvel))
         # A non-finite state never reaches an observation: keep the last finite one.
@@ -397,7 +468,13 @@ class Env:
         goal_reached = (distance < cfg.goal_radius_m) & ~failed
         steps = state.info["steps"] + 1
         truncated = (steps >= cfg.max_episode_steps) & ~failed & ~goal_reached
-        reward = task.reward(cfg, state.obs["distance"], distance, goal_reached, failed)
+        # the observed distance is the delayed pose's under obs latency: the reward's is true
+        prev_distance = (
+            jp.linalg.norm(state.info["goal"] - prev_pos)
+            if cfg.obs_delayed
+            else state.obs["distance"]
+        )
+        reward = task.reward(cfg, prev_distance, distance, goal_reached, failed)
         f32 = lambda b: b.astype(jp.float32)
         info = {
             **state.info,
@@ -410,8 +487,26 @@ class Env:
             "prev_action": jp.asarray(prev_action, jp.int32),
             "return": state.info["return"] + reward,
             "path_length": state.info["path_length"] + jp.linalg.norm(pos[:2] - prev_pos[:2]),
+            **queued,
         }
+        if cfg.obs_delayed:  # this step's start pose joins the history, newest first
+            history = state.info["qpos_history"]
+            info["qpos_history"] = jp.concatenate([state.data.qpos[None], history[:-1]])
         return data, reward, f32(failed | goal_reached | truncated), info
+
+    def _flown_command(
+        self, info: dict[str, Any], forward: jax.Array, yaw_rate: jax.Array
+    ) -> tuple[jax.Array, jax.Array, dict[str, Any]]:
+        """(forward () m/s, yaw rate () rad/s, info entries) of the command that flies this step
+        given the one chosen: itself; with `action_latency_steps` on the one chosen
+        `info["action_latency_steps"]` steps earlier, from `info["command_queue"]` (hover before
+        the first), and the queue with the chosen one pushed in."""
+        if not self.config.action_delayed:
+            return forward, yaw_rate, {}
+        chosen = jp.stack([jp.asarray(forward, jp.float32), jp.asarray(yaw_rate, jp.float32)])
+        queue = jp.concatenate([chosen[None], info["command_queue"]])  # (D + 1, 2), newest first
+        flown = queue[info["action_latency_steps"]]
+        return flown[0], flown[1], {"command_queue": queue[:-1]}
 
     def step(self, state: State, action: jax.Array) -> State:
         """One control step under `action`, an integer scalar in [0, num_actions): `advance`

@@ -107,8 +107,12 @@ class Camera:
 
     rays: jax.Array  # (H, W, 3) pixel-centre directions in the camera frame, z component -1
     pos_body: jax.Array  # (3,) camera position in the body frame
-    rot_body: jax.Array  # (3, 3) camera-to-body rotation
+    rot_body: jax.Array  # (3, 3) camera-to-body rotation (times diag(s, s, 1) if fov_scaled)
     max_range_m: float = struct.field(pytree_node=False, default=10.0)
+    # rot_body's x and y columns have the length s of a field of view scaled from the rays'
+    # (`mounted`): a ray's direction is rot_body @ ray, and a frustum plane's normal turns by
+    # rot_body's inverse transpose instead of by rot_body.
+    fov_scaled: bool = struct.field(pytree_node=False, default=False)
 
 
 def camera_from_model(
@@ -132,8 +136,39 @@ def camera_from_model(
     )
 
 
+def mount_rotation(roll_pitch_yaw_rad: jax.Array) -> jax.Array:
+    """(3, 3) turn of a camera on its mount, in the body frame, by (roll, pitch, yaw) (3,) rad:
+    Rz(yaw) Ry(-pitch) Rx(roll), so that yaw turns the optical axis (body +x) left about body
+    z, pitch tilts it up, and roll turns the camera about its own optical axis last."""
+    roll, pitch, yaw = roll_pitch_yaw_rad[0], roll_pitch_yaw_rad[1], roll_pitch_yaw_rad[2]
+    cr, sr, cp, sp, cy, sy = (f(a) for a in (roll, pitch, yaw) for f in (jp.cos, jp.sin))
+    one, zero = jp.ones_like(cr), jp.zeros_like(cr)
+    rz = jp.array([[cy, -sy, zero], [sy, cy, zero], [zero, zero, one]])
+    ry = jp.array([[cp, zero, -sp], [zero, one, zero], [sp, zero, cp]])  # Ry(-pitch)
+    rx = jp.array([[one, zero, zero], [zero, cr, -sr], [zero, sr, cr]])
+    return _matmul(_matmul(rz, ry), rx)
+
+
+def _matmul(a: jax.Array, b: jax.Array) -> jax.Array:
+    """a @ b of (3, 3) matrices as broadcast products, not a dot_general (see `_to_local`)."""
+    return jp.sum(a[:, :, None] * b[None], 1)
+
+
+def mounted(cam: Camera, roll_pitch_yaw_rad: jax.Array, fov_scale: jax.Array) -> Camera:
+    """`cam` turned on its mount by `mount_rotation(roll_pitch_yaw_rad)` (3,) and with its field
+    of view scaled by `fov_scale` () (> 0: the tangent of each half-angle times it): one
+    episode's camera. The rays stay `cam`'s; the turn and the scale go into `rot_body` (9
+    numbers per env, not a ray per pixel): rot_body = M @ cam.rot_body @ diag(s, s, 1), whose
+    rays keep z component -1 in the camera's frame, so the caster's ray parameter is still
+    the z-depth."""
+    scale = jp.stack([fov_scale, fov_scale, jp.ones_like(fov_scale)])
+    rot = _matmul(mount_rotation(roll_pitch_yaw_rad), cam.rot_body) * scale  # columns scaled
+    return cam.replace(rot_body=rot, fov_scaled=True)
+
+
 def camera_pose(cam: Camera, body_pos: jax.Array, body_quat: jax.Array):
-    """World position (3,) and camera-to-world rotation (3, 3) of `cam` on a body at a pose."""
+    """World position (3,) and camera-to-world rotation (3, 3) of `cam` on a body at a pose
+    (times diag(s, s, 1) where `cam.fov_scaled`)."""
     rot = quat_to_mat(body_quat)
     # broadcast products, not matmuls: see _to_local
     return body_pos + jp.sum(rot * cam.pos_body, -1), jp.sum(rot[:, :, None] * cam.rot_body, 1)
@@ -364,6 +399,8 @@ def _candidate_masks(g: Geometry, cam: Camera, pos: jax.Array, rot: jax.Array, g
     for a camera at world position `pos` (3,) with camera-to-world `rot` (3, 3); None for a kind
     the geometry has none of."""
     n_cam, offset = _frustum_planes(_tiles(cam.rays, grid), cam.max_range_m)
+    if cam.fov_scaled:  # rot = R diag(s, s, 1): normals turn by R diag(1/s, 1/s, 1)
+        n_cam = n_cam / jp.sum(rot * rot, 0)  # rot @ (n / (s^2, s^2, 1))
     n_w = jp.sum(rot * n_cam[..., None, :], -1)  # (T, 6, 3) world normals
     boxes = caps = None
     if g.box_pos.shape[0]:
