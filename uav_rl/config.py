@@ -376,22 +376,22 @@ class EnvConfig:
     `obs["prev_action"]` (zeros on an episode's first step): a step of memory for worlds where
     what left the camera's view still matters. The paper's observation leaves it out."""
     obs_latency_steps: tuple[int, int] = (0, 0)
-    """Range (low, high) of the observation's latency in control steps, ints in
-    [0, LATENCY_STEPS_MAX], drawn uniformly per episode (default (0, 0): off): the observation
+    """Range (low, high) of the observation's latency in control steps, ints in [0, 50]
+    (`LATENCY_STEPS_MAX`), drawn uniformly per episode (default (0, 0): off): the observation
     after step t shows the quad's pose after step t - d (the start pose while t < d): its depth
     image, heading and distance. The depth noise is still drawn per step and prev_action is
     the one chosen last; the reward's progress term reads the true distances. Each episode's
     `info` holds obs_latency_steps () int32 and qpos_history (high, nq), the poses after steps
-    t - 1, t - 2, ... (`Env.observe` reads them)."""
+    t - 1, t - 2, and so on (`Env.observed_qpos` reads them)."""
     action_latency_steps: tuple[int, int] = (0, 0)
-    """Range (low, high) of the action's latency in control steps, ints in
-    [0, LATENCY_STEPS_MAX], drawn uniformly per episode (default (0, 0): off): the command of
+    """Range (low, high) of the action's latency in control steps, ints in [0, 50]
+    (`LATENCY_STEPS_MAX`), drawn uniformly per episode (default (0, 0): off): the command of
     the action chosen at step t is flown at step t + d, and hover (forward 0, yaw rate 0) is
     flown while t < d. A velocity command (`Env.advance_command`, ROS 2) is delayed alike.
     `info["prev_action"]` (and `obs["prev_action"]`) stays the action chosen, not the one
     flown: the policy knows what it chose. Each episode's `info` holds action_latency_steps ()
     int32 and command_queue (high, 2), the commands (forward m/s, yaw rate rad/s) chosen at
-    steps t - 1, t - 2, ...."""
+    steps t - 1, t - 2, and so on."""
 
     def __post_init__(self):
         _check(self.split in SPLITS, "split", f"one of {SPLITS}", self.split)

@@ -451,8 +451,7 @@ class Env:
         keeps the command within the vehicle's limits. `prev_action` () int32 is recorded as
         the step's previous action (-1: none of the discrete ones), `invalid` as
         `info["invalid_action"]`. With `action_latency_steps` on, the command is queued and the
-        one chosen `action_latency_steps` steps earlier flies (hover before the first).
-        """
+        one chosen `info["action_latency_steps"]` steps earlier flies (hover before the first)."""
         cfg, geom = self.config, self.worlds.geometry(state.info["world"])
         forward, yaw_rate, queued = self._flown_command(state.info, forward, yaw_rate)
         data, hit = self.physics.substeps(state.data, forward, yaw_rate, geom)
