@@ -1,8 +1,8 @@
 """The camera's per-episode mount offsets and field of view (`EnvConfig.camera_*_deg`,
 `horizontal_fov_offset_deg`, `sensor.mounted`): off is the nominal camera; on, the depth image
 equals MuJoCo's `mj_ray` on a model whose camera has the episode's pose and fovy (the paper map
-and a sampled family), the culled caster renders what the full one does, the draws fill their
-ranges, and bad ranges are refused naming the field."""
+and a sampled family), the culled caster renders what the full one does, and bad ranges are
+refused naming the field. (tests/test_timing.py checks that the draws fill their ranges.)"""
 
 import jax
 import jax.numpy as jp
@@ -138,23 +138,6 @@ def test_culled_observations_equal_full_ones_with_mounted_cameras():
         seen = jax.vmap(env.observed_qpos)(qpos, info)
         overflowed += int(overflow(seen, info).sum())
     assert overflowed < n  # of 4 * n images
-
-
-def test_draws_fill_their_ranges():
-    """Each angle is uniform over its range (its ends nearly reached), independently of the
-    others; the FOV is the nominal one plus its offset."""
-    env = uav_rl.make_env(**WIDE)
-    _, info = jax.jit(jax.vmap(env.initial))(jax.random.split(jax.random.PRNGKey(10), 512))
-    angles = np.degrees(np.asarray(info["camera_mount_rad"]))  # (512, 3)
-    fov = np.degrees(np.asarray(info["camera_hfov_rad"])) - env.config.horizontal_fov_deg
-    draws = np.concatenate([angles, fov[:, None]], 1)
-    for j, name in enumerate(CAMERA_RANGE_FIELDS):
-        low, high = WIDE[name]
-        x = draws[:, j]
-        assert low <= x.min() < low + 0.02 * (high - low), name
-        assert high - 0.02 * (high - low) < x.max() <= high, name
-        assert abs(x.mean() - (low + high) / 2) < 0.1 * (high - low), name
-    assert np.abs(np.corrcoef(draws.T) - np.eye(4)).max() < 0.2
 
 
 @pytest.mark.parametrize(

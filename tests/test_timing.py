@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 import uav_rl
+from tests.test_camera_randomization import WIDE
 from uav_rl.config import (
+    CAMERA_RANGE_FIELDS,
     LATENCY_STEPS_MAX,
     REALISTIC_CAMERA,
     REALISTIC_TIMING,
@@ -103,17 +105,29 @@ def test_the_observation_is_the_one_of_d_steps_earlier(rollouts):
 
 
 def test_draws_fill_their_ranges():
-    """Per episode: each latency takes every value of its range; the history starts at the
-    start pose, the queue at hover."""
-    env = uav_rl.make_env(obs_latency_steps=(1, 3), action_latency_steps=(0, 2))
-    data, info = jax.jit(jax.vmap(env.initial))(jax.random.split(jax.random.PRNGKey(1), 64))
-    assert set(np.asarray(info["obs_latency_steps"]).tolist()) == {1, 2, 3}
-    assert set(np.asarray(info["action_latency_steps"]).tolist()) == {0, 1, 2}
-    assert info["qpos_history"].shape == (64, 3, 7) and info["command_queue"].shape == (64, 2, 2)
+    """Per episode: each latency takes every value of its range, the history starts at the
+    start pose and the queue at hover; each camera angle and the FOV offset are uniform over
+    their ranges (the ends nearly reached), independently of one another and of the
+    latencies (a stream of its own per option)."""
+    env = uav_rl.make_env(obs_latency_steps=(1, 3), action_latency_steps=(0, 2), **WIDE)
+    n = 512
+    data, info = jax.jit(jax.vmap(env.initial))(jax.random.split(jax.random.PRNGKey(1), n))
+    obs_d, act_d = np.asarray(info["obs_latency_steps"]), np.asarray(info["action_latency_steps"])
+    assert set(obs_d.tolist()) == {1, 2, 3} and set(act_d.tolist()) == {0, 1, 2}
+    assert info["qpos_history"].shape == (n, 3, 7) and info["command_queue"].shape == (n, 2, 2)
     np.testing.assert_array_equal(info["qpos_history"], np.repeat(data.qpos[:, None], 3, 1))
     np.testing.assert_array_equal(info["command_queue"], 0.0)
-    # a stream of its own per option: the action latency does not follow the observation's
-    assert not np.array_equal(info["obs_latency_steps"] - 1, info["action_latency_steps"])
+    angles = np.degrees(np.asarray(info["camera_mount_rad"]))  # (n, 3)
+    fov = np.degrees(np.asarray(info["camera_hfov_rad"])) - env.config.horizontal_fov_deg
+    draws = np.concatenate([angles, fov[:, None]], 1)
+    for j, name in enumerate(CAMERA_RANGE_FIELDS):
+        low, high = WIDE[name]
+        x = draws[:, j]
+        assert low <= x.min() < low + 0.02 * (high - low), name
+        assert high - 0.02 * (high - low) < x.max() <= high, name
+        assert abs(x.mean() - (low + high) / 2) < 0.1 * (high - low), name
+    every = np.concatenate([draws, obs_d[:, None], act_d[:, None]], 1).T  # (6, n)
+    assert np.abs(np.corrcoef(every) - np.eye(6)).max() < 0.2
 
 
 def _close(a, b):
@@ -130,7 +144,7 @@ def test_auto_reset_paths_agree_with_every_option_on():
     latencies and the camera (`REALISTIC_CAMERA`) drawn per episode; episodes end (and restart
     with a fresh history, queue and camera) inside the window. (Without culling
     `Env.step_batch` is vmap(Env.step) itself; tests/test_camera_randomization.py compares
-    the culled one.)"""
+    the culled `Env.observe_batch`, its only other part, with vmap(Env.observe).)"""
     env = uav_rl.make_env(
         obs_latency_steps=(0, 2),
         action_latency_steps=(1, 2),
