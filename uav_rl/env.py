@@ -96,9 +96,10 @@ class State:
     # info: goal (3,), start (3,), world (`worlds.World`, the episode's), goal_reached,
     # collision, truncated, nonfinite, invalid_action () float32; steps () int32; prev_action
     # () int32 (-1 before the first and after an invalid one); return (), path_length () of the
-    # episode so far; rng (2,) uint32. Only with the config's options on (`EnvConfig`):
-    # obs_latency_steps () int32, qpos_history (D_obs, nq); action_latency_steps () int32,
-    # command_queue (D_act, 2); camera_mount_rad (3,), camera_hfov_rad ().
+    # episode so far; rng (2,) uint32. Only with the config's options on (`EnvConfig`), D
+    # each latency range's high end: obs_latency_steps () int32, qpos_history (D, nq);
+    # action_latency_steps () int32, command_queue (D, 2); camera_mount_rad (3,),
+    # camera_hfov_rad ().
 
 
 _MODELS: dict[tuple[EnvConfig, Any], tuple[mujoco.MjModel, mjx.Model]] = {}

@@ -109,9 +109,9 @@ class Camera:
     pos_body: jax.Array  # (3,) camera position in the body frame
     rot_body: jax.Array  # (3, 3) camera-to-body rotation (times diag(s, s, 1) if fov_scaled)
     max_range_m: float = struct.field(pytree_node=False, default=10.0)
-    # rot_body's x and y columns have the length s of a field of view scaled from the rays'
-    # (`mounted`): a ray's direction is rot_body @ ray, and a frustum plane's normal turns by
-    # rot_body's inverse transpose instead of by rot_body.
+    # Whether rot_body's x and y columns are scaled by s, the tangent of the field of view's
+    # half-angle over the rays' (`mounted`): a ray's direction is still rot_body @ ray, but a
+    # frustum plane's normal turns by rot_body's inverse transpose.
     fov_scaled: bool = struct.field(pytree_node=False, default=False)
 
 
@@ -138,8 +138,8 @@ def camera_from_model(
 
 def mount_rotation(roll_pitch_yaw_rad: jax.Array) -> jax.Array:
     """(3, 3) turn of a camera on its mount, in the body frame, by (roll, pitch, yaw) (3,) rad:
-    Rz(yaw) Ry(-pitch) Rx(roll), so that yaw turns the optical axis (body +x) left about body
-    z, pitch tilts it up, and roll turns the camera about its own optical axis last."""
+    Rz(yaw) Ry(-pitch) Rx(roll), intrinsic angles: yaw turns the optical axis (body +x) left
+    about body z, pitch then tilts it up, and roll then turns the camera about it."""
     roll, pitch, yaw = roll_pitch_yaw_rad[0], roll_pitch_yaw_rad[1], roll_pitch_yaw_rad[2]
     cr, sr, cp, sp, cy, sy = (f(a) for a in (roll, pitch, yaw) for f in (jp.cos, jp.sin))
     one, zero = jp.ones_like(cr), jp.zeros_like(cr)
