@@ -222,6 +222,48 @@ REALISTIC_SENSOR = {
 """`EnvConfig` overrides of a realistic depth camera (a RealSense D435 behind the 9x12 image),
 each value's source beside it: `EnvConfig(**REALISTIC_SENSOR)` or
 `make_env(**REALISTIC_SENSOR)`."""
+AIRFRAME_FIELDS = (
+    "mass_error",
+    "thrust_error",
+    "linear_drag_n_s_m",
+    "wind_speed_m_s",
+    "wind_gust_m_s",
+)
+"""`EnvConfig`'s airframe and air randomisation, each off by default: drawn per episode into
+`info["airframe"]` (`physics.Airframe`)."""
+DYNAMICS_FIELDS = (*AIRFRAME_FIELDS, "wind_gust_tau_s", "control_jitter_substeps")
+"""`EnvConfig`'s dynamics and timing randomisation fields, `REALISTIC_DYNAMICS`' keys."""
+REALISTIC_DYNAMICS = {
+    # Our choice: +-10% of the 1.48 kg airframe (a battery or payload of +-150 g). OmniDrones'
+    # randomised hover and tracking tasks (cfg/task/HoverRand.yaml) train over 0.26-1.74x,
+    # a range for adaptive control rather than for an airframe that was weighed.
+    "mass_error": (-0.1, 0.1),
+    # Our choice, between DiffPhysDrone's collective thrust estimate error (env_cuda.py:
+    # `thr_est_error = 1 + N(0, 0.01)` per episode) and the +-30% per-motor thrust constants
+    # of Aerial Gym (`motor_thrust_constant_min/max`, base_quad_config.py) and OmniDrones
+    # (`RandomizeRotorParams(kf_range=(0.7, 1.3))`): +-5% per rotor, a prop or motor that is
+    # within its tolerance.
+    "thrust_error": (-0.05, 0.05),
+    # DiffPhysDrone (env_cuda.py): linear drag acceleration 0.3-0.45 per second
+    # (`drag_2[:, 1] = 0.3 + 0.15 U`, its quadratic term 0), times our 1.477 kg.
+    "linear_drag_n_s_m": (0.44, 0.66),
+    # DiffPhysDrone (env_cuda.py): a constant wind per episode, N(0, 1 m/s) on each
+    # horizontal axis (`v_wind = randn * (1, 1, 0.2)`), whose speed is below 2 m/s 86% of the
+    # time (Rayleigh); taken as uniform speeds up to 2 m/s.
+    "wind_speed_m_s": (0.0, 2.0),
+    # DiffPhysDrone (env_cuda.py `run`): a Gauss-Markov disturbance acceleration of std
+    # 0.2 m/s^2 (`dg = dg sqrt(1 - dt/4) + 0.2 sqrt(dt/4) N`), i.e. ~0.5 m/s of gust through
+    # its ~0.375 /s drag; MIL-HDBK-1797's Dryden model at 1.5 m gives sigma_u ~0.2 x the
+    # 6 m wind, 0.4 m/s in a 2 m/s wind.
+    "wind_gust_m_s": 0.5,
+    # DiffPhysDrone's `dg`: a factor sqrt(1 - dt/4) per step, a correlation time of 8 s.
+    "wind_gust_tau_s": 8.0,
+    # DiffPhysDrone (main_cuda.py): the control period drawn every step as N(1/15 s, (10%)^2);
+    # here +-1 physics step of the 10 per 0.1 s control step (+-10%, uniform).
+    "control_jitter_substeps": 1,
+}
+"""`EnvConfig` overrides of a realistic airframe, air and control loop (each value's source
+beside it): `make_env(**REALISTIC_DYNAMICS)`, with `REALISTIC_SENSOR` or without."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -325,6 +367,39 @@ class EnvConfig:
     """Add the previous action, one-hot (num_actions,), to the observation as
     `obs["prev_action"]` (zeros on an episode's first step): a step of memory for worlds where
     what left the camera's view still matters. The paper's observation leaves it out."""
+
+    mass_error: tuple[float, float] = (0.0, 0.0)
+    """Range (low, high) of the airframe's mass error u, drawn uniformly per episode: the quad
+    weighs nominal x (1 + u), its inertia scaled by the same factor (a uniformly denser or
+    lighter airframe). The controller keeps the nominal mass: it does not know the error.
+    -0.5 < low <= high <= 1; (0, 0) = off."""
+    thrust_error: tuple[float, float] = (0.0, 0.0)
+    """Range (low, high) of each rotor's thrust-coefficient error u_k, drawn uniformly per rotor
+    and episode: rotor k delivers its commanded (clipped) thrust x (1 + u_k), and so does its
+    drag torque; unequal errors are a torque imbalance the attitude loop must reject.
+    -0.5 < low <= high <= 0.5; (0, 0) = off."""
+    linear_drag_n_s_m: tuple[float, float] = (0.0, 0.0)
+    """Range (low, high) of the linear drag coefficient c (N per m/s), drawn uniformly per
+    episode: a world-frame force -c (v - w) at the centre of mass, v the quad's velocity and w
+    the wind's (horizontal, `wind_speed_m_s`, `wind_gust_m_s`). 0 <= low <= high <= 10;
+    (0, 0) = off."""
+    wind_speed_m_s: tuple[float, float] = (0.0, 0.0)
+    """Range (low, high) of a constant horizontal wind (m/s) per episode: its speed uniform in
+    the range, its direction uniform. It acts through the drag law of `linear_drag_n_s_m`
+    (which must then be on). 0 <= low <= high <= 20; (0, 0) = off."""
+    wind_gust_m_s: float = 0.0
+    """Gusts: the standard deviation (m/s) of a gust velocity added to the wind on each
+    horizontal axis, a first-order Gauss-Markov (Ornstein-Uhlenbeck) process with correlation
+    time `wind_gust_tau_s`, stepped once per control step and held through its substeps,
+    started in its stationary law (`physics.next_gust`). Needs `linear_drag_n_s_m` on. In
+    [0, 10]; 0 = off."""
+    wind_gust_tau_s: float = 2.0
+    """Correlation time (s, > 0) of the gusts (`wind_gust_m_s`): successive control steps'
+    gusts correlate by exp(-control_dt_s / wind_gust_tau_s)."""
+    control_jitter_substeps: int = 0
+    """Control-period jitter j in physics steps: each control step runs `substeps` + k physics
+    steps, k uniform in {-j, ..., j} drawn per step, so the period varies by +-j physics steps
+    (`data.time` advances by the steps run). An int in [0, substeps); 0 = off."""
 
     def __post_init__(self):
         _check(self.split in SPLITS, "split", f"one of {SPLITS}", self.split)
@@ -432,6 +507,7 @@ class EnvConfig:
             f"in [0, max_range_m={self.max_range_m}) m (0 = off)",
             self.depth_min_range_m,
         )
+        self._check_dynamics()
         _check(isinstance(self.world, WorldConfig), "world", "a WorldConfig", self.world)
         if self.world.fixed_layout is not None:
             _check_layout(self, self.world.fixed_layout)
@@ -456,6 +532,53 @@ class EnvConfig:
         `depth_dropout`, `depth_quantization_m`, `depth_min_range_m`); off, an observation
         draws no random numbers and is the exact depth."""
         return any(getattr(self, name) > 0 for name in DEPTH_NOISE_FIELDS)
+
+    def _check_dynamics(self) -> None:
+        """The airframe, wind and timing fields (`DYNAMICS_FIELDS`)."""
+        for name, lo, hi, allowed in (
+            ("mass_error", -0.5, 1.0, "-0.5 < low <= high <= 1"),
+            ("thrust_error", -0.5, 0.5, "-0.5 < low <= high <= 0.5"),
+            ("linear_drag_n_s_m", 0.0, 10.0, "0 <= low <= high <= 10 (N s/m)"),
+            ("wind_speed_m_s", 0.0, 20.0, "0 <= low <= high <= 20 (m/s)"),
+        ):
+            v = getattr(self, name)
+            ok = isinstance(v, tuple) and len(v) == 2 and all(is_real(x) for x in v)
+            in_range = ok and lo <= v[0] <= v[1] <= hi and (lo >= 0 or v[0] > lo)
+            _check(in_range, name, f"(low, high) numbers, {allowed}; (0, 0) = off", v)
+        _check(
+            is_real(self.wind_gust_m_s) and 0 <= self.wind_gust_m_s <= 10,
+            "wind_gust_m_s",
+            "a number in [0, 10] (m/s; 0 = off)",
+            self.wind_gust_m_s,
+        )
+        _check(
+            is_real(self.wind_gust_tau_s) and self.wind_gust_tau_s > 0,
+            "wind_gust_tau_s",
+            "a finite number > 0 (s)",
+            self.wind_gust_tau_s,
+        )
+        for name, off in (("wind_speed_m_s", (0.0, 0.0)), ("wind_gust_m_s", 0.0)):
+            _check(
+                getattr(self, name) == off or self.linear_drag_n_s_m[1] > 0,
+                name,
+                f"{off} (off) unless linear_drag_n_s_m is on: wind acts through the drag",
+                getattr(self, name),
+            )
+        j = self.control_jitter_substeps
+        _check(
+            is_int(j) and 0 <= j < self.substeps,
+            "control_jitter_substeps",
+            f"an int in [0, substeps={self.substeps}) (0 = off)",
+            j,
+        )
+
+    @property
+    def airframe_randomised(self) -> bool:
+        """Whether an episode draws its airframe and air (`mass_error`, `thrust_error`,
+        `linear_drag_n_s_m`, `wind_speed_m_s`, `wind_gust_m_s`): `Env.initial`'s
+        `info["airframe"]`. Off, a step computes the nominal airframe in still air, with no
+        random draw."""
+        return any(getattr(self, name) != getattr(EnvConfig, name) for name in AIRFRAME_FIELDS)
 
     @property
     def obs_size(self) -> int:
@@ -514,8 +637,11 @@ class EnvConfig:
 
 
 __all__ = [
+    "AIRFRAME_FIELDS",
     "DEPTH_NOISE_FIELDS",
+    "DYNAMICS_FIELDS",
     "KINDS",
+    "REALISTIC_DYNAMICS",
     "REALISTIC_SENSOR",
     "SPLITS",
     "ConfigError",

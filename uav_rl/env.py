@@ -43,6 +43,13 @@ key the depth sensor's noise (`EnvConfig.depth_noisy`; unread without it)."""
 SENSOR_STREAM = 0x5E750
 """Folded into an episode's `info["rng"]` for the depth sensor's noise, a stream of its own
 beside the splits that `AutoReset` takes of the same key."""
+AIRFRAME_STREAM = 0xA1F
+"""Folded into an episode's key (`Env.initial`) for its airframe and air (`physics.Airframe`,
+`info["airframe"]`, and the first gust, `info["gust_m_s"]`), drawn only where the config
+randomises them."""
+DYNAMICS_STREAM = 0xD1A
+"""Folded into an episode's `info["rng"]` for a step's gust and control-period jitter
+(`Env.dynamics_key`), a stream of its own beside `SENSOR_STREAM`."""
 COMPILE_DEFAULTS = {
     "substep_unroll": 1,
     "sensor_culling": False,
@@ -87,7 +94,8 @@ class State:
     # info: goal (3,), start (3,), world (`worlds.World`, the episode's), goal_reached,
     # collision, truncated, nonfinite, invalid_action () float32; steps () int32; prev_action
     # () int32 (-1 before the first and after an invalid one); return (), path_length () of the
-    # episode so far; rng (2,) uint32.
+    # episode so far; rng (2,) uint32. Only where the config randomises them: airframe
+    # (`physics.Airframe`, the episode's); gust_m_s (2,), the gust of the last step flown.
 
 
 _MODELS: dict[tuple[EnvConfig, Any], tuple[mujoco.MjModel, mjx.Model]] = {}
@@ -338,7 +346,39 @@ class Env:
             "path_length": zero,
             "rng": k_next,
         }
+        if cfg.airframe_randomised:
+            k_airframe, k_gust = jax.random.split(jax.random.fold_in(key, AIRFRAME_STREAM))
+            info["airframe"] = physics.draw(cfg, k_airframe, self.mj_model.nu)
+            if cfg.wind_gust_m_s > 0:
+                info["gust_m_s"] = physics.stationary_gust(cfg, k_gust)
         return data, info
+
+    def dynamics_key(self, info: dict[str, Any]) -> jax.Array:
+        """The key of the gust and the control-period jitter of the next step in the episode of
+        `info`: its rng with its step count folded in, as `sensor_key` (so steps differ under a
+        plain `step` too), in a stream of its own."""
+        stream = jax.random.fold_in(info["rng"], DYNAMICS_STREAM)
+        return jax.random.fold_in(stream, info["steps"])
+
+    def _step_dynamics(
+        self, info: dict[str, Any]
+    ) -> tuple[physics.Airframe | None, jax.Array | None, dict[str, Any]]:
+        """(the airframe the next step flies, in its wind with the step's new gust; the step's
+        substep count () int32; the info entries it updates) from the episode of `info`, each
+        None / empty where the config leaves it off."""
+        cfg = self.config
+        airframe, count, updates = info.get("airframe"), None, {}
+        if airframe is None and not cfg.control_jitter_substeps:
+            return None, None, updates
+        key = self.dynamics_key(info)
+        if cfg.wind_gust_m_s > 0:
+            gust = physics.next_gust(cfg, info["gust_m_s"], jax.random.fold_in(key, 0))
+            airframe = physics.with_gust(airframe, gust)
+            updates["gust_m_s"] = gust
+        if cfg.control_jitter_substeps:
+            j = cfg.control_jitter_substeps
+            count = cfg.substeps + jax.random.randint(jax.random.fold_in(key, 1), (), -j, j + 1)
+        return airframe, count, updates
 
     def where_data(self, cond: jax.Array, a: mjx.Data, b: mjx.Data) -> mjx.Data:
         """Physics state `a` where `cond` () else `b` (`physics`' select)."""
@@ -384,7 +424,8 @@ class Env:
         the step's previous action (-1: none of the discrete ones), `invalid` as
         `info["invalid_action"]`."""
         cfg, geom = self.config, self.worlds.geometry(state.info["world"])
-        data, hit = self.physics.substeps(state.data, forward, yaw_rate, geom)
+        airframe, count, dynamics = self._step_dynamics(state.info)
+        data, hit = self.physics.substeps(state.data, forward, yaw_rate, geom, airframe, count)
         finite = jp.all(jp.isfinite(data.qpos)) & jp.all(jp.isfinite(data.qvel))
         # A non-finite state never reaches an observation: keep the last finite one.
         data = self.where_data(finite, data, state.data)
@@ -410,6 +451,7 @@ class Env:
             "prev_action": jp.asarray(prev_action, jp.int32),
             "return": state.info["return"] + reward,
             "path_length": state.info["path_length"] + jp.linalg.norm(pos[:2] - prev_pos[:2]),
+            **dynamics,
         }
         return data, reward, f32(failed | goal_reached | truncated), info
 

@@ -118,23 +118,51 @@ class Rigid:
         qpos: jax.Array,  # (7,) position (3, world), quaternion (4, w x y z)
         qvel: jax.Array,  # (6,) linear velocity (world), angular velocity (body)
         ctrl: jax.Array,  # (nu,)
+        *,
+        mass_scale: jax.Array | None = None,  # () mass and inertia over the model's
+        thrust_scale: jax.Array | None = None,  # (nu,) each actuator's gain over the model's
+        force: jax.Array | None = None,  # (3,) external force (N, world) at the centre of mass
     ) -> tuple[jax.Array, jax.Array]:
-        """(qpos', qvel') after one timestep, as `mj_step` computes them."""
+        """(qpos', qvel') after one timestep, as `mj_step` computes them (with the model's
+        `body_mass`, `body_inertia` scaled by `mass_scale`, `actuator_gainprm[:, 0]` by
+        `thrust_scale`, and `force` in the body's `xfrc_applied`, where given)."""
         pos, quat, vel, omega = self.step_parts(
-            *split_state(qpos, qvel), tuple(ctrl[i] for i in range(ctrl.shape[0]))
+            *split_state(qpos, qvel),
+            tuple(ctrl[i] for i in range(ctrl.shape[0])),
+            mass_scale=mass_scale,
+            thrust_scale=None if thrust_scale is None else tuple(thrust_scale),
+            force=None if force is None else tuple(force),
         )
         return jp.stack([*pos, *quat]), jp.stack([*vel, *omega])
 
-    def step_parts(self, pos: tuple, quat: tuple, vel: tuple, omega: tuple, ctrl: tuple):
+    def step_parts(
+        self,
+        pos: tuple,
+        quat: tuple,
+        vel: tuple,
+        omega: tuple,
+        ctrl: tuple,
+        *,
+        mass_scale: jax.Array | None = None,
+        thrust_scale: tuple | None = None,
+        force: tuple | None = None,
+    ):
         """`step` on components: position (3), quaternion (4, w x y z), linear velocity (3,
         world), angular velocity (3, body) and ctrl (nu), each a tuple of arrays of one batch
-        shape. Returns (pos, quat, vel, omega) after one timestep."""
+        shape. Returns (pos, quat, vel, omega) after one timestep.
+
+        An episode's airframe, each left out for the model's own: `mass_scale` (an array)
+        scales the mass and the inertia; `thrust_scale` (nu arrays) each actuator's force per
+        unit of its (clipped) ctrl; `force` (3 arrays) is an external world-frame force (N) at
+        the centre of mass, which is where MuJoCo applies a body's `xfrc_applied`."""
         dt = np.float32(self.dt)
         if self.ctrl_range is not None:
             ctrl = tuple(
                 jp.clip(c, np.float32(lo), np.float32(hi))
                 for c, (lo, hi) in zip(ctrl, self.ctrl_range, strict=True)
             )
+        if thrust_scale is not None:
+            ctrl = tuple(c * s for c, s in zip(ctrl, thrust_scale, strict=True))
         w32 = self.wrench.astype(np.float32)
         zero = jp.zeros_like(ctrl[0])
         wrench = [  # body frame [force; torque], the matrix's zeros left out
@@ -143,12 +171,17 @@ class Rigid:
         ]
         inertia = tuple(np.float32(i) for i in self.inertia)
         mass = np.float32(self.mass)
-        gravity = tuple(np.float32(self.mass) * np.float32(g) for g in self.gravity)
+        if mass_scale is not None:
+            inertia = tuple(i * mass_scale for i in inertia)
+            mass = mass * mass_scale
+        gravity = tuple(mass * np.float32(g) for g in self.gravity)
         rotated = _rotate(quat, tuple(wrench[:3]))
-        force = tuple(rotated[i] + gravity[i] for i in range(3))
+        total = tuple(rotated[i] + gravity[i] for i in range(3))
+        if force is not None:
+            total = tuple(total[i] + force[i] for i in range(3))
         gyro = cross(omega, tuple(inertia[i] * omega[i] for i in range(3)))
         torque = tuple(wrench[3 + i] - gyro[i] for i in range(3))
-        vel = tuple(vel[i] + dt * force[i] / mass for i in range(3))
+        vel = tuple(vel[i] + dt * total[i] / mass for i in range(3))
         omega = tuple(omega[i] + dt * torque[i] / inertia[i] for i in range(3))
         pos = tuple(pos[i] + dt * vel[i] for i in range(3))
         return pos, _integrate_quat(quat, omega, dt), vel, omega
