@@ -360,7 +360,7 @@ class Env:
         stream = jax.random.fold_in(info["rng"], DYNAMICS_STREAM)
         return jax.random.fold_in(stream, info["steps"])
 
-    def _step_dynamics(
+    def step_dynamics(
         self, info: dict[str, Any]
     ) -> tuple[physics.Airframe | None, jax.Array | None, dict[str, Any]]:
         """(the airframe the next step flies, in its wind with the step's new gust; the step's
@@ -424,7 +424,7 @@ class Env:
         the step's previous action (-1: none of the discrete ones), `invalid` as
         `info["invalid_action"]`."""
         cfg, geom = self.config, self.worlds.geometry(state.info["world"])
-        airframe, count, dynamics = self._step_dynamics(state.info)
+        airframe, count, dynamics = self.step_dynamics(state.info)
         data, hit = self.physics.substeps(state.data, forward, yaw_rate, geom, airframe, count)
         finite = jp.all(jp.isfinite(data.qpos)) & jp.all(jp.isfinite(data.qvel))
         # A non-finite state never reaches an observation: keep the last finite one.
