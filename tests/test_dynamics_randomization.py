@@ -281,13 +281,14 @@ def test_a_masked_substep_changes_nothing():
     data = data.replace(qvel=data.qvel.at[:6].set(jp.array([1.0, -0.5, 0.2, 0.3, -0.2, 0.5])))
     geom = jittered.worlds.geometry(info["world"])
     fwd, yaw = jp.float32(2.0), jp.float32(0.7)
-    got, hit = jax.jit(jittered.physics.substeps)(data, fwd, yaw, geom, None, jp.int32(8))
+    run = jax.jit(jittered.physics.substeps)
+    got, hit = run(data, fwd, yaw, geom, None, jp.int32(8))
     want, want_hit = jax.jit(short.physics.substeps)(data, fwd, yaw, geom)
     for f in ("qpos", "qvel", "ctrl"):
         np.testing.assert_allclose(getattr(got, f), getattr(want, f), rtol=1e-6, atol=1e-6)
     assert float(got.time) == pytest.approx(float(data.time) + 0.08, abs=1e-6)
     assert bool(hit) == bool(want_hit)
-    full, _ = jax.jit(jittered.physics.substeps)(data, fwd, yaw, geom, None, jp.int32(12))
+    full, _ = run(data, fwd, yaw, geom, None, jp.int32(12))
     assert np.abs(np.asarray(full.qpos) - np.asarray(got.qpos)).max() > 1e-3  # 4 more ran
 
 
@@ -312,14 +313,14 @@ def test_one_substep_is_newton_euler_of_the_drawn_airframe():
         quat = jp.concatenate([jp.ones(1), tilt])
         data = data.replace(qpos=data.qpos.at[3:7].set(quat / jp.linalg.norm(quat)), qvel=qvel)
         state = first_state(env, data, info)
-        return state.data, env.advance(state, action)
+        fwd, yaw = env.decode_action(action)
+        nominal = rotor_thrusts(data.qpos, data.qvel, fwd, yaw, cfg.flight_altitude_m)
+        return state.data, nominal, env.advance(state, action)
 
-    before, (after, _, _, info) = jax.jit(jax.vmap(one))(keys, jp.asarray(tilt), qvel, actions)
-    before, after, info = jax.tree.map(np.asarray, (before, after, info))
+    run = jax.jit(jax.vmap(one))
+    before, ctrl, (after, _, _, info) = run(keys, jp.asarray(tilt), qvel, actions)
+    before, ctrl, after, info = jax.tree.map(np.asarray, (before, ctrl, after, info))
     dt, air = cfg.physics_dt_s, info["airframe"]
-    nominal = jax.jit(jax.vmap(rotor_thrusts, (0, 0, 0, 0, None)), static_argnums=4)
-    fwd, yaw = jax.vmap(env.decode_action)(actions)
-    ctrl = np.asarray(nominal(before.qpos, before.qvel, fwd, yaw, cfg.flight_altitude_m))
     np.testing.assert_allclose(after.ctrl, ctrl, rtol=1e-6, atol=1e-6)
     for i in range(8):
         thrust = after.ctrl[i].astype(np.float64) * air.thrust_scale[i]  # (4,) delivered
