@@ -52,6 +52,13 @@ ACTION_LATENCY_STREAM = 0xAC7DE1
 CAMERA_STREAM = 0xCA3E7A
 """Folded into an episode's key (`Env.initial`) for its camera's mount offsets and field of
 view (`EnvConfig.camera_randomized`)."""
+AIRFRAME_STREAM = 0xA1F
+"""Folded into an episode's key (`Env.initial`) for its airframe and air (`physics.Airframe`,
+`info["airframe"]`, and the first gust, `info["gust_m_s"]`), drawn only where the config
+randomises them."""
+DYNAMICS_STREAM = 0xD1A
+"""Folded into an episode's `info["rng"]` for a step's gust and control-period jitter
+(`Env.dynamics_key`), a stream of its own beside `SENSOR_STREAM`."""
 COMPILE_DEFAULTS = {
     "substep_unroll": 1,
     "sensor_culling": False,
@@ -99,7 +106,8 @@ class State:
     # episode so far; rng (2,) uint32. Only with the config's options on (`EnvConfig`), D
     # each latency range's high end: obs_latency_steps () int32, qpos_history (D, nq);
     # action_latency_steps () int32, command_queue (D, 2); camera_mount_rad (3,),
-    # camera_hfov_rad ().
+    # camera_hfov_rad (); airframe (`physics.Airframe`, the episode's); gust_m_s (2,),
+    # the gust of the last step flown.
 
 
 _MODELS: dict[tuple[EnvConfig, Any], tuple[mujoco.MjModel, mjx.Model]] = {}
@@ -379,6 +387,11 @@ class Env:
             "path_length": zero,
             "rng": k_next,
         }
+        if cfg.airframe_randomised:
+            k_airframe, k_gust = jax.random.split(jax.random.fold_in(key, AIRFRAME_STREAM))
+            info["airframe"] = physics.draw(cfg, k_airframe, self.mj_model.nu)
+            if cfg.wind_gust_m_s > 0:
+                info["gust_m_s"] = physics.stationary_gust(cfg, k_gust)
         info.update(self._timing_and_camera(key, qpos))
         return data, info
 
@@ -408,6 +421,33 @@ class Env:
             out["camera_mount_rad"] = draw[:3]
             out["camera_hfov_rad"] = np.radians(np.float32(cfg.horizontal_fov_deg)) + draw[3]
         return out
+
+    def dynamics_key(self, info: dict[str, Any]) -> jax.Array:
+        """The key of the gust and the control-period jitter of the next step in the episode of
+        `info`: its rng with its step count folded in, as `sensor_key` (so steps differ under a
+        plain `step` too), in a stream of its own."""
+        stream = jax.random.fold_in(info["rng"], DYNAMICS_STREAM)
+        return jax.random.fold_in(stream, info["steps"])
+
+    def step_dynamics(
+        self, info: dict[str, Any]
+    ) -> tuple[physics.Airframe | None, jax.Array | None, dict[str, Any]]:
+        """(the airframe the next step flies, in its wind with the step's new gust; the step's
+        substep count () int32; the info entries it updates) from the episode of `info`, each
+        None / empty where the config leaves it off."""
+        cfg = self.config
+        airframe, count, updates = info.get("airframe"), None, {}
+        if airframe is None and not cfg.control_jitter_substeps:
+            return None, None, updates
+        key = self.dynamics_key(info)
+        if cfg.wind_gust_m_s > 0:
+            gust = physics.next_gust(cfg, info["gust_m_s"], jax.random.fold_in(key, 0))
+            airframe = physics.with_gust(airframe, gust)
+            updates["gust_m_s"] = gust
+        if cfg.control_jitter_substeps:
+            j = cfg.control_jitter_substeps
+            count = cfg.substeps + jax.random.randint(jax.random.fold_in(key, 1), (), -j, j + 1)
+        return airframe, count, updates
 
     def where_data(self, cond: jax.Array, a: mjx.Data, b: mjx.Data) -> mjx.Data:
         """Physics state `a` where `cond` () else `b` (`physics`' select)."""
@@ -455,7 +495,8 @@ class Env:
         one chosen `info["action_latency_steps"]` steps earlier flies (hover before the first)."""
         cfg, geom = self.config, self.worlds.geometry(state.info["world"])
         forward, yaw_rate, queued = self._flown_command(state.info, forward, yaw_rate)
-        data, hit = self.physics.substeps(state.data, forward, yaw_rate, geom)
+        airframe, count, dynamics = self.step_dynamics(state.info)
+        data, hit = self.physics.substeps(state.data, forward, yaw_rate, geom, airframe, count)
         finite = jp.all(jp.isfinite(data.qpos)) & jp.all(jp.isfinite(data.qvel))
         # A non-finite state never reaches an observation: keep the last finite one.
         data = self.where_data(finite, data, state.data)
@@ -488,6 +529,7 @@ class Env:
             "return": state.info["return"] + reward,
             "path_length": state.info["path_length"] + jp.linalg.norm(pos[:2] - prev_pos[:2]),
             **queued,
+            **dynamics,
         }
         if cfg.obs_delayed:  # this step's start pose joins the history, newest first
             history = state.info["qpos_history"]
