@@ -1,7 +1,8 @@
 """The batch steps (`AutoReset.step_batch`, `Env.step_batch`) against `vmap` of the one-env
 steps: the same states, rewards and flags (to float32 rounding: XLA fuses the batch programs
 otherwise, and a distance 1e-6 m off moves the progress reward by 2e-5); the terminal
-observation rendered only where an episode ended, however many end."""
+observation rendered only where an episode ended, however many end; with culling and with every
+randomisation of `config.REALISTIC` on at once."""
 
 import jax
 import jax.numpy as jp
@@ -9,6 +10,7 @@ import numpy as np
 import pytest
 
 import uav_rl
+from uav_rl.config import REALISTIC
 
 N, STEPS = 24, 50
 
@@ -43,6 +45,9 @@ def _close(a, b, atol):
             "sensor_culling": True,
             "culling_tiles": (1, 4),
             "culling_candidates": 1,  # most images overflow: the fallback is exercised
+            # and every imperfection on (the camera's mount, latency, airframe, wind, noise),
+            # but the range quantisation, whose 1 mm steps a float32 rounding can flip
+            **{k: v for k, v in REALISTIC.items() if k != "depth_quantization_m"},
         },
     ],
     ids=["paper", "forest-culled"],
