@@ -11,19 +11,35 @@ import numpy as np
 from uav_rl.layout import DEFAULT_LAYOUT, SPLITS, Box, Layout, Pillar, Rect
 from uav_rl.validation import ConfigError, check, is_int, is_real
 
-KINDS = {"paper": "fixed", "random": "scatter", "forest": "scatter", "city": "grid"}
-"""Family name -> its generator: the fixed layout, a uniform scatter, or a jittered grid."""
+KINDS = {
+    "paper": "fixed",
+    "random": "scatter",
+    "forest": "scatter",
+    "city": "grid",
+    "dense": "scatter",
+    "walls": "walls",
+    "maze": "maze",
+    "mix": "mixture",
+}
+"""Family name -> its generator: the fixed layout, a uniform scatter, a jittered grid, rows of
+walls with gaps, a spanning-tree maze, or a mixture of other families drawn per world."""
+MIN_CORRIDOR_M = 2.5
+"""Least width (m) of the open space between two walls of "walls" and of a corridor of "maze"."""
+WALLS_BAND_M = 1.0
+"""Walls: depth (m) of the bands, `edge_margin_m` inside the arena's edge, where the start
+(before the first row) and the goal (beyond the last) are drawn."""
 
 
 @dataclasses.dataclass(frozen=True)
 class WorldConfig:
     """How a family's worlds are drawn. Ranges are (low, high), both inclusive; fields that a
-    family's generator does not use are ignored by it (`city_*` outside "city", counts and sizes
-    for "paper", `layout` outside it). `worlds.FAMILIES` holds the documented defaults of each
-    family."""
+    family's generator does not use are ignored by it (`city_*` outside "city", `walls_*`
+    outside "walls", counts and sizes for "paper", `layout` outside it, `mixture` outside
+    "mix"). `FAMILIES` holds the documented defaults of each family."""
 
     family: str = "paper"
-    """One of `KINDS`: "paper" (the fixed `layout`), "random", "forest", "city"."""
+    """One of `KINDS`: "paper" (the fixed `layout`), "random", "forest", "city", "dense",
+    "walls", "maze", or "mix" (a world of one of `mixture`'s families, drawn per world id)."""
     layout: Layout = DEFAULT_LAYOUT
     """The fixed family's world: arena, obstacles, start/goal rectangles (`EnvConfig` checks it
     against its start clearance). The sampled families draw their own and ignore it."""
@@ -55,6 +71,33 @@ class WorldConfig:
     """City: probability that a block holds a building."""
     city_jitter_m: float = 0.5
     """City: largest shift (m) of a building inside its block (never into the street)."""
+    rim_to_rim: float = 0.0
+    """Probability (in [0, 1]; 0 = off) that a world's start and goal lie on opposite rims of
+    the arena instead of anywhere: both `edge_margin_m` to 2 x `edge_margin_m` inside the edge
+    (the start's side of the four uniform, the goal on the opposite one, each uniform along its
+    side), so at least 2 x (`half_extent_m` - 2 x `edge_margin_m`) apart (24 m in the 30 m
+    arena), the paper's long flights. For the families that draw start and goal anywhere
+    (scatter, city); "walls" and "maze" place their own. 0 draws no extra random numbers."""
+    walls_rows: tuple[int, int] = (2, 5)
+    """Walls: range of the number of rows of walls across the arena, evenly spaced between the
+    start's side and the goal's."""
+    walls_gaps: tuple[int, int] = (1, 2)
+    """Walls: range of the number of gaps in a row (one count per world). A row of g gaps is
+    cut into 2g equal sections and its gaps lie in every other one, the odd sections in one row
+    and the even in the next, so no two neighbouring rows have gaps in line."""
+    walls_gap_m: tuple[float, float] = (2.5, 4.0)
+    """Walls: range of the width (m) of a gap, one per gap."""
+    wall_thickness_m: float = 0.4
+    """Walls and maze: thickness (m) of a wall."""
+    maze_cells: int = 6
+    """Maze: cells per side of the maze's square grid over the arena (each cell 2 x
+    `half_extent_m` / `maze_cells` wide, its corridor that less `wall_thickness_m`)."""
+    mixture: tuple[tuple[str, float], ...] = ()
+    """Mix: the (family name, weight) of each component, weights > 0 (normalised): each world id
+    draws its family by weight, then that family's world of the same id (the "paper" component
+    is `FAMILIES["paper"]`'s layout with start and goal from the id's split's rectangles). Every
+    component is the family's default config (`FAMILIES`); all share the arena
+    (`half_extent_m`)."""
 
     def __post_init__(self):
         own = "WorldConfig"
@@ -162,10 +205,151 @@ class WorldConfig:
             self.city_jitter_m,
         )
 
+        self._check_structures(own)
+        self._check_mixture(own)
+
+    def _check_structures(self, own: str) -> None:
+        """The fields of rim-to-rim flights, of "walls" and of "maze"."""
+        check(
+            own,
+            is_real(self.rim_to_rim) and 0 <= self.rim_to_rim <= 1,
+            "rim_to_rim",
+            "a probability in [0, 1] (0 = off)",
+            self.rim_to_rim,
+        )
+        rim_apart = 2 * (self.half_extent_m - 2 * self.edge_margin_m)
+        check(
+            own,
+            self.rim_to_rim == 0 or self.min_start_goal_m <= rim_apart,
+            "min_start_goal_m",
+            f"at most 2 x (half_extent_m - 2 x edge_margin_m) = {rim_apart:.2f} m with rim_to_rim "
+            "> 0 (the least distance of a rim-to-rim flight)",
+            self.min_start_goal_m,
+        )
+        for name in ("walls_rows", "walls_gaps"):
+            v = getattr(self, name)
+            ok = isinstance(v, tuple) and len(v) == 2 and all(is_int(x) for x in v)
+            check(
+                own,
+                ok and 1 <= v[0] <= v[1] <= 64,
+                name,
+                "(low, high) ints, 1 <= low <= high <= 64",
+                v,
+            )
+        v = self.walls_gap_m
+        ok = isinstance(v, tuple) and len(v) == 2 and all(is_real(x) for x in v)
+        section = self.half_extent_m / self.walls_gaps[1]
+        check(
+            own,
+            ok and 0 < v[0] <= v[1] <= section - 1.0,
+            "walls_gap_m",
+            f"(low, high) numbers, 0 < low <= high <= {section - 1.0:.2f} m (a gap leaves 0.5 m "
+            f"of its section, half_extent_m / walls_gaps[1] = {section:.2f} m, on each side)",
+            v,
+        )
+        check(
+            own,
+            is_real(self.wall_thickness_m) and 0 < self.wall_thickness_m <= 2,
+            "wall_thickness_m",
+            "a number in (0, 2] (m)",
+            self.wall_thickness_m,
+        )
+        if self.kind == "walls":
+            spacing = self.walls_spacing_m
+            check(
+                own,
+                self.walls_reach_m > 0 and spacing - self.wall_thickness_m >= MIN_CORRIDOR_M,
+                "walls_rows",
+                f"few enough rows that {MIN_CORRIDOR_M} m stay open between two (rows span "
+                f"{2 * max(self.walls_reach_m, 0.0):.2f} m; {spacing:.2f} m apart at the most "
+                "rows)",
+                self.walls_rows,
+            )
+        check(
+            own,
+            is_int(self.maze_cells) and self.maze_cells >= 2,
+            "maze_cells",
+            "an int >= 2",
+            self.maze_cells,
+        )
+        if self.kind == "maze":
+            corridor = self.maze_cell_m - self.wall_thickness_m
+            need = max(MIN_CORRIDOR_M, 2 * self.clearance_m)
+            check(
+                own,
+                corridor >= need,
+                "maze_cells",
+                f"few enough cells that a corridor (cell less wall_thickness_m) is >= {need} m "
+                f"({MIN_CORRIDOR_M} m, and 2 x clearance_m for a start at a cell's centre); "
+                f"this one is {corridor:.2f} m",
+                self.maze_cells,
+            )
+
+    def _check_mixture(self, own: str) -> None:
+        """`mixture`: (family, weight) pairs of distinct families other than "mix", weights > 0,
+        every component's arena this one's."""
+        v = self.mixture
+        pairs = isinstance(v, tuple) and all(
+            isinstance(p, tuple) and len(p) == 2 and isinstance(p[0], str) and is_real(p[1])
+            for p in v
+        )
+        names = [p[0] for p in v] if pairs else []
+        parts = tuple(n for n in KINDS if KINDS[n] != "mixture")
+        check(
+            own,
+            pairs
+            and (self.kind != "mixture" or len(v) > 0)
+            and all(n in parts for n in names)
+            and len(set(names)) == len(names)
+            and all(p[1] > 0 for p in v),
+            "mixture",
+            f"(family, weight) pairs of distinct families of {parts}, weights > 0 (at least one "
+            'pair for family "mix")',
+            v,
+        )
+        if self.kind == "mixture":
+            for name, _ in v:
+                arena = FAMILIES[name].arena_half_extent_m
+                check(
+                    own,
+                    arena == self.half_extent_m,
+                    "half_extent_m",
+                    f"every component's arena: {name!r} has {arena} m",
+                    self.half_extent_m,
+                )
+
     @property
     def kind(self) -> str:
-        """The family's generator: "fixed", "scatter" or "grid"."""
+        """The family's generator: "fixed", "scatter", "grid", "walls", "maze" or "mixture"."""
         return KINDS[self.family]
+
+    @property
+    def components(self) -> tuple[tuple[WorldConfig, float], ...]:
+        """Mix: each component's config (`FAMILIES`) and its probability (weights normalised);
+        () for any other family."""
+        if self.kind != "mixture":
+            return ()
+        total = sum(w for _, w in self.mixture)
+        return tuple((FAMILIES[name], w / total) for name, w in self.mixture)
+
+    @property
+    def walls_reach_m(self) -> float:
+        """Walls: the rows' centre lines span |y| <= this (m) before the world's turn: start and
+        goal bands (`WALLS_BAND_M` deep, `edge_margin_m` inside the edge) stay `clearance_m` and
+        0.25 m clear of the first and the last row."""
+        a = self.half_extent_m - self.edge_margin_m
+        return a - WALLS_BAND_M - self.clearance_m - self.wall_thickness_m / 2 - 0.25
+
+    @property
+    def walls_spacing_m(self) -> float:
+        """Walls: distance (m) between neighbouring rows' centre lines at the most rows."""
+        n = self.walls_rows[1]
+        return 2 * self.walls_reach_m / (n - 1) if n > 1 else math.inf
+
+    @property
+    def maze_cell_m(self) -> float:
+        """Maze: side of one cell (m)."""
+        return 2 * self.half_extent_m / self.maze_cells
 
     @property
     def fixed_layout(self) -> Layout | None:
@@ -186,16 +370,66 @@ class WorldConfig:
 
     @property
     def max_boxes(self) -> int:
-        """B of a sampled world's arrays."""
+        """B of a sampled world's arrays (a mix's: its largest component's)."""
+        if self.kind == "mixture":
+            return max(c.max_boxes for c, _ in self.components)
+        if self.kind == "fixed":
+            return len(self.layout.boxes)
+        if self.kind == "walls":
+            return self.walls_rows[1] * (self.walls_gaps[1] + 1)
+        if self.kind == "maze":
+            return 2 * self.maze_cells * (self.maze_cells - 1) + 4
         return self.city_blocks**2 if self.kind == "grid" else self.num_boxes[1]
 
     @property
     def max_pillars(self) -> int:
-        """P of a sampled world's arrays."""
-        return 0 if self.kind == "grid" else self.num_pillars[1]
+        """P of a sampled world's arrays (a mix's: its largest component's)."""
+        if self.kind == "mixture":
+            return max(c.max_pillars for c, _ in self.components)
+        if self.kind == "fixed":
+            return len(self.layout.pillars)
+        return self.num_pillars[1] if self.kind == "scatter" else 0
 
     def replace(self, **changes) -> WorldConfig:
         return dataclasses.replace(self, **changes)
+
+
+FAMILIES: dict[str, WorldConfig] = {
+    "paper": WorldConfig(),
+    "random": WorldConfig(
+        family="random",
+        num_boxes=(8, 20),
+        num_pillars=(8, 20),
+        box_half_m=(0.3, 1.5),
+        pillar_radius_m=(0.2, 0.7),
+    ),
+    "forest": WorldConfig(
+        family="forest",
+        num_boxes=(0, 0),
+        num_pillars=(50, 80),
+        pillar_radius_m=(0.15, 0.5),
+    ),
+    "city": WorldConfig(family="city", box_yaw=False),
+    "dense": WorldConfig(
+        family="dense",
+        num_boxes=(20, 35),
+        num_pillars=(20, 35),
+        box_half_m=(0.3, 1.2),
+        pillar_radius_m=(0.2, 0.6),
+        rim_to_rim=0.75,
+    ),
+    "walls": WorldConfig(family="walls"),
+    "maze": WorldConfig(family="maze"),
+}
+"""Each family's default config. The random-world policy trains on "random"; "forest", "city"
+and "maze" are held out for evaluation (`HELD_OUT`); "mix" (added below) mixes the others."""
+FAMILIES["mix"] = WorldConfig(
+    family="mix",
+    mixture=(("paper", 1.0), ("random", 1.0), ("dense", 1.0), ("walls", 1.0)),
+)
+
+HELD_OUT = ("forest", "city", "maze")
+"""Families no policy trains on in the reported figures (never in the default mix)."""
 
 
 PHYSICS = ("rigid", "mjx")
@@ -233,8 +467,9 @@ class EnvConfig:
     """Which start/goal rectangles reset draws from: "train" (red, Fig. 2) or "test" (blue)."""
     world: WorldConfig = WorldConfig()
     """Where episodes fly (`uav_rl/worlds.py`): family "paper" (default) flies its `layout`
-    (the paper's map unless given another) in every episode; "random", "forest", "city" draw a
-    new world every episode."""
+    (the paper's map unless given another) in every episode; "random", "forest", "city",
+    "dense", "walls", "maze" draw a new world every episode, and "mix" a world of one of its
+    `mixture`'s families."""
 
     physics: str = "rigid"
     """How a physics substep is computed: "rigid" (default), the quad's free-body step reduced
@@ -433,17 +668,18 @@ class EnvConfig:
             self.depth_min_range_m,
         )
         _check(isinstance(self.world, WorldConfig), "world", "a WorldConfig", self.world)
-        if self.world.fixed_layout is not None:
-            _check_layout(self, self.world.fixed_layout)
-        else:
-            need = self.start_clearance_m + 0.25
-            _check(
-                self.world.clearance_m >= need,
-                "world.clearance_m",
-                f">= start_clearance_m + 0.25 = {need} m (so that `worlds.to_layout` of a world "
-                "is a valid layout)",
-                self.world.clearance_m,
-            )
+        for part in [c for c, _ in self.world.components] or [self.world]:
+            if part.fixed_layout is not None:
+                _check_layout(self, part.fixed_layout)
+            else:
+                need = self.start_clearance_m + 0.25
+                _check(
+                    part.clearance_m >= need,
+                    "world.clearance_m",
+                    f">= start_clearance_m + 0.25 = {need} m (so that `worlds.to_layout` of a "
+                    "world is a valid layout)",
+                    part.clearance_m,
+                )
 
     @property
     def half_extent_m(self) -> float:
@@ -502,9 +738,7 @@ class EnvConfig:
             if "layout" in d:  # the older form
                 w.setdefault("layout", _layout_from_dict(d.pop("layout"), "layout."))
             try:
-                d["world"] = WorldConfig(
-                    **{k: tuple(v) if isinstance(v, list) else v for k, v in w.items()}
-                )
+                d["world"] = WorldConfig(**{k: _tuples(v) for k, v in w.items()})
             except ConfigError as e:  # named from the env: world.<field>
                 raise ConfigError("EnvConfig", f"world.{e.field}", e.allowed, e.value) from e
         for key, value in d.items():
@@ -515,6 +749,8 @@ class EnvConfig:
 
 __all__ = [
     "DEPTH_NOISE_FIELDS",
+    "FAMILIES",
+    "HELD_OUT",
     "KINDS",
     "REALISTIC_SENSOR",
     "SPLITS",
@@ -535,6 +771,11 @@ def _known(cls, d, prefix: str, legacy: tuple[str, ...] = ()) -> dict:
         if key not in names and key not in legacy:
             raise ConfigError("EnvConfig", prefix + key, f"a known key ({', '.join(names)})", key)
     return d
+
+
+def _tuples(value):
+    """`value` with its JSON lists, nested ones too, as tuples (a `WorldConfig` field's form)."""
+    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
 
 
 def _layout_from_dict(lay, prefix: str) -> Layout:

@@ -12,10 +12,21 @@ envs holds one world each and `sample_world` is jit-able and vmappable. Families
   arena; the family the random-world policy trains on.
 - `"forest"`: dense pillars of mixed radii; held out (never trained on in the reported figures).
 - `"city"`: a jittered grid of blocks with streets between them; held out.
+- `"dense"`: a scatter of many more boxes and pillars, most flights rim to rim (25-40 m).
+- `"walls"`: rows of long thin walls across the arena, each with gaps that never line up with
+  the next row's, the start before the first row and the goal beyond the last, so the straight
+  line is blocked and the quad must detour sideways through the gaps.
+- `"maze"`: a random spanning-tree maze of corridors on a coarse grid, start and goal in cells
+  far apart along the maze; held out.
+- `"mix"`: each world one of `mixture`'s families, drawn by weight from the world's id (the
+  paper map among them, a sampled `World` of its layout); by default paper, random, dense and
+  walls, never a held-out family.
 
-For every sampled family, start and goal lie anywhere in the arena (`edge_margin_m` inside its
-edge), at least `min_start_goal_m` apart, and every obstacle that comes within `clearance_m` of
-either is dropped from the world (its mask cleared), so each episode starts and ends in the open.
+For the scatter and city families, start and goal lie anywhere in the arena (`edge_margin_m`
+inside its edge; with `rim_to_rim`, on opposite rims), at least `min_start_goal_m` apart; walls
+and maze place them by their structure. In every sampled family, every obstacle that comes within
+`clearance_m` of the start or the goal is dropped from the world (its mask cleared), so each
+episode starts and ends in the open (walls and maze keep their walls that far by construction).
 
 Train and test worlds never meet: an env draws a world id, an int whose lowest bit is its split
 (0 train, 1 test), and the world is a function of its id alone (`world_from_id`). A test-split
@@ -43,7 +54,7 @@ import numpy as np
 from flax import struct
 
 from uav_rl import planner, sensor, task
-from uav_rl.config import WorldConfig
+from uav_rl.config import FAMILIES, HELD_OUT, WALLS_BAND_M, WorldConfig  # noqa: F401 (re-exported)
 from uav_rl.layout import SPLITS, Box, Layout, Pillar, Rect, box_distance
 from uav_rl.validation import check
 
@@ -55,6 +66,13 @@ _AWAY_M = 1000.0
 test: no ray within range and no hull above the floor can reach it, so they need no mask."""
 
 _CANDIDATES = 32  # goal candidates per world; the farthest corner if none is far enough
+
+RIM_STREAM = 0x121
+"""`fold_in` constant of a world's rim-to-rim draws (`WorldConfig.rim_to_rim`), drawn only
+where it is on."""
+MIX_STREAM = 0x313
+"""`fold_in` constant of a mixture world's family draw (`family_index`)."""
+_PAD_M = 0.5  # half size, radius (m) of the invalid slots that pad a mixture's components
 
 
 @struct.dataclass
@@ -79,30 +97,6 @@ class World:
     def num_obstacles(self) -> jax.Array:
         """Valid obstacles (...,)."""
         return jp.sum(self.box_valid, -1) + jp.sum(self.pillar_valid, -1)
-
-
-FAMILIES: dict[str, WorldConfig] = {
-    "paper": WorldConfig(),
-    "random": WorldConfig(
-        family="random",
-        num_boxes=(8, 20),
-        num_pillars=(8, 20),
-        box_half_m=(0.3, 1.5),
-        pillar_radius_m=(0.2, 0.7),
-    ),
-    "forest": WorldConfig(
-        family="forest",
-        num_boxes=(0, 0),
-        num_pillars=(50, 80),
-        pillar_radius_m=(0.15, 0.5),
-    ),
-    "city": WorldConfig(family="city", box_yaw=False),
-}
-"""Each family's default config. The random-world policy trains on "random"; "forest" and
-"city" are held out for evaluation."""
-
-HELD_OUT = ("forest", "city")
-"""Families no policy trains on in the reported figures."""
 
 
 def family(name_or_config: str | os.PathLike | WorldConfig) -> WorldConfig:
@@ -153,7 +147,26 @@ def _start_goal(key: jax.Array, c: WorldConfig):
     cand = jax.random.uniform(k_goal, (_CANDIDATES, 2), minval=-a, maxval=a)
     far = jp.linalg.norm(cand - start, axis=-1) >= c.min_start_goal_m
     corner = jp.where(start >= 0, -a, a)
-    return start, jp.where(jp.any(far), cand[jp.argmax(far)], corner)
+    goal = jp.where(jp.any(far), cand[jp.argmax(far)], corner)
+    if c.rim_to_rim > 0:  # a static switch: off, no further numbers are drawn
+        start, goal = _rim_to_rim(jax.random.fold_in(key, RIM_STREAM), c, start, goal)
+    return start, goal
+
+
+def _rim_to_rim(key: jax.Array, c: WorldConfig, start: jax.Array, goal: jax.Array):
+    """(start, goal) (2,) each: with probability `rim_to_rim` a rim-to-rim pair, else the
+    given ones. The start's side of the arena is uniform over the four, the goal's the opposite
+    one; each lies `edge_margin_m` to 2 x `edge_margin_m` inside its edge, uniform along it."""
+    k_on, k_side, k_along, k_depth = jax.random.split(key, 4)
+    a = c.half_extent_m - c.edge_margin_m
+    side = jax.random.randint(k_side, (), 0, 4)  # start on the west, east, south, north side
+    along = jax.random.uniform(k_along, (2,), minval=-a, maxval=a)
+    depth = jax.random.uniform(k_depth, (2,), minval=a - c.edge_margin_m, maxval=a)
+    normal = jp.where(side % 2 == 0, -1.0, 1.0) * depth * jp.array([1.0, -1.0])  # start, goal
+    across_x = side < 2  # west/east: the normal coordinate is x
+    rim = jp.where(across_x, jp.stack([normal, along], -1), jp.stack([along, normal], -1))
+    on = jax.random.bernoulli(k_on, c.rim_to_rim)
+    return jp.where(on, rim[0], start), jp.where(on, rim[1], goal)
 
 
 def _scatter(key: jax.Array, c: WorldConfig):
@@ -189,17 +202,170 @@ def _grid(key: jax.Array, c: WorldConfig):
     return (xy, half, jp.zeros(n * n), present), empty
 
 
+def _walls(key: jax.Array, c: WorldConfig):
+    """Rows of walls across the arena with gaps (`walls_*`), the start before the first row and
+    the goal beyond the last, the whole turned by a multiple of 90 degrees: (start, goal, box
+    fields, pillar fields) before clearing. Row r of a world's n is (G + 1) box slots: the
+    walls between its g gaps and the arena's edges, from edge to edge. The goal is the first of
+    `_CANDIDATES` whose straight line from the start meets a wall (the first if none does)."""
+    k = jax.random.split(key, 9)
+    rows_max, gaps_max = c.walls_rows[1], c.walls_gaps[1]
+    h, a, t = c.half_extent_m, c.half_extent_m - c.edge_margin_m, c.wall_thickness_m
+    n = jax.random.randint(k[0], (), c.walls_rows[0], rows_max + 1)
+    g = jax.random.randint(k[1], (), c.walls_gaps[0], gaps_max + 1)
+    r = jp.arange(rows_max)
+    reach = c.walls_reach_m
+    row_y = jp.where(n > 1, -reach + 2 * reach * r / jp.maximum(n - 1, 1), 0.0)  # (R,)
+    # gap j of row r lies in section 2j + parity_r of the row's 2g, the parity alternating
+    parity = (r + jax.random.randint(k[2], (), 0, 2)) % 2  # (R,)
+    section = h / g
+    width = jax.random.uniform(
+        k[3], (rows_max, gaps_max), minval=c.walls_gap_m[0], maxval=c.walls_gap_m[1]
+    )
+    j = jp.arange(gaps_max)
+    low = -h + (2 * j + parity[:, None]) * section + 0.5 + width / 2  # (R, G) least centre
+    centre = low + jax.random.uniform(k[4], (rows_max, gaps_max)) * (section - 1.0 - width)
+    # wall s (0..g) of a row runs from gap s - 1's east edge (the arena's west edge for s = 0)
+    # to gap s's west edge (the arena's east edge for s = g)
+    s = jp.arange(gaps_max + 1)
+    west = jp.concatenate([jp.full((rows_max, 1), -h), centre + width / 2], 1)  # (R, G + 1)
+    east = jp.concatenate([centre - width / 2, jp.full((rows_max, 1), h)], 1)
+    east = jp.where(s[None] == g, h, east)
+    wall_ok = (s[None] <= g) & (r[:, None] < n)  # (R, G + 1)
+    wall_half = jp.stack(
+        [jp.where(wall_ok, (east - west) / 2, _PAD_M), jp.full(east.shape, t / 2)], -1
+    )
+    wall_xy = jp.stack([(west + east) / 2, jp.broadcast_to(row_y[:, None], east.shape)], -1)
+    # start and goal in their bands; the goal the first candidate whose line meets a wall
+    start = jp.stack(
+        [
+            jax.random.uniform(k[5], (), minval=-a, maxval=a),
+            jax.random.uniform(k[6], (), minval=-a, maxval=-a + WALLS_BAND_M),
+        ]
+    )
+    cand = jp.stack(
+        [
+            jax.random.uniform(k[7], (_CANDIDATES,), minval=-a, maxval=a),
+            jax.random.uniform(k[8], (_CANDIDATES,), minval=a - WALLS_BAND_M, maxval=a),
+        ],
+        -1,
+    )  # (K, 2)
+    frac = (row_y[None] - start[1]) / (cand[:, 1:2] - start[1])  # (K, R)
+    cross_x = start[0] + frac * (cand[:, 0:1] - start[0])  # where the line crosses each row
+    gap_ok = (j[None] < g) & (r[:, None] < n)  # (R, G)
+    through = jp.abs(cross_x[..., None] - centre[None]) < width[None] / 2  # (K, R, G)
+    row_open = jp.any(through & gap_ok[None], -1) | (r[None] >= n)  # (K, R)
+    blocked = ~jp.all(row_open, -1)  # (K,)
+    goal = cand[jp.argmax(blocked)]
+    # the whole world turned by turn x 90 degrees (exactly: a swap and signs)
+    turn = jax.random.randint(jax.random.fold_in(key, 1), (), 0, 4)
+    cos = jp.array([1.0, 0.0, -1.0, 0.0])[turn]
+    sin = jp.array([0.0, 1.0, 0.0, -1.0])[turn]
+
+    def rotate(xy):
+        return jp.stack(
+            [cos * xy[..., 0] - sin * xy[..., 1], sin * xy[..., 0] + cos * xy[..., 1]], -1
+        )
+
+    half = jp.where(turn % 2 == 1, wall_half[..., ::-1], wall_half)
+    b = rows_max * (gaps_max + 1)
+    boxes = (
+        rotate(wall_xy).reshape(b, 2),
+        half.reshape(b, 2),
+        jp.zeros(b),
+        wall_ok.reshape(b),
+    )
+    return rotate(start), rotate(goal), boxes, _no_pillars()
+
+
+def _maze(key: jax.Array, c: WorldConfig):
+    """A maze on a `maze_cells`^2 grid over the arena: a random spanning tree of the cells
+    (Kruskal's algorithm on uniform random edge weights), a wall on every grid edge it does not
+    cross and around the arena; the start in a uniform cell, the goal in a uniform one of the
+    cells at least half the tree's greatest distance from it (in cells), each shifted inside its
+    cell by up to what keeps it `clearance_m` (+ 0.1 m) from the walls. (start, goal, box
+    fields, pillar fields) before clearing; E = 2 n (n - 1) inner wall slots, then the four
+    outer ones."""
+    k_order, k_start, k_goal, k_shift = jax.random.split(key, 4)
+    n, cell, h, t = c.maze_cells, c.maze_cell_m, c.half_extent_m, c.wall_thickness_m
+    i, j = jp.meshgrid(jp.arange(n), jp.arange(n), indexing="ij")  # cell i * n + j at (x_i, y_j)
+    east = (i[:-1] * n + j[:-1]).ravel()  # the cell west of each east-west edge
+    north = (i[:, :-1] * n + j[:, :-1]).ravel()  # the cell south of each north-south edge
+    cell_a = jp.concatenate([east, north])  # (E,)
+    cell_b = jp.concatenate([east + n, north + 1])
+    num_edges = cell_a.shape[0]
+    order = jp.argsort(jax.random.uniform(k_order, (num_edges,)))
+
+    def join(k, carry):
+        label, carved = carry  # (n^2,) the tree each cell is in; (E,) edges opened
+        e = order[k]
+        la, lb = label[cell_a[e]], label[cell_b[e]]
+        cut = la != lb
+        return jp.where(cut & (label == lb), la, label), carved.at[e].set(cut)
+
+    _, carved = jax.lax.fori_loop(0, num_edges, join, (jp.arange(n * n), jp.zeros(num_edges, bool)))
+    first = jax.random.randint(k_start, (), 0, n * n)
+    far = n * n  # beyond any distance in the tree
+
+    def relax(_, d):  # one step of every tree edge, both ways
+        d = d.at[cell_a].min(jp.where(carved, d[cell_b] + 1, far))
+        return d.at[cell_b].min(jp.where(carved, d[cell_a] + 1, far))
+
+    dist = jax.lax.fori_loop(0, n * n - 1, relax, jp.where(jp.arange(n * n) == first, 0, far))
+    apart = 2 * dist >= jp.max(dist)
+    last = jp.argmax(jp.where(apart, jax.random.uniform(k_goal, (n * n,)), -1.0))
+    centres = -h + cell * (jp.stack([i.ravel(), j.ravel()], -1) + 0.5)  # (n^2, 2)
+    room = max((cell - t) / 2 - c.clearance_m - 0.1, 0.0)
+    shift = jax.random.uniform(k_shift, (2, 2), minval=-room, maxval=room)
+    a = h - c.edge_margin_m
+    start = jp.clip(centres[first] + shift[0], -a, a)
+    goal = jp.clip(centres[last] + shift[1], -a, a)
+    # inner walls on the grid's edges, long enough to close the corners; then the outer four
+    wall_xy = jp.concatenate(
+        [
+            (centres[east] + centres[east + n]) / 2,
+            (centres[north] + centres[north + 1]) / 2,
+            jp.array([[-h, 0.0], [h, 0.0], [0.0, -h], [0.0, h]]),
+        ]
+    )
+    across, along = t / 2, cell / 2 + t / 2
+    m = east.shape[0]
+    wall_half = jp.concatenate(
+        [
+            jp.broadcast_to(jp.array([across, along]), (m, 2)),
+            jp.broadcast_to(jp.array([along, across]), (m, 2)),
+            jp.array([[across, h + across]] * 2 + [[h + across, across]] * 2),
+        ]
+    )
+    wall_ok = jp.concatenate([~carved, jp.ones(4, bool)])
+    return start, goal, (wall_xy, wall_half, jp.zeros(wall_ok.shape), wall_ok), _no_pillars()
+
+
+def _no_pillars():
+    """The pillar fields (P = 0) of a family of boxes only."""
+    return jp.zeros((0, 2)), jp.zeros((0,)), jp.zeros((0,), bool)
+
+
 def sample_world(key: jax.Array, config: WorldConfig | str) -> World:
-    """A world of a sampled family (not "paper", whose world is its fixed layout: `Worlds`)
-    drawn from `key`; jit-able and vmappable. Its `id` is -1: `world_from_id` draws a world
-    that records its id."""
+    """A world of a sampled family (not "paper", whose world is its fixed layout: `Worlds`;
+    not "mix", drawn by id: `world_from_id`) drawn from `key`; jit-able and vmappable. Its
+    `id` is -1: `world_from_id` draws a world that records its id."""
     c = family(config)
     if c.kind == "fixed":
         raise ValueError('sample_world draws sampled families; the "paper" world is its layout')
+    if c.kind == "mixture":
+        raise ValueError(
+            "a mixture's worlds are drawn by id (world_from_id): its paper component's start "
+            "and goal come from the rectangles of the id's split"
+        )
     k_task, k_obstacles = jax.random.split(key)
-    start, goal = _start_goal(k_task, c)
-    make = _scatter if c.kind == "scatter" else _grid
-    (box_xy, box_half, yaw, box_ok), (pil_xy, radius, pil_ok) = make(k_obstacles, c)
+    if c.kind in ("walls", "maze"):
+        make = _walls if c.kind == "walls" else _maze
+        start, goal, boxes, pillars = make(k_obstacles, c)
+    else:
+        start, goal = _start_goal(k_task, c)
+        boxes, pillars = (_scatter if c.kind == "scatter" else _grid)(k_obstacles, c)
+    (box_xy, box_half, yaw, box_ok), (pil_xy, radius, pil_ok) = boxes, pillars
     for p in (start, goal):
         box_ok &= _box_clearance(box_xy, box_half, yaw, p) >= c.clearance_m
         pil_ok &= jp.linalg.norm(pil_xy - p, axis=-1) - radius >= c.clearance_m
@@ -223,9 +389,89 @@ def sample_world(key: jax.Array, config: WorldConfig | str) -> World:
 
 def world_from_id(world_id: jax.Array | int, config: WorldConfig | str) -> World:
     """The world with id `world_id` (an int32 >= 0; its lowest bit is its split: 0 train,
-    1 test): what an env of that split draws when it draws that id."""
+    1 test): what an env of that split draws when it draws that id. A mixture's is the world of
+    the same id of its family `family_index(world_id)`, padded to the mixture's (B, P)."""
     world_id = jp.asarray(world_id, jp.int32)
-    return sample_world(jax.random.PRNGKey(world_id), config).replace(id=world_id)
+    c = family(config)
+    if c.kind == "mixture":
+        return _mixture_world(world_id, c)
+    return sample_world(jax.random.PRNGKey(world_id), c).replace(id=world_id)
+
+
+def family_index(world_id: jax.Array | int, config: WorldConfig | str) -> jax.Array:
+    """The index () int32 into a mixture's `mixture` of the family of world `world_id`, drawn
+    by weight from the id (0 for any other family); jit-able."""
+    c = family(config)
+    if c.kind != "mixture":
+        return jp.zeros((), jp.int32)
+    key = jax.random.fold_in(jax.random.PRNGKey(jp.asarray(world_id, jp.int32)), MIX_STREAM)
+    weights = jp.asarray([w for _, w in c.components], jp.float32)
+    return jax.random.categorical(key, jp.log(weights)).astype(jp.int32)
+
+
+def family_names(ids, config: WorldConfig | str) -> np.ndarray:
+    """The family name (N,) of each world id (N,) of `config`'s worlds (e.g. `run_episodes(...)
+    ["world_id"]`, -1 for the fixed layout), on the host: a mixture's by `family_index`, else
+    the family's own, so outcomes break down by family."""
+    c = family(config)
+    ids = np.asarray(ids)
+    if c.kind != "mixture":
+        return np.full(ids.shape, c.family, dtype=object)
+    index = jax.jit(jax.vmap(lambda i: family_index(i, c)))(jp.asarray(ids, jp.int32))
+    return np.array([name for name, _ in c.mixture], dtype=object)[np.asarray(index)]
+
+
+def _mixture_world(world_id: jax.Array, c: WorldConfig) -> World:
+    """World `world_id` of mixture `c`: its family's (`family_index`) world of the same id."""
+    key = jax.random.PRNGKey(world_id)
+    b, p = c.max_boxes, c.max_pillars
+
+    def draw(part: WorldConfig):
+        def one(key, split_bit):
+            if part.kind == "fixed":
+                w = _fixed_world(key, split_bit, part.layout)
+            else:
+                w = sample_world(key, part)
+            return _pad(w, b, p)
+
+        return one
+
+    branches = [draw(part) for part, _ in c.components]
+    world = jax.lax.switch(family_index(world_id, c), branches, key, world_id % 2)
+    return world.replace(id=world_id)
+
+
+def _fixed_world(key: jax.Array, split_bit: jax.Array, layout: Layout) -> World:
+    """The fixed `layout` as a sampled world: start and goal from the rectangles of split
+    `split_bit` () (0 train, 1 test), drawn as the fixed family draws them
+    (`task.sample_start_goal`)."""
+    k_task, _ = jax.random.split(key)
+    rects = [jp.asarray(np.stack([r.as_array() for r in layout.rects(split)])) for split in SPLITS]
+    start, goal = jax.lax.switch(
+        split_bit, [lambda k, r=r: task.sample_start_goal(k, r, 0.0) for r in rects], k_task
+    )
+    return from_layout(layout, start[:2], goal[:2])
+
+
+def _pad(world: World, boxes: int, pillars: int) -> World:
+    """`world` with invalid slots appended up to `boxes` boxes and `pillars` pillars."""
+
+    def fill(x, n, value):
+        extra = jp.full((n - x.shape[0], *x.shape[1:]), value, x.dtype)
+        return jp.concatenate([x, extra])
+
+    nb, npl = boxes, pillars
+    return world.replace(
+        box_xy=fill(world.box_xy, nb, 0.0),
+        box_half=fill(world.box_half, nb, _PAD_M),
+        box_yaw=fill(world.box_yaw, nb, 0.0),
+        box_height=fill(world.box_height, nb, 4 * _PAD_M),
+        box_valid=fill(world.box_valid, nb, False),
+        pillar_xy=fill(world.pillar_xy, npl, 0.0),
+        pillar_radius=fill(world.pillar_radius, npl, _PAD_M),
+        pillar_height=fill(world.pillar_height, npl, 4 * _PAD_M),
+        pillar_valid=fill(world.pillar_valid, npl, False),
+    )
 
 
 def from_ids(ids, config: WorldConfig | str) -> World:
