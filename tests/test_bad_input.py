@@ -103,7 +103,11 @@ CASES = [
     (["--env.world.family", "x"], ["unknown flag --env.world.family"]),
     (["--env.split", "test"], ["unknown flag --env.split"]),
     # the held-out world families
-    (["--world", "forest"], ["--world forest is a held-out family", "('paper', 'random')"]),
+    (
+        ["--world", "forest"],
+        ["--world forest is a held-out family", "('paper', 'random', 'dense', 'walls', 'mix')"],
+    ),
+    (["--world", "maze"], ["--world maze is a held-out family", "--world maze`"]),
     (["--world", "city"], ["--world city is a held-out family", "--world city`"]),
     # run directories
     (["--out", "FILE"], ["--out", "cannot be written: is a file, not a directory"]),

@@ -21,6 +21,7 @@ MAX_DIFFERENT = 2  # episodes that may end otherwise (CPU vs GPU float rounding 
 
 # the family each shipped policy is checked on: held-out random worlds for both (one compile)
 FAMILY = "random"
+RECORDED = ("paper", "random", "forest", "city")  # the families their figures were flown on
 
 
 def _record(name: str) -> dict:
@@ -32,7 +33,7 @@ def test_the_documented_policies_are_shipped_with_their_figures():
     for name in SHIPPED:
         record = _record(name)
         assert record["eval_key"] == EVAL_KEY
-        for fam in uav_rl.FAMILIES:
+        for fam in RECORDED:
             seed0 = record["held_out"][fam]["seed_index_0"]
             assert len(seed0["outcomes_first_100"]) == 100
             assert seed0["num_episodes"] >= 1000

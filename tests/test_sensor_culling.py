@@ -15,6 +15,11 @@ from uav_rl.config import ConfigError, EnvConfig
 
 FAMILIES = ("paper", "random", "forest", "city")
 SIZES = ((9, 12), (32, 32), (48, 64))
+CASES = [(f, s, 4) for f in FAMILIES for s in SIZES] + [
+    # one small size each (compiles cost); the maze's long walls reach many tiles
+    (f, (9, 12), 8 if f == "maze" else 4)
+    for f in ("dense", "walls", "maze", "mix")
+]
 
 
 def _random_poses(n, seed, half=13.0):
@@ -43,14 +48,15 @@ def _images(env, n, seed, tiles, candidates):
     return jax.jit(jax.vmap(both))(world, pos, quat)
 
 
-@pytest.mark.parametrize("family", FAMILIES)
-@pytest.mark.parametrize("size", SIZES, ids=lambda s: f"{s[0]}x{s[1]}")
-def test_culled_equals_full_where_no_tile_overflows(family, size):
+@pytest.mark.parametrize(
+    ("family", "size", "candidates"), CASES, ids=[f"{f}-{s[0]}x{s[1]}" for f, s, _ in CASES]
+)
+def test_culled_equals_full_where_no_tile_overflows(family, size, candidates):
     """Every family, several image sizes, poses anywhere (inside obstacles too) with roll and
     pitch: the culled image equals the full one wherever it does not overflow (to float32
     rounding: the same formulas on gathered operands, compiled in another fusion), and few do."""
     env = uav_rl.make_env(world=family, image_rows=size[0], image_cols=size[1])
-    full, culled, overflow = (np.asarray(x) for x in _images(env, 48, 1, (1, 16), 4))
+    full, culled, overflow = (np.asarray(x) for x in _images(env, 48, 1, (1, 16), candidates))
     ok = ~overflow
     assert ok.mean() > 0.7
     np.testing.assert_allclose(culled[ok], full[ok], rtol=0, atol=1e-4)

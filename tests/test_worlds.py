@@ -15,7 +15,8 @@ from uav_rl import collision, scene, sensor, worlds
 from uav_rl.config import EnvConfig
 from uav_rl.validation import ConfigError
 
-SAMPLED = ("random", "forest", "city")
+SAMPLED = ("random", "forest", "city", "dense", "walls", "maze")
+STRUCTURED = ("dense", "walls", "maze")  # the oracle flies every one of their 64 worlds
 
 
 @pytest.fixture(scope="module")
@@ -23,6 +24,15 @@ def many_worlds():
     """64 worlds of each sampled family (test-split ids), drawn on the device."""
     ids = 2 * jp.arange(64) + 1
     return {f: jax.jit(jax.vmap(lambda i, f=f: worlds.world_from_id(i, f)))(ids) for f in SAMPLED}
+
+
+@pytest.fixture(scope="module")
+def many_layouts(many_worlds):
+    """The host `Layout` of each of `many_worlds`."""
+    return {
+        f: [worlds.to_layout(worlds.index(jax.device_get(w), i)) for i in range(64)]
+        for f, w in many_worlds.items()
+    }
 
 
 @pytest.mark.parametrize("name", SAMPLED)
@@ -34,7 +44,12 @@ def test_sampled_worlds_keep_their_promises(many_worlds, name):
     assert np.all(np.linalg.norm(w.goal - w.start, axis=-1) >= c.min_start_goal_m - 1e-5)
     assert w.box_xy.shape == (64, c.max_boxes, 2) and w.pillar_xy.shape == (64, c.max_pillars, 2)
     counts = np.asarray(w.box_valid.sum(-1) + w.pillar_valid.sum(-1))
-    assert counts.min() > 0 and len(np.unique(counts)) > 3  # counts vary, shapes do not
+    if name == "maze":  # a spanning tree of n^2 cells opens n^2 - 1 of the 2n(n - 1) edges
+        n = c.maze_cells
+        assert np.all(counts == 2 * n * (n - 1) - (n * n - 1) + 4)
+        assert len({tuple(v) for v in np.asarray(w.box_valid)}) == 64  # 64 different mazes
+    else:
+        assert counts.min() > 0 and len(np.unique(counts)) > 3  # counts vary, shapes do not
     for i in range(64):
         lay = worlds.to_layout(worlds.index(w, i))
         assert lay.num_obstacles == counts[i]
@@ -53,6 +68,93 @@ def test_city_streets_keep_their_width(many_worlds):
     # every building stays inside its block less half the narrowest street
     inner = cell / 2 - c.city_street_m[0] / 2 + 1e-4
     assert np.all(np.abs(w.box_xy - block) + w.box_half <= inner)
+
+
+PINNED = {
+    "random": [26, 29, 27, 26, 16],
+    "forest": [63, 58, 48, 66, 60],
+    "city": [29, 26, 27, 24, 28],
+}
+"""Obstacle counts of worlds `PINNED_IDS` of the families that existed before walls, maze and
+the mixture: adding a family or a field leaves every existing family's worlds as they were."""
+PINNED_IDS = (0, 1, 7, 42, 1001)
+
+
+@pytest.mark.parametrize("name", PINNED)
+def test_existing_families_draw_the_worlds_they_drew(name):
+    w = worlds.from_ids(np.array(PINNED_IDS), name)
+    assert [int(n) for n in w.num_obstacles] == PINNED[name]
+    np.testing.assert_allclose(w.start[0], [-5.8666, 7.7786], atol=1e-4)
+    np.testing.assert_allclose(w.start[1], [-0.0490, -6.1573], atol=1e-4)
+
+
+@pytest.mark.parametrize("name", STRUCTURED)
+def test_the_oracle_flies_every_world(many_worlds, many_layouts, name):
+    """A shortest path (the quad's radius clear of every obstacle) exists in each of 64
+    worlds; through the walls and the maze it detours well away from the straight line."""
+    from uav_rl import planner
+
+    w = jax.device_get(many_worlds[name])
+    paths = planner.plan_each(many_layouts[name], w.start, w.goal, 0.3, workers=1)
+    assert all(p is not None for p in paths), [i for i, p in enumerate(paths) if p is None]
+    ratio = np.array([planner.path_length(p) for p in paths]) / np.linalg.norm(
+        w.goal - w.start, axis=-1
+    )
+    assert np.all(ratio >= 1 - 1e-5)
+    if name != "dense":
+        assert np.median(ratio) > 1.2
+
+
+def test_walls_block_the_straight_line_and_keep_their_gaps(many_worlds, many_layouts):
+    """Start before the first row, goal beyond the last: the straight line meets a wall in
+    (nearly) every world; the rows run edge to edge, each a gap of `walls_gap_m` or more."""
+    c = worlds.FAMILIES["walls"]
+    w = jax.device_get(many_worlds["walls"])
+    t = np.linspace(0, 1, 400)[:, None]
+    blocked = [
+        lay.clearance(w.start[i] + t * (w.goal[i] - w.start[i])).min() < 0
+        for i, lay in enumerate(many_layouts["walls"])
+    ]
+    assert np.mean(blocked) >= 0.95
+    assert np.all(np.linalg.norm(w.goal - w.start, axis=-1) >= 2 * c.walls_reach_m)
+    for lay in many_layouts["walls"][:16]:
+        # each row: boxes along one line, ends at the arena's edges, gaps between them
+        across = 0 if lay.boxes[0].half_x_m < lay.boxes[0].half_y_m else 1  # rows along y or x
+        rows: dict[float, list] = {}
+        for b in lay.boxes:
+            at = round((b.x_m, b.y_m)[across], 3)
+            rows.setdefault(at, []).append(b)
+        assert c.walls_rows[0] <= len(rows) <= c.walls_rows[1]
+        for row in rows.values():
+            spans = sorted(
+                (b.y_m - b.half_y_m, b.y_m + b.half_y_m)
+                if across == 0
+                else (b.x_m - b.half_x_m, b.x_m + b.half_x_m)
+                for b in row
+            )
+            assert spans[0][0] == pytest.approx(-c.half_extent_m, abs=1e-4)
+            assert spans[-1][1] == pytest.approx(c.half_extent_m, abs=1e-4)
+            gaps = [b[0] - a[1] for a, b in zip(spans, spans[1:], strict=False)]
+            assert len(gaps) >= c.walls_gaps[0]
+            assert min(gaps) >= c.walls_gap_m[0] - 1e-4 and max(gaps) <= c.walls_gap_m[1] + 1e-4
+
+
+def test_maze_corridors_are_wide_and_connect_every_cell(many_worlds, many_layouts):
+    """Every cell's centre is half a corridor (>= 1.25 m) from every wall, and the oracle
+    reaches every cell from the start (the maze is one spanning tree)."""
+    from uav_rl import planner
+
+    c = worlds.FAMILIES["maze"]
+    n, cell = c.maze_cells, c.maze_cell_m
+    assert cell - c.wall_thickness_m >= 2.5
+    centres = -c.half_extent_m + cell * (np.stack(np.meshgrid(range(n), range(n)), -1) + 0.5)
+    centres = centres.reshape(-1, 2)
+    w = jax.device_get(many_worlds["maze"])
+    for i, lay in enumerate(many_layouts["maze"][:6]):
+        assert lay.clearance(centres).min() >= (cell - c.wall_thickness_m) / 2 - 1e-4
+        graph = planner.build_graph(lay, 0.3, 0.0)
+        paths = planner.plan(graph, np.repeat(w.start[i : i + 1], n * n, 0), centres)
+        assert all(p is not None for p in paths)
 
 
 def test_world_is_a_function_of_its_id():
@@ -190,6 +292,15 @@ def test_invalid_obstacles_are_invisible():
         (dict(edge_margin_m=0.0), "edge_margin_m"),
         (dict(height_m=1.0, pillar_radius_m=(0.2, 0.7)), "height_m"),
         (dict(family="city", city_street_m=(2.0, 6.0)), "city_street_m"),
+        (dict(rim_to_rim=1.5), "rim_to_rim"),
+        (dict(rim_to_rim=0.5, min_start_goal_m=25.0), "min_start_goal_m"),
+        (dict(family="walls", walls_rows=(3, 2)), "walls_rows"),
+        (dict(family="walls", walls_rows=(2, 12)), "walls_rows"),
+        (dict(family="walls", walls_gaps=(0, 2)), "walls_gaps"),
+        (dict(family="walls", walls_gap_m=(2.0, 7.0)), "walls_gap_m"),
+        (dict(family="walls", wall_thickness_m=0.0), "wall_thickness_m"),
+        (dict(family="maze", maze_cells=9), "maze_cells"),
+        (dict(family="maze", maze_cells=1), "maze_cells"),
     ],
 )
 def test_bad_world_config_names_the_field(change, field):

@@ -262,6 +262,23 @@ def shortest_paths(env: Env, episodes: dict[str, Any], workers: int | None = Non
     return lengths - cfg.goal_radius_m
 
 
+def summarize_by_family(
+    episodes: dict[str, np.ndarray],
+    families: np.ndarray,
+    shortest_path: np.ndarray | None = None,
+) -> dict[str, dict[str, Any]]:
+    """`summarize` of each family's episodes apart, {family: summary} in order of first
+    appearance; `families` (N,) names each episode's (`worlds.family_names(episodes
+    ["world_id"], env.config.world)`: a mixture's world ids say theirs)."""
+    families = np.asarray(families)
+    out = {}
+    for name in dict.fromkeys(families.tolist()):
+        mine = families == name
+        sub = {k: np.asarray(v)[mine] for k, v in episodes.items()}
+        out[name] = summarize(sub, None if shortest_path is None else shortest_path[mine])
+    return out
+
+
 def wilson_interval(successes: float, n: int, z: float = 1.96) -> tuple[float, float]:
     """Wilson score interval (lo, hi) for a rate of `successes` out of `n` trials;
     z = 1.96 gives 95 %."""

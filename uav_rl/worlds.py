@@ -45,6 +45,7 @@ fixed-world env of that same world (scene, renderer, planner and plots all work 
 from __future__ import annotations
 
 import abc
+import math
 import os
 from typing import TYPE_CHECKING
 
@@ -282,7 +283,8 @@ def _maze(key: jax.Array, c: WorldConfig):
     """A maze on a `maze_cells`^2 grid over the arena: a random spanning tree of the cells
     (Kruskal's algorithm on uniform random edge weights), a wall on every grid edge it does not
     cross and around the arena; the start in a uniform cell, the goal in a uniform one of the
-    cells at least half the tree's greatest distance from it (in cells), each shifted inside its
+    cells at least half the tree's greatest distance from it (in cells) and `min_start_goal_m`
+    away in a straight line (else the farthest cell in a straight line), each shifted inside its
     cell by up to what keeps it `clearance_m` (+ 0.1 m) from the walls. (start, goal, box
     fields, pillar fields) before clearing; E = 2 n (n - 1) inner wall slots, then the four
     outer ones."""
@@ -305,17 +307,20 @@ def _maze(key: jax.Array, c: WorldConfig):
 
     _, carved = jax.lax.fori_loop(0, num_edges, join, (jp.arange(n * n), jp.zeros(num_edges, bool)))
     first = jax.random.randint(k_start, (), 0, n * n)
-    far = n * n  # beyond any distance in the tree
+    beyond = n * n  # more than any distance in the tree
 
     def relax(_, d):  # one step of every tree edge, both ways
-        d = d.at[cell_a].min(jp.where(carved, d[cell_b] + 1, far))
-        return d.at[cell_b].min(jp.where(carved, d[cell_a] + 1, far))
+        d = d.at[cell_a].min(jp.where(carved, d[cell_b] + 1, beyond))
+        return d.at[cell_b].min(jp.where(carved, d[cell_a] + 1, beyond))
 
-    dist = jax.lax.fori_loop(0, n * n - 1, relax, jp.where(jp.arange(n * n) == first, 0, far))
-    apart = 2 * dist >= jp.max(dist)
-    last = jp.argmax(jp.where(apart, jax.random.uniform(k_goal, (n * n,)), -1.0))
+    dist = jax.lax.fori_loop(0, n * n - 1, relax, jp.where(jp.arange(n * n) == first, 0, beyond))
     centres = -h + cell * (jp.stack([i.ravel(), j.ravel()], -1) + 0.5)  # (n^2, 2)
     room = max((cell - t) / 2 - c.clearance_m - 0.1, 0.0)
+    # far along the maze, and far enough in a straight line whatever the shifts
+    apart = jp.linalg.norm(centres - centres[first], axis=-1)
+    far = (2 * dist >= jp.max(dist)) & (apart >= c.min_start_goal_m + 2 * math.sqrt(2) * room)
+    pick = jp.argmax(jp.where(far, jax.random.uniform(k_goal, (n * n,)), -1.0))
+    last = jp.where(jp.any(far), pick, jp.argmax(apart))
     shift = jax.random.uniform(k_shift, (2, 2), minval=-room, maxval=room)
     a = h - c.edge_margin_m
     start = jp.clip(centres[first] + shift[0], -a, a)

@@ -17,8 +17,8 @@ from uav_rl.config import SPLITS
 from uav_rl.validation import ConfigError
 
 WORLD_ERROR = (
-    "--world must be one of ('paper', 'random', 'forest', 'city') or a world file (.json, .yaml, "
-    ".yml, .xml: docs/worlds.md); got 'moon'"
+    "--world must be one of ('paper', 'random', 'forest', 'city', 'dense', 'walls', 'maze', "
+    "'mix') or a world file (.json, .yaml, .yml, .xml: docs/worlds.md); got 'moon'"
 )
 EXAMPLE = pathlib.Path(__file__).resolve().parents[2] / "examples" / "worlds" / "slalom.json"
 COMMANDS = {  # command -> argv that flies without a run
@@ -76,7 +76,7 @@ def test_a_world_file_names_outputs_by_its_stem():
 def test_train_refuses_a_held_out_family(family, capsys):
     line = error_line(train_cli, ["--world", family], capsys)
     assert line.startswith(f"--world {family} is a held-out family, kept for evaluation"), line
-    assert "train on one of ('paper', 'random')" in line
+    assert "train on one of ('paper', 'random', 'dense', 'walls', 'mix')" in line
     assert f"python -m uav_rl.evaluate RUN --world {family}" in line
 
 

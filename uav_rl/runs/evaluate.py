@@ -19,7 +19,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from uav_rl import evaluation
+from uav_rl import evaluation, worlds
 from uav_rl.env import Env
 from uav_rl.evaluation import EVAL_KEY
 from uav_rl.ppo import networks as nets
@@ -48,8 +48,9 @@ def evaluate_params(
 ) -> dict[str, Any]:
     """Runs `num_episodes + extra_episodes` episodes of each seed's policy (`networks` with
     `params` with a leading seed axis [S]; seed s is named `seed + s`) on `env`. Returns
-    summaries: the whole, and the first `num_episodes` ("first") and the rest ("extra") apart;
-    over seeds, rates are averaged. One compiled rollout serves every seed."""
+    summaries: the whole, and the first `num_episodes` ("first") and the rest ("extra") apart,
+    and on a mixture of families each family apart ("families"); over seeds, rates are
+    averaged. One compiled rollout serves every seed."""
     split = env.config.split
     total = num_episodes + extra_episodes
     num_seeds = jax.tree.leaves(params)[0].shape[0]
@@ -70,6 +71,9 @@ def evaluate_params(
             for name, sl in sets.items()
             if sl.stop > sl.start
         }
+        if env.config.world.kind == "mixture":  # each family of the mix apart
+            names = worlds.family_names(eps["world_id"], env.config.world)
+            rec["families"] = evaluation.summarize_by_family(eps, names, shortest)
         rec["eval_wall_s"] = wall
         per_seed.append(rec)
         first = rec["sets"].get("first", rec)
