@@ -70,22 +70,18 @@ def test_city_streets_keep_their_width(many_worlds):
     assert np.all(np.abs(w.box_xy - block) + w.box_half <= inner)
 
 
-PINNED = {
-    "random": [26, 29, 27, 26, 16],
-    "forest": [63, 58, 48, 66, 60],
-    "city": [29, 26, 27, 24, 28],
-}
-"""Obstacle counts of worlds `PINNED_IDS` of the families that existed before walls, maze and
-the mixture: adding a family or a field leaves every existing family's worlds as they were."""
-PINNED_IDS = (0, 1, 7, 42, 1001)
+PINNED = {"random": [29, 27, 27, 26], "forest": [58, 48, 64, 54], "city": [26, 27, 29, 29]}
+"""Obstacle counts of worlds 1, 7, 41 and 101 (`many_worlds` 0, 3, 20, 50) of the families
+that existed before dense, walls, maze and the mixture, drawn by the code before them: adding a
+family or a field leaves every existing family's worlds as they were."""
 
 
 @pytest.mark.parametrize("name", PINNED)
-def test_existing_families_draw_the_worlds_they_drew(name):
-    w = worlds.from_ids(np.array(PINNED_IDS), name)
-    assert [int(n) for n in w.num_obstacles] == PINNED[name]
-    np.testing.assert_allclose(w.start[0], [-5.8666, 7.7786], atol=1e-4)
-    np.testing.assert_allclose(w.start[1], [-0.0490, -6.1573], atol=1e-4)
+def test_existing_families_draw_the_worlds_they_drew(many_worlds, name):
+    w = jax.device_get(many_worlds[name])
+    assert [int(n) for n in w.num_obstacles[[0, 3, 20, 50]]] == PINNED[name]
+    np.testing.assert_allclose(w.start[[0, 3]], [[-0.0490, -6.1573], [-8.4007, 6.8841]], atol=1e-4)
+    np.testing.assert_allclose(w.goal[0], [-6.2783, 8.9746], atol=1e-4)
 
 
 @pytest.mark.parametrize("name", STRUCTURED)

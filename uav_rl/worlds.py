@@ -45,6 +45,7 @@ fixed-world env of that same world (scene, renderer, planner and plots all work 
 from __future__ import annotations
 
 import abc
+import functools
 import math
 import os
 from typing import TYPE_CHECKING
@@ -422,7 +423,7 @@ def family_names(ids, config: WorldConfig | str) -> np.ndarray:
     ids = np.asarray(ids)
     if c.kind != "mixture":
         return np.full(ids.shape, c.family, dtype=object)
-    index = jax.jit(jax.vmap(lambda i: family_index(i, c)))(jp.asarray(ids, jp.int32))
+    index = _batched(family_index, c)(jp.asarray(ids, jp.int32))
     return np.array([name for name, _ in c.mixture], dtype=object)[np.asarray(index)]
 
 
@@ -481,9 +482,14 @@ def _pad(world: World, boxes: int, pillars: int) -> World:
 
 def from_ids(ids, config: WorldConfig | str) -> World:
     """The worlds (N,) of world ids (N,) (e.g. `run_episodes(...)["world_id"]`), on the host."""
-    c = family(config)
-    draw = jax.jit(jax.vmap(lambda i: world_from_id(i, c)))
+    draw = _batched(world_from_id, family(config))
     return jax.device_get(draw(jp.asarray(np.asarray(ids), jp.int32)))
+
+
+@functools.cache
+def _batched(fn, c: WorldConfig):
+    """`fn(ids, c)` for a batch of ids, compiled once per function, config and batch size."""
+    return jax.jit(jax.vmap(lambda i: fn(i, c)))
 
 
 def from_layout(layout: Layout, start: jax.Array, goal: jax.Array) -> World:
