@@ -6,7 +6,8 @@ every run (key fold_in(key(EVAL_KEY), i), as `uav_rl.render`'s default `--eval-k
 
     --episodes N                  episodes (100)
     --split test|train            start/goal rectangles, or training / held-out worlds (test)
-    --world FAMILY                paper, random, forest or city; default the run's own
+    --world FAMILY                a family of `worlds.FAMILIES` (paper, random, forest, city,
+                                  dense, walls, maze, mix); default the run's own
     --deterministic|--stochastic  argmax actions (default) or sampled ones
     --seed-index K                evaluate seed K of the run only; default every seed (a shipped
                                   policy has 3)

@@ -5,8 +5,9 @@
 
     --episodes N                  episodes drawn (the paper's 100)
     --split test|train            start/goal rectangles, or training / held-out worlds (test)
-    --world FAMILY                paper, random, forest or city; default the run's own (in
-                                  sampled worlds the first 9 episodes, each over its world)
+    --world FAMILY                paper, random, forest, city, dense, walls, maze or mix;
+                                  default the run's own (in sampled worlds the first 9
+                                  episodes, each over its world)
     --deterministic|--stochastic  argmax actions (default) or sampled ones
     --seed-index K                which seed of the run flies; default 0 (one seed, where
                                   `python -m uav_rl.evaluate` flies every seed)

@@ -4,7 +4,7 @@
     python -m uav_rl.record oracle --world examples/worlds/slalom.json --episodes 3 --out f.mcap
 
 POLICY is a run directory, a shipped policy (`pretrained:NAME`) or a baseline (greedy, oracle).
-`--world` is a family (paper, random, forest, city) or a world file (`uav_rl.world_files`);
+`--world` is a family of `worlds.FAMILIES` or a world file (`uav_rl.world_files`);
 default the run's own (the paper's for a baseline). Episode i is episode i of `python -m
 uav_rl.evaluate` with the same `--eval-key`. The topics are `uav_rl.bags.TOPICS` (/uav/depth,
 /uav/odom, /uav/cmd_vel, /uav/goal, /uav/obstacles; `uav_rl/bags.py` documents each). Needs
@@ -37,7 +37,7 @@ class RecordArgs:
     out: pathlib.Path
     """The MCAP file to write (.mcap)."""
     world: str | None = None
-    """A world family (paper, random, forest, city) or a world file; default the run's own."""
+    """A world family (`worlds.FAMILIES`) or a world file; default the run's own."""
     episodes: int = 1
     """Episodes to fly, one after another in the bag."""
     split: Literal["train", "test"] = "test"

@@ -5,7 +5,8 @@
 
     --episodes N                  episodes, one after another (3)
     --split test|train            start/goal rectangles, or training / held-out worlds (test)
-    --world FAMILY                paper, random, forest or city; default the run's own
+    --world FAMILY                a family of `worlds.FAMILIES` (paper, random, forest, city,
+                                  dense, walls, maze, mix); default the run's own
     --deterministic|--stochastic  argmax actions (default) or sampled ones
     --seed-index K                which seed of the run flies; default 0 (one seed, where
                                   `python -m uav_rl.evaluate` flies every seed)

@@ -35,7 +35,8 @@ class ExportArgs:
     """Write a world (a generated one, the paper's, or a world file's) to a world file."""
 
     world: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="WORLD")]
-    """A world family (paper, random, forest, city) or a world file."""
+    """A world family (paper, random, forest, city, dense, walls, maze, mix) or a world
+    file."""
     out: pathlib.Path
     """The file to write; its suffix picks the format: .json, .yaml, .yml, .xml, .mjcf, .sdf."""
     id: int | None = None

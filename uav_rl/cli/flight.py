@@ -53,9 +53,9 @@ class FlightArgs:
     split: Split = "test"
     """Start/goal rectangles (or, for sampled worlds, training or held-out worlds)."""
     world: WorldName = None
-    """World to fly: a family (paper, random, forest, city: each episode drawn in its own
-    world) or a world file (.json, .yaml, .xml; docs/worlds.md); default the run's own (the
-    paper's for a baseline)."""
+    """World to fly: a family (paper, random, forest, city, dense, walls, maze, mix: each
+    episode but the paper's drawn in its own world) or a world file (.json, .yaml, .xml;
+    docs/worlds.md); default the run's own (the paper's for a baseline)."""
     stochastic: bool = False
     """Sampled actions (--stochastic, RLlib's default) instead of argmax ones (--deterministic,
     the default)."""

@@ -53,7 +53,7 @@ class SimArgs(DdsArgs):
     and /clock out; velocity commands (geometry_msgs/Twist on /uav/cmd_vel) in."""
 
     world: WorldName = None
-    """World family (paper, random, forest, city); default the paper's (or --env-of's)."""
+    """World family (`worlds.FAMILIES`); default the paper's (or --env-of's)."""
     split: Split = "test"
     """Start/goal rectangles (or, for sampled worlds, training or held-out worlds)."""
     seed: int = EVAL_KEY
