@@ -103,7 +103,8 @@ def test_the_oracle_flies_every_world(many_worlds, many_layouts, name):
 
 def test_walls_block_the_straight_line_and_keep_their_gaps(many_worlds, many_layouts):
     """Start before the first row, goal beyond the last: the straight line meets a wall in
-    (nearly) every world; the rows run edge to edge, each a gap of `walls_gap_m` or more."""
+    (nearly) every world; the rows run edge to edge, their gaps `walls_gap_m` wide and never
+    in line with a neighbouring row's."""
     c = worlds.FAMILIES["walls"]
     w = jax.device_get(many_worlds["walls"])
     t = np.linspace(0, 1, 400)[:, None]
@@ -121,7 +122,8 @@ def test_walls_block_the_straight_line_and_keep_their_gaps(many_worlds, many_lay
             at = round((b.x_m, b.y_m)[across], 3)
             rows.setdefault(at, []).append(b)
         assert c.walls_rows[0] <= len(rows) <= c.walls_rows[1]
-        for row in rows.values():
+        openings = []  # each row's gaps (from, to) along the row, rows in order
+        for _, row in sorted(rows.items()):
             spans = sorted(
                 (b.y_m - b.half_y_m, b.y_m + b.half_y_m)
                 if across == 0
@@ -130,9 +132,15 @@ def test_walls_block_the_straight_line_and_keep_their_gaps(many_worlds, many_lay
             )
             assert spans[0][0] == pytest.approx(-c.half_extent_m, abs=1e-4)
             assert spans[-1][1] == pytest.approx(c.half_extent_m, abs=1e-4)
-            gaps = [b[0] - a[1] for a, b in zip(spans, spans[1:], strict=False)]
+            gaps = [(a[1], b[0]) for a, b in zip(spans, spans[1:], strict=False)]
+            widths = [hi - lo for lo, hi in gaps]
             assert len(gaps) >= c.walls_gaps[0]
-            assert min(gaps) >= c.walls_gap_m[0] - 1e-4 and max(gaps) <= c.walls_gap_m[1] + 1e-4
+            assert min(widths) >= c.walls_gap_m[0] - 1e-4
+            assert max(widths) <= c.walls_gap_m[1] + 1e-4
+            openings.append(gaps)
+        for here, there in zip(openings, openings[1:], strict=False):
+            for lo, hi in here:
+                assert all(hi <= lo2 or hi2 <= lo for lo2, hi2 in there)
 
 
 def test_maze_corridors_are_wide_and_connect_every_cell(many_worlds, many_layouts):
