@@ -34,8 +34,9 @@ WALLS_BAND_M = 1.0
 class WorldConfig:
     """How a family's worlds are drawn. Ranges are (low, high), both inclusive; fields that a
     family's generator does not use are ignored by it (`city_*` outside "city", `walls_*`
-    outside "walls", counts and sizes for "paper", `layout` outside it, `mixture` outside
-    "mix"). `FAMILIES` holds the documented defaults of each family."""
+    outside "walls", `maze_cells` outside "maze", counts and sizes for "paper", `layout`
+    outside it, `mixture` outside "mix", whose components are `FAMILIES`' own configs).
+    `FAMILIES` holds the documented defaults of each family."""
 
     family: str = "paper"
     """One of `KINDS`: "paper" (the fixed `layout`), "random", "forest", "city", "dense",

@@ -210,7 +210,7 @@ def _walls(key: jax.Array, c: WorldConfig):
     fields, pillar fields) before clearing. Row r of a world's n is (G + 1) box slots: the
     walls between its g gaps and the arena's edges, from edge to edge. The goal is the first of
     `_CANDIDATES` whose straight line from the start meets a wall (the first if none does)."""
-    k = jax.random.split(key, 9)
+    k = jax.random.split(key, 10)
     rows_max, gaps_max = c.walls_rows[1], c.walls_gaps[1]
     h, a, t = c.half_extent_m, c.half_extent_m - c.edge_margin_m, c.wall_thickness_m
     n = jax.random.randint(k[0], (), c.walls_rows[0], rows_max + 1)
@@ -260,7 +260,7 @@ def _walls(key: jax.Array, c: WorldConfig):
     blocked = ~jp.all(row_open, -1)  # (K,)
     goal = cand[jp.argmax(blocked)]
     # the whole world turned by turn x 90 degrees (exactly: a swap and signs)
-    turn = jax.random.randint(jax.random.fold_in(key, 1), (), 0, 4)
+    turn = jax.random.randint(k[9], (), 0, 4)
     cos = jp.array([1.0, 0.0, -1.0, 0.0])[turn]
     sin = jp.array([0.0, 1.0, 0.0, -1.0])[turn]
 
@@ -466,17 +466,16 @@ def _pad(world: World, boxes: int, pillars: int) -> World:
         extra = jp.full((n - x.shape[0], *x.shape[1:]), value, x.dtype)
         return jp.concatenate([x, extra])
 
-    nb, npl = boxes, pillars
     return world.replace(
-        box_xy=fill(world.box_xy, nb, 0.0),
-        box_half=fill(world.box_half, nb, _PAD_M),
-        box_yaw=fill(world.box_yaw, nb, 0.0),
-        box_height=fill(world.box_height, nb, 4 * _PAD_M),
-        box_valid=fill(world.box_valid, nb, False),
-        pillar_xy=fill(world.pillar_xy, npl, 0.0),
-        pillar_radius=fill(world.pillar_radius, npl, _PAD_M),
-        pillar_height=fill(world.pillar_height, npl, 4 * _PAD_M),
-        pillar_valid=fill(world.pillar_valid, npl, False),
+        box_xy=fill(world.box_xy, boxes, 0.0),
+        box_half=fill(world.box_half, boxes, _PAD_M),
+        box_yaw=fill(world.box_yaw, boxes, 0.0),
+        box_height=fill(world.box_height, boxes, 4 * _PAD_M),
+        box_valid=fill(world.box_valid, boxes, False),
+        pillar_xy=fill(world.pillar_xy, pillars, 0.0),
+        pillar_radius=fill(world.pillar_radius, pillars, _PAD_M),
+        pillar_height=fill(world.pillar_height, pillars, 4 * _PAD_M),
+        pillar_valid=fill(world.pillar_valid, pillars, False),
     )
 
 
