@@ -16,9 +16,10 @@ from uav_rl.config import ConfigError, EnvConfig
 FAMILIES = ("paper", "random", "forest", "city")
 SIZES = ((9, 12), (32, 32), (48, 64))
 CASES = [(f, s, 4) for f in FAMILIES for s in SIZES] + [
-    # one small size each (compiles cost); the maze's long walls reach many tiles
-    (f, (9, 12), 8 if f == "maze" else 4)
-    for f in ("dense", "walls", "maze", "mix")
+    # one small size each (compiles cost): the mix's worlds are paper, random, dense and walls
+    # ones; the maze's long walls reach many tiles (with 4 candidates 2 images in 3 overflow)
+    ("mix", (9, 12), 4),
+    ("maze", (9, 12), 8),
 ]
 
 
