@@ -79,7 +79,7 @@ family or a field leaves every existing family's worlds as they were."""
 @pytest.mark.parametrize("name", PINNED)
 def test_existing_families_draw_the_worlds_they_drew(many_worlds, name):
     w = jax.device_get(many_worlds[name])
-    assert [int(n) for n in w.num_obstacles[[0, 3, 20, 50]]] == PINNED[name]
+    assert np.asarray(w.num_obstacles)[[0, 3, 20, 50]].tolist() == PINNED[name]
     np.testing.assert_allclose(w.start[[0, 3]], [[-0.0490, -6.1573], [-8.4007, 6.8841]], atol=1e-4)
     np.testing.assert_allclose(w.goal[0], [-6.2783, 8.9746], atol=1e-4)
 
