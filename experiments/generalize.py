@@ -1,7 +1,9 @@
-"""Generalisation to worlds never seen in training: a paper-world policy against random-world
-policies on held-out episodes of every world family, with the greedy and oracle baselines.
+"""Generalisation to worlds never seen in training: a paper-world policy, random-world
+policies and the general policy (the training mixture under realistic imperfections) on
+held-out episodes of every world family, with the greedy and oracle baselines.
 
-    python experiments/generalize.py                     # train 3 policies x 3 seeds, evaluate
+    python experiments/generalize.py                     # train every policy x 3 seeds, evaluate
+    python experiments/generalize.py --policies general general-gru --conditions ideal realistic
     python experiments/generalize.py --phase train       # only train (run dirs in --runs-dir)
     python experiments/generalize.py --phase eval        # only evaluate the runs in --runs-dir
     python experiments/generalize.py --smoke             # tiny CPU run of the whole protocol
@@ -10,12 +12,17 @@ Policies, each trained by `python -m uav_rl.train` in its own process (so "train
 start to trained, compile included), `--seeds` seeds vmapped in one program:
   paper-fast     `--preset fast`, the paper's fixed world;
   random         `--world random` (the `worlds` preset), a new random world every episode;
-  random-prev    the same with the previous action in the observation (`obs_prev_action`).
+  random-prev    the same with the previous action in the observation (`obs_prev_action`);
+  general        `--preset general`: the mixture (paper, random, dense, walls) under
+                 `config.REALISTIC`, the previous action observed;
+  general-gru    the same with a GRU in both networks (`--memory gru`).
 Evaluation: `--episodes` held-out episodes per family, argmax actions: the paper world's test
-split, and test-split worlds (odd world ids, never drawn in training) of "random" and of the
-families no policy trains on ("forest", "city"). Every policy flies the same episodes (episode i
-is key fold_in(key(EVAL_KEY), i)); SPL's reference is the shortest path in each episode's own
-world. The oracle's goal rate on each family says the episodes can be solved.
+split, and test-split worlds (odd world ids, never drawn in training) of the trained families
+and of those no policy trains on (forest, city, maze). Each `--conditions` entry flies them
+all again: ideal (every policy with its env's imperfections off, `EnvConfig.ideal`), realistic
+(`config.REALISTIC` drawn per episode). Every policy flies the same episodes (episode i is key
+fold_in(key(EVAL_KEY), i)); SPL's reference is the shortest path in each episode's own world.
+The oracle's goal rate on each family says the episodes can be solved.
 
 Writes experiments/results/generalize_<device>.json (or --out) with provenance inside.
 """
@@ -37,6 +44,7 @@ from common import HERE, RESULTS, device_slug, provenance, write_result
 
 import uav_rl
 from uav_rl import baselines, evaluation
+from uav_rl.config import REALISTIC
 from uav_rl.evaluation import EVAL_KEY
 from uav_rl.ppo.config import preset, preset_env
 from uav_rl.runs import checkpoint, policies
@@ -48,8 +56,13 @@ POLICIES = {  # name -> flags of `python -m uav_rl.train`, or the env of a world
     "paper-fast": ["--preset", "fast"],
     "random": ["--world", "random"],
     "random-prev": {"world": "random", "obs_prev_action": True},
+    "general": ["--preset", "general"],
+    "general-gru": ["--preset", "general", "--memory", "gru"],
 }
-FAMILIES = ("paper", "random", "forest", "city")
+FAMILIES = ("paper", "random", "forest", "city", "dense", "walls", "maze")
+CONDITIONS = {"ideal": {}, "realistic": REALISTIC}
+"""How the held-out episodes are flown: every policy with its env's imperfections off
+(`EnvConfig.ideal`), then set to `CONDITIONS[name]`."""
 
 SMOKE_FLAGS = [  # a whole protocol in minutes on 2 CPU cores; its numbers mean nothing
     "--num-envs", "16", "--train-batch-size", "256", "--minibatch-size", "64",
@@ -69,6 +82,10 @@ class Args:
     """Which policies to train and evaluate."""
     families: tuple[str, ...] = FAMILIES
     """Which world families to evaluate on."""
+    conditions: tuple[str, ...] = ("ideal",)
+    """How to fly them (`CONDITIONS`): ideal (no imperfection), realistic (`config.REALISTIC`:
+    the sensor's, camera's, timing's and airframe's, drawn per episode); each policy's own
+    randomisation is set aside first."""
     runs_dir: pathlib.Path = ROOT / "runs" / "generalize"
     """Where the training runs are written (train) and read (eval)."""
     out: pathlib.Path | None = None
@@ -209,13 +226,23 @@ def _env(config: uav_rl.EnvConfig) -> uav_rl.Env:
 
 
 def evaluate(args: Args, save=lambda results: None) -> dict:
+    """{condition: {family: row}} over `args.conditions` and `args.families`."""
+    out: dict = {}
+    for condition in args.conditions:
+        out[condition] = evaluate_condition(
+            args, CONDITIONS[condition], lambda r, c=condition: save({**out, c: r})
+        )
+    return out
+
+
+def evaluate_condition(args: Args, imperfections: dict, save=lambda results: None) -> dict:
     key = jax.random.key(EVAL_KEY)
     n = args.episodes
     results: dict = {}
     runs = {name: args.runs_dir / name for name in args.policies}
     for fam in args.families:
         t_fam = time.perf_counter()
-        held_out = dict(world=uav_rl.FAMILIES[fam], split="test")
+        held_out = dict(world=uav_rl.FAMILIES[fam], split="test", **imperfections)
         env = _env(uav_rl.EnvConfig(**held_out))
         row: dict = {}
         reference = None
@@ -234,7 +261,7 @@ def evaluate(args: Args, save=lambda results: None) -> dict:
                 shortest = evaluation.shortest_paths(env, eps)
             row[base] = _summary(eps, shortest)
         for name, run in runs.items():
-            penv = _env(policies.load_env_config(run).replace(**held_out))
+            penv = _env(policies.load_env_config(run).ideal().replace(**held_out))
             ppo = policies.load_config(run).ppo
             nets = policies.networks_for(ppo, penv.num_actions)
             params, _ = checkpoint.restore_params(run / "checkpoints")
@@ -296,18 +323,23 @@ def main(argv: list[str] | None = None) -> None:
         "episodes": args.episodes,
         "eval_key": EVAL_KEY,
         "policies": {name: _training(args.runs_dir / name) for name in args.policies},
-        "results": {},
+        "conditions": {c: CONDITIONS[c] for c in args.conditions},
         "complete": False,
         "smoke": args.smoke,
     }
 
-    def save(results: dict) -> None:  # after every family, so a cut-off run keeps what it did
-        result.update(results=results, wall_s=time.perf_counter() - t0)
+    def save(by_condition: dict) -> None:  # after every family: a cut-off run keeps its part
+        # "results" holds the ideal condition (the form earlier files have), and
+        # "results_<condition>" each other one
+        for condition, results in by_condition.items():
+            name = "results" if condition == "ideal" else f"results_{condition}"
+            result[name] = results
+        result["wall_s"] = time.perf_counter() - t0
         write_result(str(out), result)
 
-    evaluate(args, save)
+    by_condition = evaluate(args, save)
     result["complete"] = True
-    save(result["results"])
+    save(by_condition)
     print(f"wrote {out}")
 
 

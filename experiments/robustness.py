@@ -6,7 +6,7 @@ perturbation at a time, the rest of the env ideal.
     python experiments/robustness.py --smoke                          # tiny CPU check
 
 Every policy flies its own observation (its run's env config) with every randomisation field
-of `config.RANDOMISATION_FIELDS` at its default (off), then one perturbation swept over
+at its default (`EnvConfig.ideal`), then one perturbation swept over
 `PERTURBATIONS`' strengths: depth noise, pixel dropout, observation and action latency, a
 heavier airframe, a constant wind (through the realistic linear drag). Episodes are drawn on
 the test split of a mixture of the held-out families (the paper map's test rectangles and the
@@ -99,12 +99,6 @@ def held_out_world(families: tuple[str, ...]) -> worlds.WorldConfig:
     return worlds.FAMILIES["mix"].replace(mixture=tuple((f, 1.0) for f in families))
 
 
-def ideal(cfg: env_config.EnvConfig) -> env_config.EnvConfig:
-    """`cfg` with every randomisation field at its default (off)."""
-    default = env_config.EnvConfig()
-    return cfg.replace(**{f: getattr(default, f) for f in env_config.RANDOMISATION_FIELDS})
-
-
 def summary(eps: dict, names: np.ndarray) -> dict:
     """Goal rate with its Wilson interval, collision rate, pooled and per family."""
 
@@ -130,7 +124,7 @@ def sweep(args: Args, save=lambda results: None) -> dict:
     results: dict = {}
     for source in args.policies:
         run = policies.source_run(source)
-        base = ideal(policies.load_env_config(run)).replace(world=world, split="test")
+        base = policies.load_env_config(run).ideal().replace(world=world, split="test")
         if args.max_episode_steps:
             base = base.replace(max_episode_steps=args.max_episode_steps)
         rows: dict = {}

@@ -964,6 +964,12 @@ class EnvConfig:
     def replace(self, **changes) -> EnvConfig:
         return dataclasses.replace(self, **changes)
 
+    def ideal(self) -> EnvConfig:
+        """This config with every imperfection off (`RANDOMISATION_FIELDS` at their defaults):
+        the same task, observation and world, flown with an exact sensor, no latency and the
+        nominal airframe in still air."""
+        return self.replace(**{f: getattr(EnvConfig, f) for f in RANDOMISATION_FIELDS})
+
     def to_dict(self) -> dict:
         """JSON-able form; `from_dict` inverts it."""
         return dataclasses.asdict(self)

@@ -1,5 +1,5 @@
-"""Train PPO on the navigation task: `python -m uav_rl.train [--preset paper|fast|worlds|camera]
-[--world paper|random] [flags]`.
+"""Train PPO on the navigation task: `python -m uav_rl.train [--preset PRESET] [--world WORLD]
+[flags]`, PRESET one of paper, fast, worlds, camera, general.
 
 Every `TrainConfig` / `PPOConfig` field is a flag (`--num-envs`, `--lr`, ...) whose default
 comes from the preset, and every `EnvConfig` field but its world, split and compile option is a
@@ -14,9 +14,11 @@ actions. `--config-file FILE` takes the defaults from a JSON config (a run's con
 preset unless --preset or --config-file says otherwise; the test evaluation then flies held-out
 worlds of the same family. `--preset camera` trains a conv encoder (`--encoder cnn`) on a 64x64
 depth image of random worlds; its image size and world are its env's defaults, which
-`--env.image-rows`, `--env.image-cols` and `--world` override. The families forest and city
-are held out for evaluation (`python -m uav_rl.evaluate RUN --world forest`): `--world` refuses
-them.
+`--env.image-rows`, `--env.image-cols` and `--world` override. `--preset general` trains on
+the mixture of worlds (`--world mix`: paper, random, dense, walls) under every realistic
+imperfection of sensor, camera, timing and airframe (`config.REALISTIC`). The families forest,
+city and maze are held out for evaluation (`python -m uav_rl.evaluate RUN --world maze`):
+`--world` refuses them.
 
 `--memory gru` gives both networks a GRU (`--gru-size` units) between their hidden layers and
 their outputs, its hidden state carried through each episode (`PPOConfig.memory`); it trains on
@@ -92,9 +94,10 @@ class Args:
     env: EnvConfig = EnvConfig()
     """The env to train on: the preset's (or the --config-file's), its world --world's. Each
     field is checked by `EnvConfig` and recorded in RUN/config.json's env."""
-    preset: Literal["paper", "fast", "worlds", "camera"] = "paper"
+    preset: Literal[PRESETS] = "paper"
     """Which preset supplies the defaults: paper, fast, worlds (the default with a sampled
-    --world) or camera (a conv encoder on a 64x64 depth image of random worlds)."""
+    --world), camera (a conv encoder on a 64x64 depth image of random worlds) or general (the
+    training mixture of worlds under every realistic imperfection, `config.REALISTIC`)."""
     world: cli.TrainWorldName = None
     """The world to train on: paper (the fixed map), random (a new world every episode), or a
     world file (one fixed world: .json, .yaml, .xml, docs/worlds.md); forest and city are held

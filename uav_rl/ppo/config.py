@@ -13,13 +13,13 @@ import dataclasses
 from typing import Literal
 
 from uav_rl import worlds as world_families
-from uav_rl.config import EnvConfig
+from uav_rl.config import REALISTIC, EnvConfig
 from uav_rl.validation import ConfigError, is_real
 
 BATCH_MODES = ("complete_episodes", "truncate_episodes")
 ENCODERS = ("mlp", "cnn")
 MEMORIES = ("none", "gru")
-PRESETS = ("paper", "fast", "worlds", "camera")
+PRESETS = ("paper", "fast", "worlds", "camera", "general")
 PPO_TUPLES = ("hidden_sizes", "cnn_channels", "cnn_kernels", "cnn_strides")
 """`PPOConfig` fields that are tuples (JSON writes them as lists; the readers turn them back)."""
 PROCESS_FIELDS = ("coordinator_address", "num_processes", "process_id")
@@ -438,7 +438,25 @@ def camera() -> TrainConfig:
     return base.replace(ppo=dataclasses.replace(base.ppo, encoder="cnn"))
 
 
-PRESET_FNS = {"paper": paper, "fast": fast, "worlds": worlds, "camera": camera}
+def general() -> TrainConfig:
+    """`worlds` for one policy of every world: its env (`PRESET_ENV`) draws each episode's world
+    from the training mixture (`--world mix`: the paper map's rim rectangles, random scatters,
+    dense fields with rim-to-rim flights, rows of walls) under every realistic imperfection of
+    the sensor, camera, timing and airframe (`config.REALISTIC`), and observes the previous
+    action. The learner and sampling are `worlds`'s; up to 600 iterations (39 M steps), since
+    the mixture asks more of a policy than one family, and the stopping rule is a goal rate
+    above 0.95 (sampled actions, under the randomisation) in 5 iterations. Untuned: which
+    network (`--memory gru` or not) and how long are still to be measured on a GPU."""
+    return worlds().replace(max_iterations=600, stop_goal_rate=0.95)
+
+
+PRESET_FNS = {
+    "paper": paper,
+    "fast": fast,
+    "worlds": worlds,
+    "camera": camera,
+    "general": general,
+}
 
 
 PRESET_ENV = {
@@ -452,6 +470,12 @@ PRESET_ENV = {
         "image_rows": 64,
         "image_cols": 64,
         "world": world_families.FAMILIES["random"],
+    },
+    "general": {
+        "substep_unroll": 1,
+        "world": world_families.FAMILIES["mix"],
+        "obs_prev_action": True,
+        **REALISTIC,
     },
 }
 """Preset name -> what its runs set of the env (`preset_env`): its compile options, and where a
