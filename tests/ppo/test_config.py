@@ -163,6 +163,22 @@ def test_camera_preset_is_worlds_with_a_cnn_on_64x64_random_worlds():
     assert C.PRESETS == tuple(C.PRESET_FNS) == tuple(C.PRESET_ENV)
 
 
+def test_general_preset_is_worlds_on_the_mix_under_every_imperfection():
+    from uav_rl.config import RANDOMISATION_FIELDS, REALISTIC
+
+    general, worlds = C.preset("general"), C.preset("worlds")
+    assert general == worlds.replace(max_iterations=600, stop_goal_rate=0.95)
+    env = C.preset_env("general")
+    assert env.world == uav_rl.FAMILIES["mix"] and env.obs_prev_action
+    assert {k: getattr(env, k) for k in REALISTIC} == REALISTIC
+    assert set(REALISTIC) <= set(RANDOMISATION_FIELDS)
+    assert env.depth_noisy and env.airframe_randomised and env.camera_randomized
+    assert env.obs_delayed and env.action_delayed and env.control_jitter_substeps == 1
+    ideal = env.ideal()  # the same task and observation, every imperfection off
+    assert ideal == uav_rl.EnvConfig(substep_unroll=1, world=env.world, obs_prev_action=True)
+    assert uav_rl.EnvConfig.from_dict(env.to_dict()) == env
+
+
 def test_frozen():
     with pytest.raises(AttributeError):
         C.paper().num_envs = 3
