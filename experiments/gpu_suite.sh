@@ -26,13 +26,19 @@
 #                    SGD loop variants
 #   env-full         bench_env.py's full step at 65,536 envs: ~60 s
 #   cold-start-pair  the train command cold and warm without the evaluator: ~100 s
+#   general          generalize.py: the general policies (MLP + previous action, GRU) and
+#                    random-prev, 3 seeds each, trained at once, every family, ideal and
+#                    realistic
+#   robustness       robustness.py on the shipped policies (add pretrained:general once shipped)
+#   cameras          bench_env.py's camera cases (9x12 to 64x64, full and culled) at 65,536 envs
+#   camera-train     `python -m uav_rl.train --preset camera`, process start to trained
 #
 # Parts run in the order PARTS names them. Results land in $OUT/results/ with the layout of
 # experiments/results/ (copy them over), the logs in $OUT/logs/, and everything once more in
 # $OUT/results.tgz.
 set -u
 OUT=${OUT:?set OUT to a directory}
-PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed env-full cold-start-pair}
+PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed env-full cold-start-pair general robustness cameras camera-train}
 R=$OUT/results
 mkdir -p "$R/figures" "$OUT/logs"
 export PYTHONUNBUFFERED=1
@@ -90,6 +96,15 @@ part env-full 90 python experiments/bench_env.py --sections full --num-envs 6553
   --out "$R/bench_env_full_$slug.json"
 part cold-start-pair 130 python experiments/bench_cold_start.py --episodes 0 --runs 2 \
   --out "$R/bench_cold_start_${slug}_quick.json"
+part general 590 python experiments/generalize.py --parallel \
+  --policies random-prev general general-gru --conditions ideal realistic \
+  --runs-dir "$OUT/runs/general" --out "$R/generalize_general_$slug.json"
+part robustness 590 python experiments/robustness.py \
+  --policies pretrained:fast pretrained:random --episodes 1000 \
+  --out "$R/robustness_$slug.json"
+part cameras 590 python experiments/bench_env.py --sections cameras --num-envs 65536 \
+  --out "$R/bench_env_cameras_$slug.json"
+part camera-train 590 python -m uav_rl.train --preset camera --out "$OUT/runs/camera"
 for name in $PARTS; do  # every name checked before the first part runs
   [ -n "${CMD[$name]+x}" ] || { echo "unknown part '$name'; parts: ${!CMD[*]}" >&2; exit 2; }
 done
