@@ -99,10 +99,11 @@ class Args:
     --world), camera (a conv encoder on a 64x64 depth image of random worlds) or general (the
     training mixture of worlds under every realistic imperfection, `config.REALISTIC`)."""
     world: cli.TrainWorldName = None
-    """The world to train on: paper (the fixed map), random (a new world every episode), or a
-    world file (one fixed world: .json, .yaml, .xml, docs/worlds.md); forest and city are held
-    out for evaluation. Default: the preset's env's (random for camera, else paper), or the
-    --config-file's."""
+    """The world to train on: paper (the fixed map), random, dense, walls (a new world of the
+    family every episode), mix (paper, random, dense and walls mixed), or a world file (one
+    fixed world: .json, .yaml, .xml, docs/worlds.md); forest, city and maze are held out for
+    evaluation. Default: the preset's env's (random for camera, mix for general, else paper), or
+    the --config-file's."""
     config_file: pathlib.Path | None = None
     """A JSON config (a run's config.json, or a TrainConfig dict) that supplies the defaults
     instead of a preset."""
