@@ -109,7 +109,7 @@ def test_help_says_which_seeds_fly(prog, says, capsys, monkeypatch):
 
 def test_train_help_lists_the_env_flags(capsys, monkeypatch):
     text = help_text(train_cli, capsys, monkeypatch)
-    assert "--preset {paper,fast,worlds,camera}" in text
+    assert "--preset {paper,fast,worlds,camera,general}" in text
     assert "--world {paper,random,dense,walls,mix}" in text
     for f in dataclasses.fields(EnvConfig):
         flag = "--env." + f.name.replace("_", "-")
