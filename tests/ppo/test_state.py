@@ -15,8 +15,9 @@ TRANSITION = (
 )  # fmt: skip
 TRAIN_STATE = (
     "params", "opt_state", "env_state", "carry", "carry_present", "rng", "iteration",
-    "env_steps", "kl_coeff", "streak", "stop_code",
+    "env_steps", "kl_coeff", "streak", "stop_code", "hidden",
 )  # fmt: skip
+"""`hidden` is None (no leaf) without memory, so runs written before it restore unchanged."""
 METRICS = (
     "iteration", "env_steps", "iteration_env_steps", "batch_steps", "episodes", "mean_return",
     "goal_rate", "collision_rate", "timeout_rate", "nonfinite_rate", "mean_episode_length",
