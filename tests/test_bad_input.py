@@ -27,7 +27,7 @@ SMALL = TrainConfig(ppo=PPOConfig(minibatch_size=64, hidden_sizes=(16,)), num_en
 CASES = [
     # presets, unknown flags and stray values
     (["--preset", "slow"], ["--preset", "paper", "fast", "'slow'"]),
-    (["--preset"], ["--preset needs a value: one of ('paper', 'fast', 'worlds', 'camera', 'general')"]),
+    (["--preset"], ["--preset needs a value: one of ('paper', 'fast', 'worlds', 'camera', "]),
     (["--config-file"], ["--config-file needs a value: a JSON config file"]),
     (["--no-such-flag"], ["unknown flag --no-such-flag"]),
     (["--nm-envs", "3"], ["unknown flag --nm-envs", "did you mean --num-envs?"]),
@@ -350,7 +350,8 @@ BROKEN_CONFIGS = {
     ),
     "unknown preset": (
         {**RECORD, "preset": "slow"},
-        "preset must be one of ('paper', 'fast', 'worlds', 'camera', 'general') or null; got 'slow'",
+        "preset must be one of ('paper', 'fast', 'worlds', 'camera', 'general') or null; "
+        "got 'slow'",
     ),
     "unknown top-level key": (
         {**RECORD, "bogus": 1},

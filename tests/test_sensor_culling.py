@@ -16,9 +16,8 @@ from uav_rl.config import ConfigError, EnvConfig
 FAMILIES = ("paper", "random", "forest", "city")
 SIZES = ((9, 12), (32, 32), (48, 64))
 CASES = [(f, s, 4) for f in FAMILIES for s in SIZES] + [
-    # one small size each (compiles cost): the mix's worlds are paper, random, dense and walls
-    # ones; the maze's long walls reach many tiles (with 4 candidates 2 images in 3 overflow)
-    ("mix", (9, 12), 4),
+    # one small size (compiles cost): the maze's long walls reach many tiles (with 4 candidates
+    # 2 images in 3 overflow). A mix's worlds are its families' (tests/test_world_mixture.py).
     ("maze", (9, 12), 8),
 ]
 

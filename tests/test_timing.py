@@ -1,7 +1,8 @@
 """Observation and action latency (`EnvConfig.obs_latency_steps`, `action_latency_steps`): off
 adds nothing; on, the observation is the undelayed env's of d steps earlier on the same
 trajectory, the flown commands are the chosen ones d steps later (hover first), the reward is
-the undelayed one, the per-episode draws fill their ranges, and the batched paths agree."""
+the undelayed one, and the per-episode draws fill their ranges (tests/test_env_batch.py checks
+the batched paths with every option on)."""
 
 import jax
 import jax.numpy as jp
@@ -13,7 +14,6 @@ from tests.test_camera_randomization import WIDE
 from uav_rl.config import (
     CAMERA_RANGE_FIELDS,
     LATENCY_STEPS_MAX,
-    REALISTIC_CAMERA,
     REALISTIC_TIMING,
     ConfigError,
     EnvConfig,
@@ -128,41 +128,6 @@ def test_draws_fill_their_ranges():
         assert abs(x.mean() - (low + high) / 2) < 0.1 * (high - low), name
     every = np.concatenate([draws, obs_d[:, None], act_d[:, None]], 1).T  # (6, n)
     assert np.abs(np.corrcoef(every) - np.eye(6)).max() < 0.2
-
-
-def _close(a, b):
-    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
-        x, y = np.asarray(x), np.asarray(y)
-        if np.issubdtype(x.dtype, np.floating):
-            np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-4)
-        else:
-            np.testing.assert_array_equal(x, y)
-
-
-def test_auto_reset_paths_agree_with_every_option_on():
-    """vmap(AutoReset.step) == AutoReset.step_batch, terminal observations included, with both
-    latencies and the camera (`REALISTIC_CAMERA`) drawn per episode; episodes end (and restart
-    with a fresh history, queue and camera) inside the window. (Without culling
-    `Env.step_batch` is vmap(Env.step) itself; tests/test_camera_randomization.py compares
-    the culled `Env.observe_batch`, its only other part, with vmap(Env.observe).)"""
-    env = uav_rl.make_env(
-        obs_latency_steps=(0, 2),
-        action_latency_steps=(1, 2),
-        max_episode_steps=3,
-        **REALISTIC_CAMERA,
-    )
-    n = 8
-    auto = uav_rl.AutoReset(env, final_obs_chunk=2)
-    state = jax.jit(jax.vmap(auto.reset))(jax.random.split(jax.random.PRNGKey(4), n))
-    ref, got = state, state
-    step, step_batch = jax.jit(jax.vmap(auto.step)), jax.jit(auto.step_batch)
-    ended = 0
-    for t in range(5):
-        a = jax.random.randint(jax.random.PRNGKey(t), (n,), 0, env.num_actions)
-        ref, got = step(ref, a), step_batch(got, a)
-        _close(got, ref)
-        ended += int(ref.done.sum())
-    assert ended >= n
 
 
 @pytest.mark.parametrize(
