@@ -11,6 +11,7 @@ import pytest
 
 import uav_rl
 from tests.test_camera_randomization import WIDE
+from tests.test_dynamics_randomization import HEAD_INFO_KEYS as BASE_INFO
 from uav_rl.config import (
     CAMERA_RANGE_FIELDS,
     LATENCY_STEPS_MAX,
@@ -24,21 +25,6 @@ T, D = 10, 2  # steps of a rollout, the fixed latency
 HOVER = 2  # forward 0 m/s, yaw rate 0 rad/s under the default action table
 # forward and turning actions mixed, so every step's pose differs from the last
 ACTIONS = jp.array([14, 10, 13, 7, 5, 12, 11, 9, 14, 6], jp.int32)
-BASE_INFO = {
-    "goal",
-    "start",
-    "world",
-    "goal_reached",
-    "collision",
-    "truncated",
-    "nonfinite",
-    "invalid_action",
-    "steps",
-    "prev_action",
-    "return",
-    "path_length",
-    "rng",
-}
 
 
 def rollout(reset, step, key, actions):
