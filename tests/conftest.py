@@ -94,6 +94,10 @@ HEAVY_FIRST = (
     "tests/ppo/test_distributed.py",
     "tests/ppo/test_learning.py",
     "tests/test_cnn_run.py",
+    "tests/test_env_batch.py",
+    "tests/test_gru_run.py",
+    "tests/test_dynamics_randomization.py",
+    "tests/test_world_mixture.py",
 )
 """The modules that take longest on a 2-core CPU (minutes each), run first: with
 `pytest -n 2 --dist loadfile` (CI, the README) a worker that draws one of them early leaves the
