@@ -37,6 +37,22 @@ TINY_CNN = [
 distance 202 inputs to the hidden layer."""
 
 
+def resume_from_the_first_checkpoint(source, run):
+    """A copy `run` of the 2-iteration run `source` cut back to its first checkpoint, then
+    resumed: (its metrics.jsonl rows before, after), without their timings."""
+    shutil.copytree(source, run)
+    metrics = run / "metrics.jsonl"
+    lines = metrics.read_text().splitlines()
+    metrics.write_text(lines[0] + "\n")
+    shutil.rmtree(run / "checkpoints" / "2")
+    train_cli.main(["--resume", str(run)])
+
+    def stable(line):
+        return {k: v for k, v in json.loads(line).items() if k not in {"sps", "wall_s"}}
+
+    return [stable(x) for x in lines], [stable(x) for x in metrics.read_text().splitlines()]
+
+
 @pytest.fixture(scope="module")
 def cnn_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs") / "camera"
@@ -74,16 +90,8 @@ def test_a_camera_run_trains_checkpoints_and_evaluates(cnn_run):
 @pytest.mark.slow
 def test_a_camera_run_resumes_bit_for_bit(cnn_run, tmp_path):
     run = tmp_path / "camera"
-    shutil.copytree(cnn_run, run)
-    metrics = run / "metrics.jsonl"
-    before = metrics.read_text().splitlines()
-    metrics.write_text(before[0] + "\n")
-    shutil.rmtree(run / "checkpoints" / "2")
-    train_cli.main(["--resume", str(run)])
-    after = metrics.read_text().splitlines()
-    volatile = {"sps", "wall_s"}
-    stable = lambda line: {k: v for k, v in json.loads(line).items() if k not in volatile}
-    assert [stable(x) for x in after] == [stable(x) for x in before]
+    before, after = resume_from_the_first_checkpoint(cnn_run, run)
+    assert after == before
     a, _ = checkpoint.restore_params(cnn_run / "checkpoints")
     b, _ = checkpoint.restore_params(run / "checkpoints")
     jax.tree.map(np.testing.assert_array_equal, a, b)

@@ -8,12 +8,12 @@ hidden state fed back). `render` flies its episodes through the same `policy_sou
 process, serves every test."""
 
 import json
-import shutil
 
 import jax
 import numpy as np
 import pytest
 
+from tests.test_cnn_run import resume_from_the_first_checkpoint
 from uav_rl import evaluate as eval_cli
 from uav_rl import evaluation
 from uav_rl import plot as plot_cli
@@ -62,16 +62,8 @@ def test_a_gru_run_trains_checkpoints_and_evaluates(gru_run):
 @pytest.mark.slow
 def test_a_gru_run_resumes_bit_for_bit(gru_run, tmp_path):
     run = tmp_path / "gru"
-    shutil.copytree(gru_run, run)
-    metrics = run / "metrics.jsonl"
-    before = metrics.read_text().splitlines()
-    metrics.write_text(before[0] + "\n")
-    shutil.rmtree(run / "checkpoints" / "2")
-    train_cli.main(["--resume", str(run)])
-    after = metrics.read_text().splitlines()
-    volatile = {"sps", "wall_s"}
-    stable = lambda line: {k: v for k, v in json.loads(line).items() if k not in volatile}
-    assert [stable(x) for x in after] == [stable(x) for x in before]
+    before, after = resume_from_the_first_checkpoint(gru_run, run)
+    assert after == before
     a = checkpoint.restore_arrays(gru_run / "checkpoints")
     b = checkpoint.restore_arrays(run / "checkpoints")
     assert a.keys() == b.keys()

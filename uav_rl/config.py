@@ -30,6 +30,19 @@ WALLS_BAND_M = 1.0
 (before the first row) and the goal (beyond the last) are drawn."""
 
 
+def _check_int_range(owner: str, field: str, v, low: int, high: int) -> None:
+    """`v` is a (low, high) pair of ints with `low` <= v[0] <= v[1] <= `high`, else ConfigError
+    naming `owner`.`field`."""
+    ok = isinstance(v, tuple) and len(v) == 2 and all(is_int(x) for x in v)
+    check(
+        owner,
+        ok and low <= v[0] <= v[1] <= high,
+        field,
+        f"(low, high) ints, {low} <= low <= high <= {high}",
+        v,
+    )
+
+
 @dataclasses.dataclass(frozen=True)
 class WorldConfig:
     """How a family's worlds are drawn. Ranges are (low, high), both inclusive; fields that a
@@ -118,15 +131,7 @@ class WorldConfig:
             self.half_extent_m,
         )
         for name in ("num_boxes", "num_pillars"):
-            v = getattr(self, name)
-            ok = isinstance(v, tuple) and len(v) == 2 and all(is_int(x) for x in v)
-            check(
-                own,
-                ok and 0 <= v[0] <= v[1] <= 4096,
-                name,
-                "(low, high) ints, 0 <= low <= high <= 4096",
-                v,
-            )
+            _check_int_range(own, name, getattr(self, name), 0, 4096)
         for name in ("box_half_m", "pillar_radius_m", "city_street_m"):
             v = getattr(self, name)
             ok = isinstance(v, tuple) and len(v) == 2 and all(is_real(x) for x in v)
@@ -228,15 +233,7 @@ class WorldConfig:
             self.min_start_goal_m,
         )
         for name in ("walls_rows", "walls_gaps"):
-            v = getattr(self, name)
-            ok = isinstance(v, tuple) and len(v) == 2 and all(is_int(x) for x in v)
-            check(
-                own,
-                ok and 1 <= v[0] <= v[1] <= 64,
-                name,
-                "(low, high) ints, 1 <= low <= high <= 64",
-                v,
-            )
+            _check_int_range(own, name, getattr(self, name), 1, 64)
         v = self.walls_gap_m
         ok = isinstance(v, tuple) and len(v) == 2 and all(is_real(x) for x in v)
         section = self.half_extent_m / self.walls_gaps[1]
