@@ -15,6 +15,8 @@ from __future__ import annotations
 import os
 import pathlib
 import re
+import subprocess
+import sys
 import time
 import warnings
 
@@ -39,6 +41,7 @@ __all__ = [
     "provenance",
     "reproduction_table",
     "result_path",
+    "run_jobs",
     "timeit",
     "train_preset",
     "versions",
@@ -55,6 +58,40 @@ RESULTS = HERE / "results"
 def result_path(stem: str, out: str | os.PathLike | None = None) -> str:
     """`out`, or `results/<stem>_<device>.json` (e.g. `bench_env_h100.json`)."""
     return str(out) if out else str(RESULTS / f"{stem}_{device_slug()}.json")
+
+
+def run_jobs(jobs: dict[str, list[str]], parallel: int, logs: pathlib.Path) -> None:
+    """Runs each job's command line (`python experiments/...` arguments, without the
+    interpreter) in its own process, at most `parallel` at once, each logging to
+    `logs/<name>.log`; SystemExit naming the first that fails, after the others have ended.
+
+    For evaluations whose time is XLA's compile of one program per env config (a CPU-bound
+    step): the host's cores compile several at once while the accelerator runs what has
+    compiled. Each process allocates accelerator memory as it needs it
+    (XLA_PYTHON_CLIENT_PREALLOCATE=false) instead of 75% of the card."""
+    logs.mkdir(parents=True, exist_ok=True)
+    env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false", "PYTHONUNBUFFERED": "1"}
+    waiting, running, failed = list(jobs.items()), {}, []
+    while waiting or running:
+        while waiting and len(running) < parallel:
+            name, cmd = waiting.pop(0)
+            log = (logs / f"{name}.log").open("w")
+            proc = subprocess.Popen(
+                [sys.executable, *cmd], stdout=log, stderr=subprocess.STDOUT, env=env
+            )
+            running[name] = (proc, log, time.perf_counter())
+        for name, (proc, log, t0) in list(running.items()):
+            if proc.poll() is None:
+                continue
+            log.close()
+            del running[name]
+            status = "ok" if proc.returncode == 0 else f"failed ({proc.returncode})"
+            print(f"job {name}: {status} in {time.perf_counter() - t0:.1f} s", flush=True)
+            if proc.returncode:
+                failed.append(name)
+        time.sleep(0.2)
+    if failed:
+        raise SystemExit(f"jobs failed: {', '.join(failed)}; logs in {logs}")
 
 
 def timeit(fn, *args, reps: int) -> float:

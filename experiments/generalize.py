@@ -40,7 +40,7 @@ import time
 import jax
 import numpy as np
 import tyro
-from common import HERE, RESULTS, device_slug, provenance, write_result
+from common import HERE, RESULTS, device_slug, provenance, run_jobs, write_result
 
 import uav_rl
 from uav_rl import baselines, evaluation
@@ -97,6 +97,14 @@ class Args:
     parallel: bool = False
     """Train the policies concurrently, one process each sharing the accelerator (each gets
     an equal share of its memory). Each "train s" is then measured under that contention."""
+    jobs: int = 1
+    """Evaluate in this many processes at once, one (condition, family) each, merged into one
+    result: the evaluation's time is mostly XLA compiling a rollout per env config and policy,
+    which the host's cores do in parallel. 1: everything in this process."""
+    train_flags: tuple[str, ...] = ()
+    """More flags for every policy's `python -m uav_rl.train`, each given as
+    `--train-flags=--FLAG=VALUE` (e.g. `--train-flags=--max-train-s=300`);
+    recorded in each policy's command."""
 
 
 def _train_command(name: str, args: Args) -> list[str]:
@@ -122,6 +130,7 @@ def _train_command(name: str, args: Args) -> list[str]:
         *flags,
         *extra,
         *(SMOKE_FLAGS if args.smoke else []),
+        *args.train_flags,
         "--out",
         str(out),
     ]
@@ -167,7 +176,18 @@ def train(args: Args) -> dict:
     return out
 
 
+def _run_dir(name: str, args: Args) -> pathlib.Path:
+    """A policy's run: `pretrained:NAME` (a shipped policy, evaluated only) or
+    `runs_dir/name`."""
+    if name.startswith(policies.PRETRAINED):
+        return policies.resolve_run(name)
+    return args.runs_dir / name
+
+
 def _training(run: pathlib.Path) -> dict:
+    shipped = run / "pretrained.json"
+    if shipped.exists():  # a shipped policy: how it was trained, from its record
+        return json.loads(shipped.read_text())["trained"]
     records = read_jsonl(run / "metrics.jsonl")
     per_seed = {}
     for r in records:
@@ -239,7 +259,7 @@ def evaluate_condition(args: Args, imperfections: dict, save=lambda results: Non
     key = jax.random.key(EVAL_KEY)
     n = args.episodes
     results: dict = {}
-    runs = {name: args.runs_dir / name for name in args.policies}
+    runs = {name: _run_dir(name, args) for name in args.policies}
     for fam in args.families:
         t_fam = time.perf_counter()
         held_out = dict(world=uav_rl.FAMILIES[fam], split="test", **imperfections)
@@ -288,6 +308,37 @@ def evaluate_condition(args: Args, imperfections: dict, save=lambda results: Non
     return results
 
 
+def evaluate_in_jobs(args: Args, out: pathlib.Path) -> dict:
+    """`evaluate`'s result, each (condition, family) evaluated by this script in its own
+    process (`args.jobs` at once) into `<out stem>.jobs/`, then merged."""
+    parts = pathlib.Path(out).with_suffix(".jobs")
+    jobs, files = {}, {}
+    for condition in args.conditions:
+        for fam in args.families:
+            name = f"{condition}_{fam}"
+            files[condition, fam] = parts / f"{name}.json"
+            jobs[name] = [
+                str(pathlib.Path(__file__).resolve()),
+                "--phase", "eval", "--jobs", "1",
+                "--policies", *args.policies,
+                "--families", fam,
+                "--conditions", condition,
+                "--runs-dir", str(args.runs_dir),
+                "--episodes", str(args.episodes),
+                "--batch-size", str(args.batch_size),
+                "--out", str(files[condition, fam]),
+                *(["--smoke"] if args.smoke else []),
+            ]  # fmt: skip
+    run_jobs(jobs, args.jobs, parts)
+    merged: dict = {}
+    for (condition, fam), path in files.items():
+        part = json.loads(path.read_text())
+        key = "results" if condition == "ideal" else f"results_{condition}"
+        merged.setdefault(condition, {})[fam] = part[key][fam]
+        print(_table_rows(fam, part[key][fam]), flush=True)
+    return merged
+
+
 def _table_rows(fam: str, row: dict) -> str:
     lines = []
     for name, r in row.items():
@@ -309,9 +360,23 @@ def main(argv: list[str] | None = None) -> None:
     args = tyro.cli(Args, args=argv)
     if args.smoke:
         args = dataclasses.replace(args, seeds=min(args.seeds, 2), episodes=min(args.episodes, 8))
-    unknown = [p for p in args.policies if p not in POLICIES]
+    shipped = [p for p in args.policies if p.startswith(policies.PRETRAINED)]
+    unknown = [p for p in args.policies if p not in POLICIES and p not in shipped]
+    unknown += [p for p in shipped if p not in policies.pretrained_names()]
     if unknown or args.phase not in ("train", "eval", "all"):
-        raise SystemExit(f"--policies must be some of {tuple(POLICIES)} and --phase train|eval|all")
+        raise SystemExit(
+            f"--policies must be some of {tuple(POLICIES)} or {policies.pretrained_names()} "
+            f"(those evaluated only), and --phase train|eval|all; got {unknown or args.phase}"
+        )
+    if shipped and args.phase != "eval":
+        raise SystemExit(f"{shipped}: a shipped policy is evaluated only (--phase eval)")
+    bad = [c for c in args.conditions if c not in CONDITIONS]
+    bad += [f for f in args.families if f not in uav_rl.FAMILIES]
+    if bad or args.jobs < 1:
+        raise SystemExit(
+            f"--conditions must be some of {tuple(CONDITIONS)}, --families of "
+            f"{tuple(uav_rl.FAMILIES)} and --jobs >= 1; got {bad or args.jobs}"
+        )
     out = args.out or RESULTS / f"generalize_{device_slug()}.json"
     t0 = time.perf_counter()
     if args.phase in ("train", "all"):
@@ -322,7 +387,7 @@ def main(argv: list[str] | None = None) -> None:
         "provenance": provenance(),
         "episodes": args.episodes,
         "eval_key": EVAL_KEY,
-        "policies": {name: _training(args.runs_dir / name) for name in args.policies},
+        "policies": {name: _training(_run_dir(name, args)) for name in args.policies},
         "conditions": {c: CONDITIONS[c] for c in args.conditions},
         "complete": False,
         "smoke": args.smoke,
@@ -337,7 +402,7 @@ def main(argv: list[str] | None = None) -> None:
         result["wall_s"] = time.perf_counter() - t0
         write_result(str(out), result)
 
-    by_condition = evaluate(args, save)
+    by_condition = evaluate_in_jobs(args, out) if args.jobs > 1 else evaluate(args, save)
     result["complete"] = True
     save(by_condition)
     print(f"wrote {out}")

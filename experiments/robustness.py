@@ -23,6 +23,7 @@ against strength, a line per policy.
 from __future__ import annotations
 
 import dataclasses
+import json
 import pathlib
 import tempfile
 import time
@@ -30,7 +31,7 @@ import time
 import jax
 import numpy as np
 import tyro
-from common import RESULTS, device_slug, provenance, write_result
+from common import RESULTS, device_slug, provenance, run_jobs, write_result
 
 from uav_rl import config as env_config
 from uav_rl import evaluation, worlds
@@ -92,6 +93,10 @@ class Args:
     """Result JSON; default experiments/results/robustness_<device>.json."""
     smoke: bool = False
     """Tiny sizes for a CPU check of the protocol; its numbers mean nothing."""
+    jobs: int = 1
+    """Sweep in this many processes at once, one (policy, perturbation) each, merged into one
+    result: the sweep's time is mostly XLA compiling a rollout per strength, which the host's
+    cores do in parallel. 1: everything in this process."""
 
 
 def held_out_world(families: tuple[str, ...]) -> worlds.WorldConfig:
@@ -154,6 +159,34 @@ def sweep(args: Args, save=lambda results: None) -> dict:
     return results
 
 
+def sweep_in_jobs(args: Args, out: pathlib.Path) -> dict:
+    """`sweep`'s result, each (policy, perturbation) swept by this script in its own process
+    (`args.jobs` at once) into `<out stem>.jobs/`, then merged."""
+    parts = pathlib.Path(out).with_suffix(".jobs")
+    jobs, files = {}, {}
+    for i, source in enumerate(args.policies):
+        for name in args.perturbations:
+            job = f"{i}_{name}"
+            files[source, name] = parts / f"{job}.json"
+            jobs[job] = [
+                str(pathlib.Path(__file__).resolve()),
+                "--jobs", "1",
+                "--policies", source,
+                "--perturbations", name,
+                "--families", *args.families,
+                "--episodes", str(args.episodes),
+                "--batch-size", str(args.batch_size),
+                *(["--max-episode-steps", str(args.max_episode_steps)]
+                  if args.max_episode_steps else []),
+                "--out", str(files[source, name]),
+            ]  # fmt: skip
+    run_jobs(jobs, args.jobs, parts)
+    results: dict = {}
+    for (source, name), path in files.items():
+        results.setdefault(source, {})[name] = json.loads(path.read_text())["results"][source][name]
+    return results
+
+
 def figure(result: dict, path: pathlib.Path) -> pathlib.Path:
     """One panel per perturbation: pooled goal rate (Wilson interval) against strength."""
     import matplotlib
@@ -209,7 +242,9 @@ def main(argv: list[str] | None = None) -> None:
         result.update(results=results, wall_s=time.perf_counter() - t0)
         write_result(out, result)
 
-    save(sweep(args, save))
+    if args.jobs < 1:
+        raise SystemExit(f"--jobs must be >= 1; got {args.jobs}")
+    save(sweep_in_jobs(args, out) if args.jobs > 1 else sweep(args, save))
     fig = figure(result, pathlib.Path(out).parent / "figures" / f"robustness_{slug}.png")
     print(f"wrote {out} and {fig}")
 

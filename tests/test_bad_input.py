@@ -85,6 +85,7 @@ CASES = [
     (["--max-iterations", "0"], ["--max-iterations must be an int > 0"]),
     (["--max-iterations", "99999999999"], ["--max-iterations must be an int < 2**31"]),
     (["--max-env-steps", "0"], ["--max-env-steps must be None or an int > 0"]),
+    (["--max-train-s", "0"], ["--max-train-s must be None or a number > 0 (seconds)"]),
     (["--stop-goal-rate", "2"], ["--stop-goal-rate must be a number in [0, 1]"]),
     (["--stop-patience", "-1"], ["--stop-patience must be an int >= 0"]),
     (["--checkpoint-every", "0"], ["--checkpoint-every must be an int > 0"]),

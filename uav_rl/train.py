@@ -30,8 +30,8 @@ RUN/config.json: a run killed at any moment ends as the uninterrupted one would,
 on the CPU (`docs/robustness.md`). A corrupt checkpoint (a file of it truncated or emptied) is
 moved aside to RUN/checkpoints/STEP.corrupt with one warning line, and the run resumes from the
 newest intact one before it; with none intact it exits 2, moving nothing. Only
-`--max-iterations` / `--max-env-steps` may change its limits; any other flag given must match
-the run's config, and no --env. flag is taken.
+`--max-iterations` / `--max-env-steps` / `--max-train-s` may change its limits; any other flag
+given must match the run's config, and no --env. flag is taken.
 
 A smoke run (`SMOKE`: three iterations to see that everything works) evaluates on 10 test
 episodes, argmax only, instead of 100 + 1,000 with argmax and with sampled actions:
@@ -111,7 +111,7 @@ class Args:
     """Run directory; default runs/<preset>__s<seed>__<time>."""
     resume: pathlib.Path | None = None
     """Continue the run in this directory from its newest finalized checkpoint, with its own
-    config (only --max-iterations / --max-env-steps may change)."""
+    config (only --max-iterations / --max-env-steps / --max-train-s may change)."""
     tensorboard: bool = False
     """Also log every metric to RUN/tensorboard (needs tensorboardX: the `tensorboard`
     extra)."""
@@ -241,8 +241,8 @@ def _resumed(args: Args, argv: list[str]) -> tuple[TrainConfig, str | None]:
             cli.fail(
                 PROG,
                 f"{a} {want!r} does not match the run in {run} ({field}={have!r}); --resume "
-                "takes its config from RUN/config.json, only --max-iterations and "
-                "--max-env-steps may change",
+                "takes its config from RUN/config.json, only --max-iterations, "
+                "--max-env-steps and --max-train-s may change",
             )
     if cli.given(argv, "--config-file") and checkpoint.fingerprint(
         args.config

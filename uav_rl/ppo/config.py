@@ -197,6 +197,12 @@ class TrainConfig:
     max_env_steps: int | None = None
     """Stop after the iteration that takes the cumulative env steps to at least this; None for
     no limit."""
+    max_train_s: float | None = None
+    """Stop after the iteration at which the run's training time (wall-clock seconds since its
+    first iteration was dispatched, a resumed run's earlier time included; compile and
+    evaluation not counted) reaches this; None for no limit. Unlike the other limits it depends
+    on the machine, so two runs with the same config may stop at different iterations (each
+    run's metrics.jsonl says where and why: `stop_reason` max_train_s). One process only."""
     stop_goal_rate: float = 0.8
     """The paper's rule: stop once the iteration goal rate exceeds this ..."""
     stop_patience: int = 5
@@ -267,6 +273,12 @@ class TrainConfig:
             _is_int(self.max_env_steps) and self.max_env_steps > 0
         ):
             raise ConfigError(owner, "max_env_steps", "None or an int > 0", self.max_env_steps)
+        v = self.max_train_s
+        if v is not None and not (is_real(v) and v > 0):
+            raise ConfigError(owner, "max_train_s", "None or a number > 0 (seconds)", v)
+        if v is not None and (self.num_processes or 1) > 1:
+            where = "None with num_processes > 1 (a wall-clock stop is one process's)"
+            raise ConfigError(owner, "max_train_s", where, v)
         v = self.checkpoint_min_interval_s
         if not (is_real(v) and v >= 0):
             raise ConfigError(owner, "checkpoint_min_interval_s", "a number >= 0 (seconds)", v)

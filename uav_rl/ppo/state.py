@@ -20,8 +20,10 @@ from uav_rl.ppo import networks as nets
 from uav_rl.ppo.config import TrainConfig
 from uav_rl.task import OUTCOMES
 
-STOP_REASONS = ("running", "goal_rate", "max_iterations", "max_env_steps")
-"""`TrainState.stop_code` indexes this."""
+STOP_REASONS = ("running", "goal_rate", "max_iterations", "max_env_steps", "max_train_s")
+"""`TrainState.stop_code` indexes this. The first four are decided on the device after each
+iteration (`learning.stop_code_for`); max_train_s, a wall-clock limit, by the loop that drives
+the iterations (`runs/loop.py`)."""
 
 Transition = NamedTuple(
     "Transition",

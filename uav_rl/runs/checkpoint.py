@@ -51,7 +51,7 @@ TMP_SUFFIX = ".orbax-checkpoint-tmp"
 """Orbax's name suffix of a step directory that is still being written."""
 PACKED, LAYOUT, STATE = "packed", "layout", "state"
 """Item names of the state: packed (one process) with its layout, or flat (several)."""
-RESUMABLE_LIMITS = ("max_iterations", "max_env_steps")
+RESUMABLE_LIMITS = ("max_iterations", "max_env_steps", "max_train_s")
 """Config fields a resumed run may change (`fingerprint` leaves them out)."""
 RESULT_NEUTRAL = ("sgd_unroll", "checkpoint_min_interval_s")
 """Config fields that change how a run is compiled or saved, not what it computes: `fingerprint`

@@ -40,6 +40,7 @@ from uav_rl.ppo.learning import stop_code_for
 from uav_rl.ppo.train import STOP_REASONS, make_trainer, state_sharding
 from uav_rl.provenance import provenance
 from uav_rl.runs import checkpoint, evaluate, files, sinks
+from uav_rl.validation import ConfigError
 
 print_flushed = functools.partial(print, flush=True)
 """`train_run`'s default log: each line out at once, also into a pipe or a file (`| tee`)."""
@@ -136,6 +137,9 @@ def train_run(
     trained again. CorruptCheckpoint, with nothing written, moved or deleted, where no
     checkpoint is intact."""
     mesh = distributed.setup(config)
+    if config.max_train_s is not None and jax.process_count() > 1:
+        where = "None in a job of several processes (a wall-clock stop is one process's)"
+        raise ConfigError("TrainConfig", "max_train_s", where, config.max_train_s)
     main = distributed.is_main_process()
     log = log if main else _silent
     warn = warn if main else _silent
@@ -261,11 +265,13 @@ def _loop(compiled, ts, config: TrainConfig, ckpt_dir, report, line, wall0: floa
     while pending is not None:
         ts, m, finite = pending
         m, finite, stop_code = jax.device_get((m, finite, ts.stop_code))
+        now = time.perf_counter()
+        wall = wall0 + now - t_start
+        if config.max_train_s is not None and wall >= config.max_train_s:
+            ts, m, stop_code = _stop_by_time(ts, m, stop_code)
         stopped = stop_code > 0
         healthy = nonfinite(m, finite, config.seed) is None
         pending = compiled(ts) if healthy and not stopped.all() else None
-        now = time.perf_counter()
-        wall = wall0 + now - t_start
         t_iter, t_last = t_last, now
         records = seed_records(m, config, sps_s=now - t_iter, wall_s=wall)
         if records:
@@ -281,6 +287,18 @@ def _loop(compiled, ts, config: TrainConfig, ckpt_dir, report, line, wall0: floa
             t_saved = time.perf_counter()
     mngr.close()
     return ts, history
+
+
+def _stop_by_time(ts, metrics: dict[str, Any], stop_code: np.ndarray):
+    """`max_train_s` reached: every seed still running stops with reason max_train_s, in the
+    state (so its checkpoint records the stop) and in this iteration's metrics [S] (so its
+    record says why)."""
+    code = np.int32(STOP_REASONS.index("max_train_s"))
+    running = stop_code == 0
+    ts = ts.replace(stop_code=jax.numpy.where(ts.stop_code > 0, ts.stop_code, code))
+    ran = np.asarray(metrics["iteration"]) > 0  # a seed that had stopped before ran no iteration
+    metrics = {**metrics, "stop_code": np.where(running & ran, code, metrics["stop_code"])}
+    return ts, metrics, np.where(running, code, stop_code)
 
 
 def _finish(out, config, env, networks, ts, records, warm, warm_s, main: bool, log) -> dict:

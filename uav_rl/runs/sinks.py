@@ -7,8 +7,8 @@ list, in order. A sink is anything with `write(records)` and `close()`.
 - `TensorBoardSink`: RUN_DIR/tensorboard/, `seed<S>/training/<key>` scalars (tensorboardX).
 - `ProgressLine`: the printed line: the iteration out of max_iterations, env steps, return,
   goal rate, steps/s, the training time so far and an estimate of the time left to the cap
-  (max_iterations, or max_env_steps if it comes first; the goal-rate rule may stop the run
-  earlier).
+  (max_iterations, or max_env_steps or max_train_s if it comes first; the goal-rate rule may
+  stop the run earlier).
 """
 
 from __future__ import annotations
@@ -144,7 +144,10 @@ def progress_line(
     cap = config.max_iterations
     seeds = f" | seeds {len(records)}/{config.num_seeds}" if config.num_seeds > 1 else ""
     left = max(iterations_left(r, config) for r in records)
-    eta = f"eta {hms(left * iteration_s)} to the cap" if left else "eta 0:00:00 (stopped)"
+    eta_s = left * iteration_s
+    if config.max_train_s is not None:
+        eta_s = min(eta_s, max(config.max_train_s - elapsed_s, 0.0))
+    eta = f"eta {hms(eta_s)} to the cap" if left else "eta 0:00:00 (stopped)"
     with np.errstate(all="ignore"):
         return (
             f"iter {it:{len(str(cap))}d}/{cap} | steps {steps:>10,d} | "
