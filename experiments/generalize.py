@@ -255,7 +255,30 @@ def evaluate(args: Args, save=lambda results: None) -> dict:
     return out
 
 
+def _shortest(env: uav_rl.Env, eps: dict, fam: str, args: Args) -> np.ndarray:
+    """`evaluation.shortest_paths` of the episodes `eps` of family `fam`, planned once and kept
+    in `runs_dir/shortest/` with the episodes' starts, goals and worlds: every condition flies
+    the same episodes, so only the first to get there plans them (dense and forest worlds take
+    ~0.1 s each on one core). A file whose episodes differ is planned again."""
+    path = args.runs_dir / "shortest" / f"{fam}_{len(eps['start'])}_{EVAL_KEY}.npz"
+    keys = ("start", "goal", "world_id")
+    if path.exists():
+        kept = np.load(path)
+        if all(np.array_equal(kept[k], eps[k]) for k in keys):
+            return kept["shortest"]
+    shortest = evaluation.shortest_paths(env, eps)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
+    np.savez(tmp, shortest=shortest, **{k: np.asarray(eps[k]) for k in keys})
+    tmp.replace(path)
+    return shortest
+
+
 def evaluate_condition(args: Args, imperfections: dict, save=lambda results: None) -> dict:
+    """{family: row}: the policies' (and, in the ideal condition, the greedy and oracle
+    baselines') held-out episodes of each family under `imperfections`. The baselines fly the
+    ideal condition only: they read the true state, so the imperfections would change nothing
+    but the airframe under them."""
     key = jax.random.key(EVAL_KEY)
     n = args.episodes
     results: dict = {}
@@ -265,8 +288,9 @@ def evaluate_condition(args: Args, imperfections: dict, save=lambda results: Non
         held_out = dict(world=uav_rl.FAMILIES[fam], split="test", **imperfections)
         env = _env(uav_rl.EnvConfig(**held_out))
         row: dict = {}
-        reference = None
-        for base in ("greedy", "oracle"):
+        reference = shortest = None
+        for base in ("greedy", "oracle") if not imperfections else ():
+            t0 = time.perf_counter()
             if base == "greedy":
                 eps = evaluation.run_episodes(
                     env, baselines.greedy_policy(env), key, n, batch_size=args.batch_size
@@ -278,9 +302,11 @@ def evaluate_condition(args: Args, imperfections: dict, save=lambda results: Non
                 )
             if reference is None:
                 reference = eps
-                shortest = evaluation.shortest_paths(env, eps)
+                shortest = _shortest(env, eps, fam, args)
             row[base] = _summary(eps, shortest)
+            print(f"{fam} {base}: {time.perf_counter() - t0:.1f} s", flush=True)
         for name, run in runs.items():
+            t0 = time.perf_counter()
             penv = _env(policies.load_env_config(run).ideal().replace(**held_out))
             ppo = policies.load_config(run).ppo
             nets = policies.networks_for(ppo, penv.num_actions)
@@ -292,6 +318,9 @@ def evaluate_condition(args: Args, imperfections: dict, save=lambda results: Non
                 eps = evaluation.run_episodes(
                     penv, act, key, n, policy_params=p, batch_size=args.batch_size
                 )
+                if reference is None:
+                    reference = eps
+                    shortest = _shortest(env, eps, fam, args)
                 for k in ("start", "goal", "world_id"):  # the same episodes as the baselines'
                     np.testing.assert_array_equal(eps[k], reference[k])
                 seeds.append({**_summary(eps, shortest), "outcomes_first_100": outcomes(eps)})
@@ -301,6 +330,7 @@ def evaluate_condition(args: Args, imperfections: dict, save=lambda results: Non
                 "pooled": _summary(both, np.tile(shortest, len(pooled))),
                 "per_seed": seeds,
             }
+            print(f"{fam} {name}: {time.perf_counter() - t0:.1f} s", flush=True)
         row["eval_wall_s"] = time.perf_counter() - t_fam
         results[fam] = row
         save(results)

@@ -80,7 +80,7 @@ def oracle_policy(
     env: Env,
     margin_m: float = 0.5,
     lookahead_m: float = 1.0,
-    num_waypoints: int = 32,
+    num_waypoints: int = 128,
     yaw_gain_1_s: float = 4.0,
     fast_rad: float = 0.3,
     slow_rad: float = 0.8,
