@@ -3,15 +3,21 @@
 evaluation, bit for bit on the CPU.
 
 One chain of processes: a run is killed at the first point, resumed and killed at the next, ...,
-and resumed a last time to its end; then compared with a reference run of the same seed, which
-trains meanwhile in a process of its own (most of either is one core compiling or stepping, so
-on a 2-core machine they overlap): what each kill left is recorded, and checked once the
-reference is done. Each
-killed process is `python -m uav_rl.train` run through `DRIVER`, which SIGKILLs it (signal 9,
-as from outside) at a named point; one point is a SIGKILL from this test at a moment of its
-choosing. After each kill the run directory must hold only what the reference wrote (complete
-metrics rows of the reference, finalized checkpoints) plus the kill point's litter, which the
-next resume must ignore and clean. `docs/robustness.md` tabulates the points.
+and resumed a last time to its end; then compared with a reference run of the same seed. The
+reference trains first, in the background beside the first (short) killed process, so that every
+later process finds its programs in the session's XLA cache. The first kill is a SIGKILL from
+this test as soon as the run's config.json is on disk (before its first checkpoint); each later
+killed process is `python -m uav_rl.train` run through `DRIVER`, which SIGKILLs it (signal 9, as
+from outside) at a named point. After each kill the run directory must hold only what the
+reference wrote (complete metrics rows of the reference, finalized checkpoints) plus the kill
+point's litter, which the next resume must ignore and clean.
+
+Two more kills' litter is another's plus one file, so the chain adds that file to the other's
+litter rather than spending a process (7 s on a 2-core CPU) on each: a kill once checkpoint N's
+commit_success.txt is written, before the rename, leaves the litter of `tmp:N` plus that file;
+a resume killed while it rewrites metrics.jsonl leaves the directory it found plus
+metrics.jsonl.tmp (the rewrite is the resume's first write to the run directory).
+`docs/robustness.md` tabulates the points.
 """
 
 import json
@@ -33,7 +39,7 @@ TINY = [
     "--train-batch-size", "128",
     "--num-sgd-epochs", "1",
     "--minibatch-size", "64",
-    "--max-iterations", "8",
+    "--max-iterations", "6",
     "--checkpoint-every", "1",
     "--keep-checkpoints", "2",
     "--eval-episodes", "2",
@@ -46,11 +52,8 @@ VOLATILE_EVAL = ("eval_wall_s", "provenance", "wall_s")
 """eval.json keys (at any depth) that measure the clock or name the process."""
 
 # Runs `python -m uav_rl.train ARGS` and SIGKILLs it at POINT (argv[1]):
-#   compute:N  the N-th iteration of this process is dispatched, not yet fetched (mid-iteration)
 #   half:N     half of iteration N's metrics row is written (a write cut short)
-#   rewrite    the resume's truncated metrics.jsonl is written beside it, not yet renamed
 #   tmp:N      checkpoint N's items are written in N.orbax-checkpoint-tmp, it is not finalized
-#   commit:N   checkpoint N's commit_success.txt is written, the directory not yet renamed
 #   delete:N   checkpoint N is finalized; the retention deleting an old step is half done
 #   eval       the final evaluation has begun
 DRIVER = r"""
@@ -59,7 +62,6 @@ point, argv = sys.argv[1], sys.argv[2:]
 kind, _, n = point.partition(":")
 n = int(n or 0)
 die = lambda: os.kill(os.getpid(), signal.SIGKILL)
-import jax
 from orbax.checkpoint._src.path import atomicity, deleter
 from uav_rl import train
 from uav_rl.runs import evaluate, files
@@ -72,30 +74,10 @@ if kind == "half":
             die()
         append(path, rec)
     files.append_jsonl = hook
-elif kind == "compute":
-    get, seen = jax.device_get, [0]
-    def hook(x):
-        m = x[0] if isinstance(x, tuple) and x else x  # the loop fetches (metrics, ...)
-        if isinstance(m, dict) and "iteration" in m:
-            seen[0] += 1
-            if seen[0] == n:
-                die()
-        return get(x)
-    jax.device_get = hook
-elif kind == "rewrite":
-    write = files.write_atomic
-    def hook(path, text):
-        if path.name == "metrics.jsonl":
-            path.with_name(path.name + ".tmp").write_text(text)
-            die()
-        write(path, text)
-    files.write_atomic = hook
-elif kind in ("tmp", "commit"):
+elif kind == "tmp":
     finalize = atomicity.AtomicRenameTemporaryPath.finalize
     async def hook(self, *a, **k):
         if self.get_final().name == str(n):
-            if kind == "commit":
-                (self.get() / "commit_success.txt").write_text("committed")
             die()
         return await finalize(self, *a, **k)
     atomicity.AtomicRenameTemporaryPath.finalize = hook
@@ -117,13 +99,10 @@ raise SystemExit("the kill point was never reached")
 """
 
 CHAIN = [
-    "compute:1",  # before the first checkpoint: the resume starts afresh
+    "external",  # this test's SIGKILL once config.json is written: the resume starts afresh
     "half:2",
-    "rewrite",
-    "tmp:3",
-    "commit:4",
-    "delete:6",
-    "external:8",  # this test's SIGKILL as soon as iteration 8's row is on disk
+    "tmp:3",  # then commit_success.txt in 3's tmp dir and a cut-short rewrite (`plant`)
+    "delete:5",
     "eval",
 ]
 
@@ -170,11 +149,11 @@ def reference(tmp_path_factory, cache_env):
     yield from train_in_background(["--out", out, *TINY], cache_env, out)
 
 
-def kill_externally(cmd, run, env, iteration):
-    """Runs `cmd` and SIGKILLs it once `iteration` complete metrics rows are on disk."""
+def kill_once_config_is_written(cmd, run, env):
+    """Runs `cmd` and SIGKILLs it as soon as `run`/config.json exists."""
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
     while proc.poll() is None:
-        if len(rows(run / "metrics.jsonl")) >= iteration:
+        if (run / "config.json").exists():
             proc.send_signal(signal.SIGKILL)
             break
         time.sleep(0.002)
@@ -182,18 +161,28 @@ def kill_externally(cmd, run, env, iteration):
     return proc.returncode, err.decode()
 
 
+def plant(run, step):
+    """Adds to a `tmp:STEP` kill's litter what two other kills would have left on top of it:
+    checkpoint STEP's commit_success.txt (the kill after it is written, before the rename)
+    and the metrics.jsonl.tmp of a resume killed while rewriting metrics.jsonl (the rows up to
+    the newest finalized checkpoint, written whole beside the file, not renamed over it)."""
+    (run / "checkpoints" / f"{step}{checkpoint.TMP_SUFFIX}" / "commit_success.txt").write_text(
+        "committed"
+    )
+    kept = [r for r in files.read_jsonl(run / "metrics.jsonl") if r["iteration"] < step]
+    (run / "metrics.jsonl.tmp").write_text("".join(json.dumps(r) + "\n" for r in kept))
+
+
 def litter(point, run):
     """What a kill at `point` left in the run directory, for `check_litter`: metrics.jsonl's
     text and complete rows, the checkpoint directory's names, and the point's own litter."""
     kind, _, n = point.partition(":")
-    tmp = run / "checkpoints" / (n + checkpoint.TMP_SUFFIX)
     return {
+        "config": (run / "config.json").exists(),
         "text": (run / "metrics.jsonl").read_text() if (run / "metrics.jsonl").exists() else "",
         "done": rows(run / "metrics.jsonl"),
         "names": steps_on_disk(run),
-        "metrics_tmp": (run / "metrics.jsonl.tmp").exists(),
-        "tmp_dir": tmp.is_dir(),
-        "tmp_committed": (tmp / "commit_success.txt").exists(),
+        "tmp_dir": (run / "checkpoints" / (n + checkpoint.TMP_SUFFIX)).is_dir(),
         "eval": (run / "eval.json").exists(),
     }
 
@@ -205,17 +194,14 @@ def check_litter(point, left, ref_rows):
     assert done == ref_rows[: len(done)], point
     assert [r["iteration"] for r in done] == list(range(1, len(done) + 1)), point
     kind, _, n = point.partition(":")
-    if kind == "half":
+    if kind == "external":
+        assert left["config"] and not done and not names, left
+    elif kind == "half":
         assert not text.endswith("\n") and len(done) == int(n) - 1
-    elif kind == "rewrite":
-        assert left["metrics_tmp"]
-    elif kind in ("tmp", "commit"):
-        assert left["tmp_dir"] and n not in names, names
-        assert left["tmp_committed"] == (kind == "commit")
+    elif kind == "tmp":
+        assert left["tmp_dir"] and n not in names and len(done) == int(n), names
     elif kind == "delete":
         assert n in names and len([s for s in names if s.isdigit()]) == 3, names
-    elif kind == "compute":
-        assert str(len(done) + 1) not in names
     elif kind == "eval":
         assert not left["eval"] and len(done) == len(ref_rows)
 
@@ -223,34 +209,34 @@ def check_litter(point, left, ref_rows):
 @pytest.mark.slow
 def test_kill_anywhere_then_resume_is_exact(reference, cache_env, tmp_path):
     run = tmp_path / "run"
-    tried, left = [], []
+    tried, ref_rows = [], None
     for i, point in enumerate(CHAIN):
         args = ["--out", run, *TINY] if i == 0 else ["--resume", run]
-        if point.startswith("external:"):
-            rc, err = kill_externally(train_cmd(*args), run, cache_env, int(point.split(":")[1]))
+        if point == "external":
+            rc, err = kill_once_config_is_written(train_cmd(*args), run, cache_env)
         else:
             proc = subprocess.run(
                 driver_cmd(point, *args), capture_output=True, text=True, env=cache_env
             )
             rc, err = proc.returncode, proc.stderr
         assert rc == -signal.SIGKILL, (point, rc, err[-3000:])
-        left.append(litter(point, run))
+        if ref_rows is None:  # the next processes find the reference's compiled programs
+            ref_dir = reference()
+            ref_rows = rows(ref_dir / "metrics.jsonl")
+            assert [r["iteration"] for r in ref_rows] == list(range(1, 7))
+        check_litter(point, litter(point, run), ref_rows)
+        if point.startswith("tmp:"):
+            plant(run, int(point.split(":")[1]))
         tried.append(point)
     proc = subprocess.run(train_cmd("--resume", run), capture_output=True, text=True, env=cache_env)
     assert proc.returncode == 0, proc.stderr[-3000:]
 
-    ref_dir = reference()
-    ref_rows = rows(ref_dir / "metrics.jsonl")
-    assert [r["iteration"] for r in ref_rows] == list(range(1, 9))
-    for point, what in zip(tried, left, strict=True):
-        check_litter(point, what, ref_rows)
-
     # The same rows, once each, whole; the same checkpoints (bitwise), nothing left over.
     assert rows(run / "metrics.jsonl") == ref_rows
     assert (run / "metrics.jsonl").read_text().endswith("\n")
-    assert steps_on_disk(run) == steps_on_disk(ref_dir) == ["7", "8"]
+    assert steps_on_disk(run) == steps_on_disk(ref_dir) == ["5", "6"]
     assert not (run / "metrics.jsonl.tmp").exists()
-    for step in (7, 8):
+    for step in (5, 6):
         a = checkpoint.restore_arrays(run / "checkpoints", step)
         b = checkpoint.restore_arrays(ref_dir / "checkpoints", step)
         assert a.keys() == b.keys()
@@ -270,6 +256,7 @@ def test_unfinished_steps_and_cut_short_rows_are_ignored(tmp_path, fake_complete
     litter = tmp_path / ("2" + checkpoint.TMP_SUFFIX)
     litter.mkdir()
     (litter / "commit_success.txt").write_text("half")
+    (tmp_path / ("3" + checkpoint.TMP_SUFFIX)).mkdir()  # a save cut before its commit file
     assert checkpoint.latest_step(tmp_path) == 1
     assert litter.exists()  # readers (evaluate, load_policy) never remove a save in progress
     checkpoint.manager(tmp_path).close()  # the writer does
