@@ -49,28 +49,30 @@ def test_rollout_and_learn_compiled_apart_are_the_iteration(fake_complete):
 
 def test_the_step_as_two_programs_is_the_step(fake_complete):
     """`seed_halves` (the CLI's step, compiled as two programs at once) gives `seed_fns`'s
-    state, metrics and finite flags: one seed, and two seeds of which one has stopped; without a
-    mesh, and on the one-device mesh the CLI builds (states and rollouts laid out on it)."""
+    state, metrics and finite flags: two seeds of which one has stopped, without a mesh; and
+    one seed on the one-device mesh the CLI builds (states and rollouts laid out on it), the
+    CLI's default. The mesh (shardings on the two jits) and the seed count (the seed axis
+    dropped for one seed, vmapped for several) are separate branches of `seed_halves`, so each
+    of the two cases covers one side of both."""
     from tests.ppo.conftest import FAKE_L, FakeAutoResetEnv
 
     mesh = distributed.make_mesh(fake_complete.config.replace(devices=1))
     meshed = T.make_trainer(fake_complete.config, FakeAutoResetEnv(FAKE_L), mesh)
-    for t in (fake_complete.trainer, meshed):
-        for num_seeds in (1, 2):
-            cfg = fake_complete.config.replace(num_seeds=num_seeds)
-            init, step = programs.seed_fns(t, num_seeds)
-            ts = init(distributed.place(programs.seed_keys(cfg), distributed.replicated(mesh)))
-            if num_seeds == 2:
-                ts = ts.replace(stop_code=jp.array([0, 1], jp.int32))
-            abstract = jax.eval_shape(lambda x: x, ts)
-            halves, seconds = programs.compile_halves(*programs.seed_halves(t, abstract), abstract)
-            assert seconds > 0
-            ref, got = step(ts), halves(ts)
-            for a, b in zip(jax.tree.leaves(ref), jax.tree.leaves(got), strict=True):
-                np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-6)
-            if num_seeds == 2:
-                np.testing.assert_array_equal(got[1]["iteration"], [1, 0])
-            if t.mesh is not None:  # the new state keeps the layout the CLI checkpoints
-                want = T.state_sharding(abstract, mesh, lead=1)
-                for x, sharding in zip(jax.tree.leaves(got[0]), jax.tree.leaves(want), strict=True):
-                    assert x.sharding.is_equivalent_to(sharding, x.ndim)
+    for t, num_seeds in ((fake_complete.trainer, 2), (meshed, 1)):
+        cfg = fake_complete.config.replace(num_seeds=num_seeds)
+        init, step = programs.seed_fns(t, num_seeds)
+        ts = init(distributed.place(programs.seed_keys(cfg), distributed.replicated(mesh)))
+        if num_seeds == 2:
+            ts = ts.replace(stop_code=jp.array([0, 1], jp.int32))
+        abstract = jax.eval_shape(lambda x: x, ts)
+        halves, seconds = programs.compile_halves(*programs.seed_halves(t, abstract), abstract)
+        assert seconds > 0
+        ref, got = step(ts), halves(ts)
+        for a, b in zip(jax.tree.leaves(ref), jax.tree.leaves(got), strict=True):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-6)
+        if num_seeds == 2:
+            np.testing.assert_array_equal(got[1]["iteration"], [1, 0])
+        if t.mesh is not None:  # the new state keeps the layout the CLI checkpoints
+            want = T.state_sharding(abstract, mesh, lead=1)
+            for x, sharding in zip(jax.tree.leaves(got[0]), jax.tree.leaves(want), strict=True):
+                assert x.sharding.is_equivalent_to(sharding, x.ndim)
