@@ -40,6 +40,9 @@ class Args:
     """The run's policy name in that result (e.g. `paper-fast`, `random`)."""
     force: bool = False
     """Replace a shipped policy of the same name."""
+    figures_realistic: pathlib.Path | None = None
+    """The `experiments/generalize.py --conditions realistic` result of this run, if any: its
+    rows go to `held_out_realistic`."""
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -71,6 +74,16 @@ def main(argv: list[str] | None = None) -> None:
         }
         for fam, row in figures["results"].items()
     }
+    realistic = None
+    if args.figures_realistic is not None:
+        rows = json.loads(args.figures_realistic.read_text())["results_realistic"]
+        realistic = {
+            fam: {
+                "seed_index_0": row[args.policy]["per_seed"][0],
+                "pooled_over_seeds": row[args.policy]["pooled"],
+            }
+            for fam, row in rows.items()
+        }
     record = {
         "name": args.name,
         "trained": figures["policies"][args.policy],
@@ -80,6 +93,8 @@ def main(argv: list[str] | None = None) -> None:
         "eval_key": figures["eval_key"],
         "held_out": held_out,
     }
+    if realistic is not None:
+        record["held_out_realistic"] = realistic
     (tmp / "pretrained.json").write_text(json.dumps(record, indent=2) + "\n")
     shutil.rmtree(dest, ignore_errors=True)
     tmp.replace(dest)

@@ -14,12 +14,13 @@ from uav_rl.evaluation import EVAL_KEY
 from uav_rl.ppo import networks as nets
 from uav_rl.runs import policies
 
-SHIPPED = ("pretrained:fast", "pretrained:random")
+SHIPPED = ("pretrained:fast", "pretrained:random", "pretrained:general")
 EPISODES = 100  # the recorded outcomes
 MAX_DIFFERENT = 2  # episodes that may end otherwise (CPU vs GPU float rounding of a close call;
-# measured: 0 for both shipped policies, 3 and 9 for their seed index 1, a different policy)
+# measured: 0 for fast and random, 3 and 9 for their seed index 1, a different policy)
 
-# the family each shipped policy is checked on: held-out random worlds for both (one compile)
+# the family each shipped policy is checked on: held-out random worlds (one compile for fast and
+# random; general observes its previous action too), flown ideal as generalize.py flies them
 FAMILY = "random"
 RECORDED = ("paper", "random", "forest", "city")  # the families their figures were flown on
 
@@ -50,7 +51,8 @@ def flown():
     compiled for all (same network and observation)."""
     envs, out = {}, {}
     for name in SHIPPED:
-        cfg = policies.load_env_config(name).replace(world=uav_rl.FAMILIES[FAMILY], split="test")
+        cfg = policies.load_env_config(name).ideal()
+        cfg = cfg.replace(world=uav_rl.FAMILIES[FAMILY], split="test")
         env = envs.setdefault(cfg, uav_rl.make_env(cfg))
         train_cfg = policies.load_config(name)
         networks = nets.make_networks(cfg.num_actions, train_cfg.ppo.hidden_sizes)
