@@ -167,11 +167,24 @@ GENERALIZE_TARGETS = (
     "policy trains on; trained in <= 5 minutes from process start."
 )
 
+GENERAL_TARGETS = (
+    "Targets of the general policy (one policy; 3 seeds x 1,000 held-out episodes per family, "
+    "argmax, seeds pooled): >= 0.97 on the paper map's test split and on held-out random "
+    "worlds; >= 0.95 on every held-out family; collisions <= 0.03; SPL >= 0.85; >= 0.92 on "
+    "every family under the realistic randomisation; trained in <= 10 minutes on one H100."
+)
+CONDITION_TEXT = {
+    "results": "with every imperfection off (`EnvConfig.ideal`)",
+    "results_realistic": "under `config.REALISTIC`, drawn per episode (the policies only; the "
+    "baselines fly the ideal condition)",
+}
 
-def generalize_table(r: dict) -> list[str]:
-    """Policies x families: pooled goal rate [95% CI] (per-seed range), collisions, SPL."""
-    fams = list(r["results"])
-    names = list(next(iter(r["results"].values())))
+
+def generalize_table(r: dict, key: str = "results") -> list[str]:
+    """Policies x families: pooled goal rate [95% CI] (per-seed range), collisions, SPL, of the
+    condition `key` ("results", the ideal one, or "results_<condition>")."""
+    fams = list(r[key])
+    names = list(next(iter(r[key].values())))
     names = [n for n in names if n != "eval_wall_s"]
     out = [
         "| policy | "
@@ -182,7 +195,7 @@ def generalize_table(r: dict) -> list[str]:
     for name in names:
         cells = []
         for fam in fams:
-            row = r["results"][fam][name]
+            row = r[key][fam][name]
             s = row.get("pooled", row)
             seeds = row.get("per_seed")
             spread = ""
@@ -205,6 +218,8 @@ def _section_generalize() -> list[str]:
     for path, r in files:
         p = r["provenance"]
         n = r["episodes"]
+        keys = [k for k in r if k == "results" or k.startswith("results_")]
+        fams = [f for f in next(r[k] for k in keys) if f != "paper"]
         out += [
             f"From `results/{path.name}`: {_prov(p)}"
             + ("" if r.get("complete", True) else " (incomplete: some families missing)")
@@ -212,11 +227,18 @@ def _section_generalize() -> list[str]:
             "",
             f"{n:,} held-out episodes per family and policy (argmax actions), the same episodes "
             "for every row: the paper map's test split; test worlds (odd ids, never drawn in "
-            "training) of `random`, `forest` and `city`. Policy rows pool their seeds "
+            f"training) of {', '.join(f'`{f}`' for f in fams)}. Policy rows pool their seeds "
             f"({n:,} episodes each); SPL against the shortest path in each episode's world.",
             "",
-            *generalize_table(r),
-            "",
+        ]
+        for key in keys:
+            out += [
+                f"Flown {CONDITION_TEXT.get(key, key)}:",
+                "",
+                *generalize_table(r, key),
+                "",
+            ]
+        out += [
             "| policy | command | process start to trained s | iterations (per seed) "
             "| stopped by |",
             "|---|---|---:|---|---|",
@@ -234,7 +256,8 @@ def _section_generalize() -> list[str]:
                 f"| {' / '.join(str(s['iterations']) for s in seeds)} "
                 f"| {' / '.join(str(s['stop_reason']) for s in seeds)} |"
             )
-        out += ["", GENERALIZE_TARGETS, ""]
+        targets = GENERAL_TARGETS if "general" in r["policies"] else GENERALIZE_TARGETS
+        out += ["", targets, ""]
     for path, r in _load("bench_env_worlds_*.json"):
         out += [
             f"Env step with a world per env, from `results/{path.name}`: {_prov(r)}.",
@@ -267,6 +290,43 @@ def _section_generalize() -> list[str]:
     return out
 
 
+def _section_robustness() -> list[str]:
+    out = ["## Robustness to one perturbation at a time (`robustness.py`)", ""]
+    files = [(p, r) for p, r in _load("robustness_*.json") if not r.get("args", {}).get("smoke")]
+    if not files:
+        return out + ["Not run yet: `python experiments/robustness.py`.", ""]
+    for path, r in files:
+        args = r["args"]
+        prov = dict(r["provenance"])
+        for src in r.get("relabelled", {}).get("from", {}):  # a run directory: as runs/NAME
+            prov["command"] = prov["command"].replace(src, "runs/" + pathlib.PurePath(src).name)
+        out += [
+            f"From `results/{path.name}`: {_prov(prov)}.",
+            "",
+            f"{args['episodes']:,} episodes per policy and strength on the test split of an "
+            f"equal mixture of {', '.join(f'`{f}`' for f in args['families'])}, argmax; pooled "
+            "goal rate [95% CI] at each strength. Figure: "
+            f"`results/figures/{path.stem}.png`.",
+            "",
+        ]
+        if "relabelled" in r:
+            out += [r["relabelled"]["note"] + ".", ""]
+        for name in args["perturbations"]:
+            points = next(iter(r["results"].values()))[name]
+            out += [
+                f"| {name} | " + " | ".join(f"{p['strength']}" for p in points) + " |",
+                "|---|" + "---|" * len(points),
+            ]
+            for source, per in r["results"].items():
+                cells = [
+                    f"{p['pooled']['goal_rate']:.3f} {interval(p['pooled']['goal_rate_ci95'])}"
+                    for p in per[name]
+                ]
+                out.append(f"| {source} | " + " | ".join(cells) + " |")
+            out.append("")
+    return out
+
+
 def _section_markdown(title: str, pattern: str, hint: str) -> list[str]:
     """Sections whose script writes its own markdown table next to its JSON."""
     out = [f"## {title}", ""]
@@ -292,6 +352,7 @@ def build() -> str:
     lines += _section_bench_train()
     lines += _section_bench_env()
     lines += _section_generalize()
+    lines += _section_robustness()
     lines += _section_markdown(
         "Against other trainers and simulators",
         "compare_trainers*.md",

@@ -457,8 +457,14 @@ def general() -> TrainConfig:
     the sensor, camera, timing and airframe (`config.REALISTIC`), and observes the previous
     action. The learner and sampling are `worlds`'s; up to 600 iterations (39 M steps), since
     the mixture asks more of a policy than one family, and the stopping rule is a goal rate
-    above 0.95 (sampled actions, under the randomisation) in 5 iterations. Untuned: which
-    network (`--memory gru` or not) and how long are still to be measured on a GPU."""
+    above 0.95 (sampled actions, under the randomisation) in 5 iterations.
+
+    Measured on one H100 (README "One policy for every world"): with `--max-train-s 270` the
+    3 vmapped seeds ran 581 iterations (38 M steps each); the training goal rate (sampled,
+    randomised, every family of the mixture) rose to ~0.70 by iteration 150 and stayed there,
+    so the 0.95 rule does not fire and the time limit ends the run. The MLP flies the held-out
+    families as well as `--memory gru` at 2.3x the iterations per second; `pretrained:general`
+    is that MLP."""
     return worlds().replace(max_iterations=600, stop_goal_rate=0.95)
 
 
