@@ -26,10 +26,10 @@
 #                    SGD loop variants
 #   env-full         bench_env.py's full step at 65,536 envs: ~60 s
 #   cold-start-pair  the train command cold and warm without the evaluator: ~100 s
-#   general          generalize.py: the general policies (MLP + previous action, GRU) and
-#                    random-prev, 3 seeds each, trained at once, every family, ideal and
-#                    realistic
-#   robustness       robustness.py on the shipped policies (add pretrained:general once shipped)
+#   general          generalize.py: the general policies (MLP + previous action, GRU), 3 seeds
+#                    each, trained at once (270 s each), every family, ideal and realistic:
+#                    train 362 s + ideal 198 s + realistic 55 s (H100)
+#   robustness       robustness.py on the shipped policies, 12 processes: 238 s (H100)
 #   cameras          bench_env.py's camera cases (9x12 to 64x64, full and culled) at 65,536 envs
 #   camera-train     `python -m uav_rl.train --preset camera`, process start to trained
 #
@@ -96,11 +96,18 @@ part env-full 90 python experiments/bench_env.py --sections full --num-envs 6553
   --out "$R/bench_env_full_$slug.json"
 part cold-start-pair 130 python experiments/bench_cold_start.py --episodes 0 --runs 2 \
   --out "$R/bench_cold_start_${slug}_quick.json"
-part general 590 python experiments/generalize.py --parallel \
-  --policies random-prev general general-gru --conditions ideal realistic \
-  --runs-dir "$OUT/runs/general" --out "$R/generalize_general_$slug.json"
-part robustness 590 python experiments/robustness.py \
-  --policies pretrained:fast pretrained:random --episodes 1000 \
+# the general policies trained at once for 270 s each (the shipped pretrained:general's run),
+# then every family in 7 processes (the evaluation is compile- and planning-bound)
+part general 590 bash -c "python experiments/generalize.py --phase train --parallel \
+  --policies general general-gru --train-flags=--max-train-s=270 --runs-dir $OUT/runs/general && \
+  python experiments/generalize.py --phase eval --jobs 7 --conditions ideal \
+  --policies general general-gru pretrained:fast pretrained:random --runs-dir $OUT/runs/general \
+  --out $R/generalize_general_$slug.json && \
+  python experiments/generalize.py --phase eval --jobs 7 --conditions realistic \
+  --policies general general-gru --runs-dir $OUT/runs/general \
+  --out $R/generalize_general_realistic_$slug.json"
+part robustness 590 python experiments/robustness.py --jobs 12 \
+  --policies pretrained:fast pretrained:random pretrained:general --episodes 1000 \
   --out "$R/robustness_$slug.json"
 part cameras 590 python experiments/bench_env.py --sections cameras --num-envs 65536 \
   --out "$R/bench_env_cameras_$slug.json"
