@@ -30,7 +30,9 @@
 #                    each, trained at once (270 s each), every family, ideal and realistic:
 #                    train 362 s + ideal 198 s + realistic 55 s (H100)
 #   robustness       robustness.py on the shipped policies, 12 processes: 238 s (H100)
-#   cameras          bench_env.py's camera cases (9x12 to 64x64, full and culled) at 65,536 envs
+#   cameras          bench_env.py's camera cases (9x12 to 64x64, full caster) at 65,536 envs
+#   cameras-culled   the same with the culled caster
+#   cameras-roofline every camera case with XLA's cost analysis (bytes, FLOPs, the fractions)
 #   camera-train     `python -m uav_rl.train --preset camera`, process start to trained
 #
 # Parts run in the order PARTS names them. Results land in $OUT/results/ with the layout of
@@ -38,7 +40,7 @@
 # $OUT/results.tgz.
 set -u
 OUT=${OUT:?set OUT to a directory}
-PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed env-full cold-start-pair general robustness cameras camera-train}
+PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed env-full cold-start-pair general robustness cameras cameras-culled cameras-roofline camera-train}
 R=$OUT/results
 mkdir -p "$R/figures" "$OUT/logs"
 export PYTHONUNBUFFERED=1
@@ -109,8 +111,16 @@ part general 590 bash -c "python experiments/generalize.py --phase train --paral
 part robustness 590 python experiments/robustness.py --jobs 12 \
   --policies pretrained:fast pretrained:random pretrained:general --episodes 1000 \
   --out "$R/robustness_$slug.json"
-part cameras 590 python experiments/bench_env.py --sections cameras --num-envs 65536 \
+# the camera cases' timings first, without the roofline's cost analysis (with it, the first
+# case's compile ran past 230 s on an H100), then the culled caster, then the roofline alone
+part cameras 300 python experiments/bench_env.py --sections cameras --num-envs 65536 \
+  --no-roofline --cases paper:9x12 random:9x12 random:32x32 random:64x64 forest:64x64 \
   --out "$R/bench_env_cameras_$slug.json"
+part cameras-culled 300 python experiments/bench_env.py --sections cameras --num-envs 65536 \
+  --no-roofline --cases random_culled:9x12 random_culled:32x32 random_culled:64x64 \
+  forest_culled:64x64 --out "$R/bench_env_cameras_culled_$slug.json"
+part cameras-roofline 590 python experiments/bench_env.py --sections cameras --num-envs 65536 \
+  --out "$R/bench_env_cameras_roofline_$slug.json"
 part camera-train 590 python -m uav_rl.train --preset camera --out "$OUT/runs/camera"
 for name in $PARTS; do  # every name checked before the first part runs
   [ -n "${CMD[$name]+x}" ] || { echo "unknown part '$name'; parts: ${!CMD[*]}" >&2; exit 2; }
