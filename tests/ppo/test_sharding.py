@@ -69,14 +69,17 @@ def two_device_worker() -> None:
             for k in a:
                 np.testing.assert_allclose(a[k], b[k], rtol=1e-4, atol=1e-6, err_msg=f"{it} {k}")
         np.testing.assert_array_equal(np.asarray(one.env_steps), np.asarray(two.env_steps))
-        # the CLI's step as two programs on the 2-device mesh: the same, laid out the same
-        halves, m2h, _ = _run(cfg, 2, num_programs=2)
-        for a, b in zip(jax.tree.leaves(two), jax.tree.leaves(halves), strict=True):
-            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
-            assert a.sharding.is_equivalent_to(b.sharding, a.ndim)
-        for a, b in zip(m2, m2h, strict=True):
-            for k in a:
-                np.testing.assert_allclose(a[k], b[k], rtol=1e-5, atol=1e-6, err_msg=k)
+        # The CLI's step as two programs on the 2-device mesh: the same, laid out the same. With
+        # 2 seeds only: the batch mode is the rollout's, not the split's; the split's one-seed
+        # branch on a mesh is tests/ppo/test_programs.py's.
+        if cfg.num_seeds > 1:
+            halves, m2h, _ = _run(cfg, 2, num_programs=2)
+            for a, b in zip(jax.tree.leaves(two), jax.tree.leaves(halves), strict=True):
+                np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+                assert a.sharding.is_equivalent_to(b.sharding, a.ndim)
+            for a, b in zip(m2, m2h, strict=True):
+                for k in a:
+                    np.testing.assert_allclose(a[k], b[k], rtol=1e-5, atol=1e-6, err_msg=k)
         print(f"same on 1 and 2 devices: {name}", flush=True)
 
 
