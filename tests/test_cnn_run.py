@@ -1,9 +1,10 @@
 """A conv-encoder run end to end on a tiny budget: `python -m uav_rl.train --preset camera` at a
 16x16 image (2 iterations of 8 envs, episodes capped at 8 steps so that every iteration ends
-some) trains, checkpoints and evaluates; it resumes bit for bit; `evaluate`, `plot`, `render`
-and `export` (ONNX parity) fly or convert it. One run, trained in process, serves every test;
-the tools run in process too (render in a subprocess, so that its GL backend is chosen before
-MuJoCo is imported)."""
+some) trains, checkpoints and evaluates; it resumes bit for bit; `evaluate` (on the held-out
+forest family, to --out), `plot`, `render` and `export` (ONNX parity) fly or convert it. It is
+also the suite's CLI run on random worlds (tests/test_train_cli.py's is on the paper's map).
+One run, trained in process, serves every test; the tools run in process too (render in a
+subprocess, so that its GL backend is chosen before MuJoCo is imported)."""
 
 import json
 import re
@@ -18,6 +19,7 @@ import pytest
 from uav_rl import evaluate as eval_cli
 from uav_rl import plot as plot_cli
 from uav_rl import train as train_cli
+from uav_rl.config import EnvConfig
 from uav_rl.ppo import networks as nets
 from uav_rl.runs import checkpoint, policies
 from uav_rl.runs.files import read_jsonl
@@ -66,6 +68,9 @@ def test_a_camera_run_trains_checkpoints_and_evaluates(cnn_run):
     assert cfg["preset"] == "camera"
     env = cfg["env"]
     assert (env["image_rows"], env["image_cols"], env["world"]["family"]) == (16, 16, "random")
+    assert cfg["train"]["max_iterations"] == 2  # the flag over the preset's 400
+    made = policies.make_env_for(cnn_run).config
+    assert made == EnvConfig.from_dict(env) and made.world.kind != "fixed"
     ppo = cfg["train"]["ppo"]
     assert (ppo["encoder"], ppo["cnn_channels"], ppo["cnn_kernels"]) == ("cnn", [4, 8], [4, 3])
     assert policies.load_config(cnn_run).ppo.cnn_strides == (2, 1)  # read back as tuples
@@ -81,6 +86,8 @@ def test_a_camera_run_trains_checkpoints_and_evaluates(cnn_run):
 
     ev = json.loads((cnn_run / "eval.json").read_text())
     assert ev["world"] == "random" and ev["split"] == "test" and ev["num_episodes"] == 2
+    assert "sampled" not in ev  # --no-eval-sampled
+    assert [r["deterministic"] for r in read_jsonl(cnn_run / "evaluations.jsonl")] == [True]
 
     policy = policies.load_policy(cnn_run)
     obs = {"depth": np.full((16, 16), 0.5, np.float32), "heading": 0.1, "distance": 12.0}
@@ -99,10 +106,12 @@ def test_a_camera_run_resumes_bit_for_bit(cnn_run, tmp_path):
 
 @pytest.mark.slow
 def test_evaluate_and_plot_fly_a_camera_run(cnn_run, tmp_path, capsys):
+    own = (cnn_run / "eval.json").read_text()
     out = tmp_path / "forest.json"
     eval_cli.main([str(cnn_run), "--world", "forest", "--episodes", "3", "--out", str(out)])
     ev = json.loads(out.read_text())
     assert ev["world"] == "forest" and ev["num_episodes"] == 3 and ev["checkpoint_step"] == 2
+    assert ev["split"] == "test" and (cnn_run / "eval.json").read_text() == own  # untouched
 
     png = tmp_path / "flights.png"
     plot_cli.main([str(cnn_run), "--episodes", "2", "--out", str(png)])

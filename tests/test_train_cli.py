@@ -1,7 +1,9 @@
 """`python -m uav_rl.train` / `uav_rl.evaluate` end to end on a tiny budget: every file of the
 run directory of a two-seed run evaluated with argmax and sampled actions, resuming, evaluating,
-loading each seed's policy; a one-seed run on random worlds. Bad flags exit 2 with one line (in
-process here; tests/test_bad_input.py has the full table and a real process)."""
+loading each seed's policy. Bad flags exit 2 with one line (in process here;
+tests/test_bad_input.py has the full table and a real process). A run on random worlds,
+evaluated on a family it never saw, is tests/test_cnn_run.py's (the camera preset, whose
+learner and env are `--world random`'s but for the encoder and the image)."""
 
 import json
 import re
@@ -19,9 +21,7 @@ from uav_rl import train as train_cli
 from uav_rl.config import EnvConfig
 from uav_rl.runs import checkpoint
 from uav_rl.runs.files import read_jsonl
-from uav_rl.runs.policies import load_params, load_policy, make_env_for
-
-from .conftest import train_in_background
+from uav_rl.runs.policies import load_params, load_policy
 
 TINY = [
     "--num-envs", "4",
@@ -51,21 +51,7 @@ def run_module(module, *args, env=None, timeout=600):
 
 
 @pytest.fixture(scope="module")
-def worlds_run(tmp_path_factory, cache_env):
-    """One iteration of one seed on random worlds, argmax evaluation only, started in the
-    background with the shared run (`run_dir`), so that on a 2-core machine their compiles
-    overlap: a function that waits for it and returns its run directory."""
-    out = tmp_path_factory.mktemp("runs") / "worlds"
-    tiny = [a for a in TINY if a not in ("--extra-eval-episodes", "2")]
-    args = [
-        "--world", "random", "--out", out, "--max-iterations", "1",
-        *tiny, "--extra-eval-episodes", "0", "--no-eval-sampled",
-    ]  # fmt: skip
-    yield from train_in_background(args, cache_env, out)
-
-
-@pytest.fixture(scope="module")
-def run_dir(tmp_path_factory, cache_env, worlds_run):
+def run_dir(tmp_path_factory, cache_env):
     """Two iterations of two seeds, evaluated with argmax and (the default) sampled actions."""
     out = tmp_path_factory.mktemp("runs") / "smoke"
     proc = run_module(
@@ -244,31 +230,6 @@ def test_flags_override_the_preset():
     assert args.preset == "fast" and args.config.num_envs == 2048 and args.config.seed == 3
     assert args.config.ppo.lr == 1e-3 and args.config.batch_mode == "truncate_episodes"
     assert train_cli.parse([]).config == train_cli.preset("paper")
-
-
-@pytest.mark.slow
-def test_train_on_random_worlds_and_evaluate_on_a_held_out_family(worlds_run, tmp_path, cache_env):
-    """`--world random` trains on sampled worlds, config.json records the env, and evaluate
-    flies a family the run never saw, writing to --out and leaving eval.json alone."""
-    out = worlds_run()
-    cfg = json.loads((out / "config.json").read_text())
-    assert cfg["preset"] == "worlds" and cfg["env"]["world"]["family"] == "random"
-    assert cfg["train"]["max_iterations"] == 1  # the flag over the preset's 400
-    env = make_env_for(out)
-    assert env.config == EnvConfig.from_dict(cfg["env"]) and env.config.world.kind != "fixed"
-    own = json.loads((out / "eval.json").read_text())
-    assert own["world"] == "random" and own["num_episodes"] == 3 and own["seed"] == 0
-    assert "sampled" not in own  # --no-eval-sampled
-    assert [r["deterministic"] for r in read_jsonl(out / "evaluations.jsonl")] == [True]
-
-    f = tmp_path / "forest.json"
-    proc = run_module(
-        "uav_rl.evaluate", out, "--world", "forest", "--episodes", "4", "--out", f, env=cache_env
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    ev = json.loads(f.read_text())
-    assert ev["world"] == "forest" and ev["split"] == "test" and ev["num_episodes"] == 4
-    assert json.loads((out / "eval.json").read_text()) == own  # untouched
 
 
 def test_unknown_world_exits_2_with_one_line(tmp_path, capsys):
