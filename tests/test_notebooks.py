@@ -19,6 +19,9 @@ nbclient = pytest.importorskip("nbclient")
 
 NOTEBOOKS = pathlib.Path(__file__).resolve().parents[1] / "notebooks"
 NAMES = ["quickstart.ipynb", "sensor.ipynb", "worlds.ipynb"]
+XLA_FLAGS = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
+"""The kernels' XLA: LLVM unoptimised, which halves the compiles that are most of a reduced
+run's time (the code runs slower, on tiny sizes)."""
 
 
 def execute(name: str, workdir: pathlib.Path):
@@ -30,7 +33,7 @@ def execute(name: str, workdir: pathlib.Path):
         nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(workdir)}}
     )
     try:
-        client.execute(env={**os.environ, "UAV_RL_NOTEBOOK_FULL": "0"})  # the kernel's
+        client.execute(env={**os.environ, "UAV_RL_NOTEBOOK_FULL": "0", "XLA_FLAGS": XLA_FLAGS})
     finally:
         nbformat.write(nb, workdir / name)
     return nb
