@@ -58,6 +58,18 @@ def cache_env():
     return dict(os.environ)
 
 
+UNOPTIMISED_XLA = "--xla_backend_optimization_level=0"
+"""XLA flag for a subprocess whose time is mostly compiles of tiny programs: LLVM unoptimised
+compiles in about half the time (the code runs slower, which tiny sizes do not feel). Only
+for runs compared with themselves or with nothing: the numbers may round differently from
+optimised code's (never in test_behaviour, which compares with recorded figures)."""
+
+
+def unoptimised(env: dict) -> dict:
+    """`env` (a subprocess's environment) with `UNOPTIMISED_XLA` added to its XLA_FLAGS."""
+    return {**env, "XLA_FLAGS": f"{env.get('XLA_FLAGS', '')} {UNOPTIMISED_XLA}".strip()}
+
+
 def train_in_background(args, env, result):
     """For a fixture to `yield from`: starts `python -m uav_rl.train ARGS` with `env`, yields a
     function that waits for it to succeed and returns `result` (e.g. its run directory), and

@@ -14,14 +14,13 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
+from .conftest import unoptimised
+
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
 NOTEBOOKS = pathlib.Path(__file__).resolve().parents[1] / "notebooks"
 NAMES = ["quickstart.ipynb", "sensor.ipynb", "worlds.ipynb"]
-XLA_FLAGS = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
-"""The kernels' XLA: LLVM unoptimised, which halves the compiles that are most of a reduced
-run's time (the code runs slower, on tiny sizes)."""
 
 
 def execute(name: str, workdir: pathlib.Path):
@@ -33,7 +32,8 @@ def execute(name: str, workdir: pathlib.Path):
         nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(workdir)}}
     )
     try:
-        client.execute(env={**os.environ, "UAV_RL_NOTEBOOK_FULL": "0", "XLA_FLAGS": XLA_FLAGS})
+        # the kernel's; a reduced run is mostly compiles, which unoptimised XLA halves
+        client.execute(env=unoptimised({**os.environ, "UAV_RL_NOTEBOOK_FULL": "0"}))
     finally:
         nbformat.write(nb, workdir / name)
     return nb

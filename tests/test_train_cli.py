@@ -23,6 +23,8 @@ from uav_rl.runs import checkpoint
 from uav_rl.runs.files import read_jsonl
 from uav_rl.runs.policies import load_params, load_policy
 
+from .conftest import unoptimised
+
 TINY = [
     "--num-envs", "4",
     "--train-batch-size", "256",
@@ -40,6 +42,13 @@ METRIC_KEYS = {
 }  # fmt: skip
 
 
+@pytest.fixture(scope="module")
+def cli_env(cache_env):
+    """The CLI processes' environment: the session's XLA cache, unoptimised XLA (a tiny run is
+    mostly compiles)."""
+    return unoptimised(cache_env)
+
+
 def run_module(module, *args, env=None, timeout=600):
     return subprocess.run(
         [sys.executable, "-m", module, *map(str, args)],
@@ -51,12 +60,12 @@ def run_module(module, *args, env=None, timeout=600):
 
 
 @pytest.fixture(scope="module")
-def run_dir(tmp_path_factory, cache_env):
+def run_dir(tmp_path_factory, cli_env):
     """Two iterations of two seeds, evaluated with argmax and (the default) sampled actions."""
     out = tmp_path_factory.mktemp("runs") / "smoke"
     proc = run_module(
         "uav_rl.train", "--out", out, "--max-iterations", "2", "--num-seeds", SEEDS, *TINY,
-        env=cache_env,
+        env=cli_env,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("iter ")]
@@ -138,7 +147,7 @@ def test_run_directory(run_dir):
 
 
 @pytest.mark.slow
-def test_resume_evaluate_and_load(run_dir, cache_env):
+def test_resume_evaluate_and_load(run_dir, cli_env):
     # Drop the last checkpoint and its metrics lines: resuming from iteration 1 must give both
     # seeds the same iteration 2 (same config, so the persistent XLA cache serves the compiled
     # step), and evaluate again, replacing evaluations.jsonl's records of it.
@@ -146,7 +155,7 @@ def test_resume_evaluate_and_load(run_dir, cache_env):
     before = metrics.read_text().splitlines()
     metrics.write_text("".join(line + "\n" for line in before[:SEEDS]))
     shutil.rmtree(run_dir / "checkpoints" / "2")
-    proc = run_module("uav_rl.train", "--resume", run_dir, env=cache_env)
+    proc = run_module("uav_rl.train", "--resume", run_dir, env=cli_env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "resumed" in proc.stdout and "at iteration 1" in proc.stdout
     after = [json.loads(x) for x in metrics.read_text().splitlines()]
@@ -157,7 +166,7 @@ def test_resume_evaluate_and_load(run_dir, cache_env):
     assert len(read_jsonl(run_dir / "evaluations.jsonl")) == 2 * SEEDS
 
     trained = (run_dir / "eval.json").read_text()
-    proc = run_module("uav_rl.evaluate", run_dir, "--episodes", "5", env=cache_env)
+    proc = run_module("uav_rl.evaluate", run_dir, "--episodes", "5", env=cli_env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     ev = json.loads((run_dir / "eval_test_argmax_5.json").read_text())
     assert ev["deterministic"] and ev["split"] == "test" and ev["checkpoint_step"] == 2

@@ -18,6 +18,8 @@ from uav_rl.ppo import config as C
 from uav_rl.ppo import distributed, programs
 from uav_rl.ppo import train as T
 
+from ..conftest import unoptimised
+
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
@@ -85,7 +87,8 @@ def two_device_worker() -> None:
 
 @pytest.mark.slow
 def test_two_devices_train_like_one():
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    # unoptimised XLA: the worker's time is compiles of tiny programs, compared with each other
+    env = unoptimised({**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"})
     env["JAX_PLATFORMS"] = "cpu"
     code = "from tests.ppo.test_sharding import two_device_worker; two_device_worker()"
     proc = subprocess.run(
