@@ -65,6 +65,10 @@ for runs compared with themselves or with nothing: the numbers may round differe
 optimised code's (never in test_behaviour, which compares with recorded figures)."""
 
 
+UNOPTIMISED_OPTIONS = {"xla_backend_optimization_level": 0}
+"""`UNOPTIMISED_XLA` as `jax.jit(..., compiler_options=...)`, for one program in process."""
+
+
 def unoptimised(env: dict) -> dict:
     """`env` (a subprocess's environment) with `UNOPTIMISED_XLA` added to its XLA_FLAGS."""
     return {**env, "XLA_FLAGS": f"{env.get('XLA_FLAGS', '')} {UNOPTIMISED_XLA}".strip()}

@@ -2,7 +2,10 @@
 steps: the same states, rewards and flags (to float32 rounding: XLA fuses the batch programs
 otherwise, and a distance 1e-6 m off moves the progress reward by 2e-5); the terminal
 observation rendered only where an episode ended, however many end; with culling and with every
-randomisation of `config.REALISTIC` on at once."""
+randomisation of `config.REALISTIC` on at once.
+
+Every program compiles with LLVM unoptimised (`UNOPTIMISED_OPTIONS`), the batch step and its
+reference alike: compiling is most of this module's time, and that halves it."""
 
 import jax
 import jax.numpy as jp
@@ -12,7 +15,14 @@ import pytest
 import uav_rl
 from uav_rl.config import REALISTIC
 
+from .conftest import UNOPTIMISED_OPTIONS
+
 N, STEPS = 24, 50
+
+
+def jit(f):
+    """`jax.jit(f)`, compiled with `UNOPTIMISED_OPTIONS`."""
+    return jax.jit(f, compiler_options=UNOPTIMISED_OPTIONS)
 
 
 def _run(env, step, state):
@@ -22,7 +32,7 @@ def _run(env, step, state):
         return s, s
 
     keys = jax.random.split(jax.random.PRNGKey(1), STEPS)
-    return jax.jit(lambda s: jax.lax.scan(body, s, keys)[1])(state)
+    return jit(lambda s: jax.lax.scan(body, s, keys)[1])(state)
 
 
 def _close(a, b, atol):
@@ -55,7 +65,7 @@ def _close(a, b, atol):
 def runs(request):
     env = uav_rl.make_env(**request.param)
     auto = uav_rl.AutoReset(env, final_obs=True, final_obs_chunk=1)  # one env per pass
-    state = jax.jit(jax.vmap(auto.reset))(jax.random.split(jax.random.PRNGKey(0), N))
+    state = jit(jax.vmap(auto.reset))(jax.random.split(jax.random.PRNGKey(0), N))
     return _run(env, jax.vmap(auto.step), state), _run(env, auto.step_batch, state), request.param
 
 
@@ -79,10 +89,10 @@ def test_terminal_observation_is_the_ended_episodes_last(runs):
 
 def test_env_step_batch_equals_vmap_step():
     env = uav_rl.make_env(world="random", sensor_culling=True, culling_candidates=1)
-    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(2), N))
+    state = jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(2), N))
     a = jp.arange(N) % env.num_actions
-    ref = jax.jit(jax.vmap(env.step))(state, a)
-    got = jax.jit(env.step_batch)(state, a)
+    ref = jit(jax.vmap(env.step))(state, a)
+    got = jit(env.step_batch)(state, a)
     _close(got, ref, atol=1e-4)
 
 
