@@ -59,10 +59,10 @@ def cache_env():
 
 
 UNOPTIMISED_XLA = "--xla_backend_optimization_level=0"
-"""XLA flag for a subprocess whose time is mostly compiles of tiny programs: LLVM unoptimised
-compiles in about half the time (the code runs slower, which tiny sizes do not feel). Only
-for runs compared with themselves or with nothing: the numbers may round differently from
-optimised code's (never in test_behaviour, which compares with recorded figures)."""
+"""XLA flag for a process whose time is mostly compiles of programs that run briefly: LLVM
+unoptimised, they compile in about half the time (and run a few times slower). Only where
+results are compared with others of the same flag or with nothing: they may round otherwise
+than optimised code's, so never against recorded figures (tests/test_behaviour.py)."""
 
 
 UNOPTIMISED_OPTIONS = {"xla_backend_optimization_level": 0}
@@ -104,13 +104,13 @@ HEAVY_FIRST = (
     "tests/test_behaviour.py",
     "tests/runs/test_kill_resume.py",
     "tests/test_notebooks.py",
-    "tests/test_env_batch.py",
     "tests/ppo/test_distributed.py",
     "tests/ppo/test_learning.py",
     "tests/test_cnn_run.py",
-    "tests/test_train_cli.py",
-    "tests/ppo/test_sharding.py",
     "tests/ppo/test_programs.py",
+    "tests/test_train_cli.py",
+    "tests/test_env_batch.py",
+    "tests/ppo/test_sharding.py",
     "tests/test_gru_run.py",
     "tests/test_dynamics_randomization.py",
     "tests/test_world_mixture.py",
