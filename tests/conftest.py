@@ -58,6 +58,22 @@ def cache_env():
     return dict(os.environ)
 
 
+UNOPTIMISED_XLA = "--xla_backend_optimization_level=0"
+"""XLA flag for a process whose time is mostly compiles of programs that run briefly: LLVM
+unoptimised, they compile in about half the time (and run a few times slower). Only where
+results are compared with others of the same flag or with nothing: they may round otherwise
+than optimised code's, so never against recorded figures (tests/test_behaviour.py)."""
+
+
+UNOPTIMISED_OPTIONS = {"xla_backend_optimization_level": 0}
+"""`UNOPTIMISED_XLA` as `jax.jit(..., compiler_options=...)`, for one program in process."""
+
+
+def unoptimised(env: dict) -> dict:
+    """`env` (a subprocess's environment) with `UNOPTIMISED_XLA` added to its XLA_FLAGS."""
+    return {**env, "XLA_FLAGS": f"{env.get('XLA_FLAGS', '')} {UNOPTIMISED_XLA}".strip()}
+
+
 def train_in_background(args, env, result):
     """For a fixture to `yield from`: starts `python -m uav_rl.train ARGS` with `env`, yields a
     function that waits for it to succeed and returns `result` (e.g. its run directory), and
@@ -88,13 +104,13 @@ HEAVY_FIRST = (
     "tests/test_behaviour.py",
     "tests/runs/test_kill_resume.py",
     "tests/test_notebooks.py",
-    "tests/test_train_cli.py",
-    "tests/ppo/test_sharding.py",
-    "tests/ppo/test_programs.py",
     "tests/ppo/test_distributed.py",
     "tests/ppo/test_learning.py",
     "tests/test_cnn_run.py",
+    "tests/ppo/test_programs.py",
+    "tests/test_train_cli.py",
     "tests/test_env_batch.py",
+    "tests/ppo/test_sharding.py",
     "tests/test_gru_run.py",
     "tests/test_dynamics_randomization.py",
     "tests/test_world_mixture.py",

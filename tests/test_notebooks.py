@@ -14,6 +14,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
+from .conftest import unoptimised
+
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
@@ -30,7 +32,8 @@ def execute(name: str, workdir: pathlib.Path):
         nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(workdir)}}
     )
     try:
-        client.execute(env={**os.environ, "UAV_RL_NOTEBOOK_FULL": "0"})  # the kernel's
+        # the kernel's; a reduced run is mostly compiles, which unoptimised XLA halves
+        client.execute(env=unoptimised({**os.environ, "UAV_RL_NOTEBOOK_FULL": "0"}))
     finally:
         nbformat.write(nb, workdir / name)
     return nb

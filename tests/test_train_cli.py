@@ -1,7 +1,9 @@
 """`python -m uav_rl.train` / `uav_rl.evaluate` end to end on a tiny budget: every file of the
 run directory of a two-seed run evaluated with argmax and sampled actions, resuming, evaluating,
-loading each seed's policy; a one-seed run on random worlds. Bad flags exit 2 with one line (in
-process here; tests/test_bad_input.py has the full table and a real process)."""
+loading each seed's policy. Bad flags exit 2 with one line (in process here;
+tests/test_bad_input.py has the full table and a real process). A run on random worlds,
+evaluated on a family it never saw, is tests/test_cnn_run.py's (the camera preset, whose
+learner and env are `--world random`'s but for the encoder and the image)."""
 
 import json
 import re
@@ -19,9 +21,9 @@ from uav_rl import train as train_cli
 from uav_rl.config import EnvConfig
 from uav_rl.runs import checkpoint
 from uav_rl.runs.files import read_jsonl
-from uav_rl.runs.policies import load_params, load_policy, make_env_for
+from uav_rl.runs.policies import load_params, load_policy
 
-from .conftest import train_in_background
+from .conftest import unoptimised
 
 TINY = [
     "--num-envs", "4",
@@ -40,6 +42,13 @@ METRIC_KEYS = {
 }  # fmt: skip
 
 
+@pytest.fixture(scope="module")
+def cli_env(cache_env):
+    """The CLI processes' environment: the session's XLA cache, unoptimised XLA (a tiny run is
+    mostly compiles)."""
+    return unoptimised(cache_env)
+
+
 def run_module(module, *args, env=None, timeout=600):
     return subprocess.run(
         [sys.executable, "-m", module, *map(str, args)],
@@ -51,26 +60,12 @@ def run_module(module, *args, env=None, timeout=600):
 
 
 @pytest.fixture(scope="module")
-def worlds_run(tmp_path_factory, cache_env):
-    """One iteration of one seed on random worlds, argmax evaluation only, started in the
-    background with the shared run (`run_dir`), so that on a 2-core machine their compiles
-    overlap: a function that waits for it and returns its run directory."""
-    out = tmp_path_factory.mktemp("runs") / "worlds"
-    tiny = [a for a in TINY if a not in ("--extra-eval-episodes", "2")]
-    args = [
-        "--world", "random", "--out", out, "--max-iterations", "1",
-        *tiny, "--extra-eval-episodes", "0", "--no-eval-sampled",
-    ]  # fmt: skip
-    yield from train_in_background(args, cache_env, out)
-
-
-@pytest.fixture(scope="module")
-def run_dir(tmp_path_factory, cache_env, worlds_run):
+def run_dir(tmp_path_factory, cli_env):
     """Two iterations of two seeds, evaluated with argmax and (the default) sampled actions."""
     out = tmp_path_factory.mktemp("runs") / "smoke"
     proc = run_module(
         "uav_rl.train", "--out", out, "--max-iterations", "2", "--num-seeds", SEEDS, *TINY,
-        env=cache_env,
+        env=cli_env,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("iter ")]
@@ -152,7 +147,7 @@ def test_run_directory(run_dir):
 
 
 @pytest.mark.slow
-def test_resume_evaluate_and_load(run_dir, cache_env):
+def test_resume_evaluate_and_load(run_dir, cli_env):
     # Drop the last checkpoint and its metrics lines: resuming from iteration 1 must give both
     # seeds the same iteration 2 (same config, so the persistent XLA cache serves the compiled
     # step), and evaluate again, replacing evaluations.jsonl's records of it.
@@ -160,7 +155,7 @@ def test_resume_evaluate_and_load(run_dir, cache_env):
     before = metrics.read_text().splitlines()
     metrics.write_text("".join(line + "\n" for line in before[:SEEDS]))
     shutil.rmtree(run_dir / "checkpoints" / "2")
-    proc = run_module("uav_rl.train", "--resume", run_dir, env=cache_env)
+    proc = run_module("uav_rl.train", "--resume", run_dir, env=cli_env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "resumed" in proc.stdout and "at iteration 1" in proc.stdout
     after = [json.loads(x) for x in metrics.read_text().splitlines()]
@@ -171,7 +166,7 @@ def test_resume_evaluate_and_load(run_dir, cache_env):
     assert len(read_jsonl(run_dir / "evaluations.jsonl")) == 2 * SEEDS
 
     trained = (run_dir / "eval.json").read_text()
-    proc = run_module("uav_rl.evaluate", run_dir, "--episodes", "5", env=cache_env)
+    proc = run_module("uav_rl.evaluate", run_dir, "--episodes", "5", env=cli_env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     ev = json.loads((run_dir / "eval_test_argmax_5.json").read_text())
     assert ev["deterministic"] and ev["split"] == "test" and ev["checkpoint_step"] == 2
@@ -244,31 +239,6 @@ def test_flags_override_the_preset():
     assert args.preset == "fast" and args.config.num_envs == 2048 and args.config.seed == 3
     assert args.config.ppo.lr == 1e-3 and args.config.batch_mode == "truncate_episodes"
     assert train_cli.parse([]).config == train_cli.preset("paper")
-
-
-@pytest.mark.slow
-def test_train_on_random_worlds_and_evaluate_on_a_held_out_family(worlds_run, tmp_path, cache_env):
-    """`--world random` trains on sampled worlds, config.json records the env, and evaluate
-    flies a family the run never saw, writing to --out and leaving eval.json alone."""
-    out = worlds_run()
-    cfg = json.loads((out / "config.json").read_text())
-    assert cfg["preset"] == "worlds" and cfg["env"]["world"]["family"] == "random"
-    assert cfg["train"]["max_iterations"] == 1  # the flag over the preset's 400
-    env = make_env_for(out)
-    assert env.config == EnvConfig.from_dict(cfg["env"]) and env.config.world.kind != "fixed"
-    own = json.loads((out / "eval.json").read_text())
-    assert own["world"] == "random" and own["num_episodes"] == 3 and own["seed"] == 0
-    assert "sampled" not in own  # --no-eval-sampled
-    assert [r["deterministic"] for r in read_jsonl(out / "evaluations.jsonl")] == [True]
-
-    f = tmp_path / "forest.json"
-    proc = run_module(
-        "uav_rl.evaluate", out, "--world", "forest", "--episodes", "4", "--out", f, env=cache_env
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    ev = json.loads(f.read_text())
-    assert ev["world"] == "forest" and ev["split"] == "test" and ev["num_episodes"] == 4
-    assert json.loads((out / "eval.json").read_text()) == own  # untouched
 
 
 def test_unknown_world_exits_2_with_one_line(tmp_path, capsys):
