@@ -47,8 +47,8 @@ class Args(flight.FlightArgs):
 
     run_dir: Annotated[str | None, tyro.conf.Positional, flight.run_arg("(required)")] = None
     """A run directory written by `python -m uav_rl.train`, or a shipped policy, pretrained:NAME
-    (pretrained:fast, pretrained:random); every seed of it flies unless --seed-index picks
-    one."""
+    (pretrained:fast, pretrained:general, pretrained:random); every seed of it flies unless
+    --seed-index picks one."""
     seed_index: int | None = None
     """Evaluate this seed of the run only (0 .. num_seeds - 1); default every seed, each
     summarised and their mean at the top."""

@@ -2,12 +2,12 @@
 [--seed-index 0] [--step N]`, for flying it outside JAX (onnxruntime, an onboard runtime).
 
 RUN is a run directory written by `python -m uav_rl.train` or a shipped policy
-(`pretrained:fast`, `pretrained:random`). The model maps the flat float32 observation
-`obs` (batch, D) to the action logits `logits` (batch, A), the batch dimension dynamic; the
-deterministic policy is their argmax (as `uav_rl.runs.policies.load_policy`). The conversion is
-jax2onnx's trace of the policy network's own `apply` (`uav_rl/ppo/networks.py`: tanh hidden
-layers, linear output, after the conv layers of a cnn encoder over the depth image taken from
-the flat observation), so the graph is that function, not a re-implementation of it.
+(`pretrained:fast`, `pretrained:general`, `pretrained:random`). The model maps the flat float32
+observation `obs` (batch, D) to the action logits `logits` (batch, A), the batch dimension
+dynamic; the deterministic policy is their argmax (as `uav_rl.runs.policies.load_policy`). The
+conversion is jax2onnx's trace of the policy network's own `apply` (`uav_rl/ppo/networks.py`:
+tanh hidden layers, linear output, after the conv layers of a cnn encoder over the depth image
+taken from the flat observation), so the graph is that function, not a re-implementation of it.
 
 A run with memory (`PPOConfig.memory` gru) exports one step of its policy network: inputs `obs`
 (batch, D) and `hidden` (batch, G), outputs `logits` (batch, A) and `next_hidden` (batch, G).
@@ -97,7 +97,7 @@ class Args:
         tyro.conf.arg(metavar="RUN", help_behavior_hint="(required)"),
     ] = None
     """A run directory written by `python -m uav_rl.train`, or a shipped policy, pretrained:NAME
-    (pretrained:fast, pretrained:random)."""
+    (pretrained:fast, pretrained:general, pretrained:random)."""
     out: pathlib.Path = pathlib.Path("policy.onnx")
     """Where to write the ONNX model (replaced atomically if it exists)."""
     seed_index: int = 0

@@ -98,7 +98,7 @@ def test_the_fields_validate_themselves():
 
 WHAT_RUN_IS = (
     "a run directory written by python -m uav_rl.train, or a shipped policy pretrained:NAME "
-    "(pretrained:fast, pretrained:random)"
+    "(pretrained:fast, pretrained:general, pretrained:random)"
 )
 
 

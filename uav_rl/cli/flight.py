@@ -47,7 +47,7 @@ class FlightArgs:
 
     run_dir: Annotated[str | None, tyro.conf.Positional, run_arg("(required)")] = None
     """A run directory written by `python -m uav_rl.train`, or a shipped policy, pretrained:NAME
-    (pretrained:fast, pretrained:random)."""
+    (pretrained:fast, pretrained:general, pretrained:random)."""
     episodes: int = 100
     """Episodes to fly."""
     split: Split = "test"
@@ -103,7 +103,8 @@ class PolicyArgs(FlightArgs):
         str | None, tyro.conf.Positional, run_arg("(required with --policy trained)")
     ] = None
     """A run directory written by `python -m uav_rl.train`, or a shipped policy, pretrained:NAME
-    (pretrained:fast, pretrained:random); one seed of it flies (--seed-index, default 0)."""
+    (pretrained:fast, pretrained:general, pretrained:random); one seed of it flies (--seed-index,
+    default 0)."""
     policy: Literal["trained", "greedy", "oracle"] = "trained"
     """Which policy flies: the run's trained one (RUN), or a baseline (no run needed)."""
 

@@ -101,7 +101,7 @@ class PilotArgs(DdsArgs):
 
     run: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="RUN")] = ""
     """A run directory written by `python -m uav_rl.train`, or a shipped policy
-    (pretrained:fast, pretrained:random)."""
+    (pretrained:fast, pretrained:general, pretrained:random)."""
     seed_index: int = 0
     """Which seed of the run flies."""
     stale_after_s: float | None = None

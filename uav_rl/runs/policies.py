@@ -242,9 +242,9 @@ def load_policy(
     step: int | None = None,
 ) -> Policy | RecurrentPolicy:
     """The jitted `policy(obs, key) -> action` of a run directory written by `uav_rl.train`, or
-    of a shipped policy by name (`pretrained:fast`, `pretrained:random`; `pretrained_names()`);
-    it acts on the observations of `make_env_for(run)`. A run with memory gives a
-    `RecurrentPolicy`."""
+    of a shipped policy by name (`pretrained:fast`, `pretrained:general`, `pretrained:random`;
+    `pretrained_names()`); it acts on the observations of `make_env_for(run)`. A run with memory
+    gives a `RecurrentPolicy`."""
     record = run_config(run)
     config = record.train
     params = load_params(run, seed_index, step)
