@@ -12,6 +12,7 @@ a script that sets JAX's or XLA's environment variables does so first.
 
 from __future__ import annotations
 
+import json
 import os
 import pathlib
 import re
@@ -42,6 +43,7 @@ __all__ = [
     "reproduction_table",
     "result_path",
     "run_jobs",
+    "run_parts",
     "timeit",
     "train_preset",
     "versions",
@@ -92,6 +94,22 @@ def run_jobs(jobs: dict[str, list[str]], parallel: int, logs: pathlib.Path) -> N
         time.sleep(0.2)
     if failed:
         raise SystemExit(f"jobs failed: {', '.join(failed)}; logs in {logs}")
+
+
+def run_parts(
+    script: str, parts: dict[str, list[str]], parallel: int, out: str | os.PathLike
+) -> dict[str, dict]:
+    """Each part's result: `script` (an experiments/ script with `--jobs` and `--out`) run once
+    per part with that part's arguments and `--jobs 1 --out <out stem>.jobs/<part>.json`,
+    `parallel` at once (`run_jobs`; logs beside the parts), the JSON each wrote read back."""
+    where = pathlib.Path(out).with_suffix(".jobs")
+    files = {name: where / f"{name}.json" for name in parts}
+    jobs = {
+        name: [str(pathlib.Path(script).resolve()), *argv, "--jobs", "1", "--out", str(files[name])]
+        for name, argv in parts.items()
+    }
+    run_jobs(jobs, parallel, where)
+    return {name: json.loads(path.read_text()) for name, path in files.items()}
 
 
 def timeit(fn, *args, reps: int) -> float:

@@ -40,7 +40,7 @@ import time
 import jax
 import numpy as np
 import tyro
-from common import HERE, RESULTS, device_slug, provenance, run_jobs, write_result
+from common import HERE, RESULTS, device_slug, provenance, run_parts, write_result
 
 import uav_rl
 from uav_rl import baselines, evaluation
@@ -340,32 +340,38 @@ def evaluate_condition(args: Args, imperfections: dict, save=lambda results: Non
 
 def evaluate_in_jobs(args: Args, out: pathlib.Path) -> dict:
     """`evaluate`'s result, each (condition, family) evaluated by this script in its own
-    process (`args.jobs` at once) into `<out stem>.jobs/`, then merged."""
-    parts = pathlib.Path(out).with_suffix(".jobs")
-    jobs, files = {}, {}
-    for condition in args.conditions:
-        for fam in args.families:
-            name = f"{condition}_{fam}"
-            files[condition, fam] = parts / f"{name}.json"
-            jobs[name] = [
-                str(pathlib.Path(__file__).resolve()),
-                "--phase", "eval", "--jobs", "1",
-                "--policies", *args.policies,
-                "--families", fam,
-                "--conditions", condition,
-                "--runs-dir", str(args.runs_dir),
-                "--episodes", str(args.episodes),
-                "--batch-size", str(args.batch_size),
-                "--out", str(files[condition, fam]),
+    process (`args.jobs` at once, `common.run_parts`), then merged."""
+    cells = {f"{c}_{f}": (c, f) for c in args.conditions for f in args.families}
+    parts = run_parts(
+        __file__,
+        {
+            name: [
+                "--phase",
+                "eval",
+                "--policies",
+                *args.policies,
+                "--families",
+                fam,
+                "--conditions",
+                condition,
+                "--runs-dir",
+                str(args.runs_dir),
+                "--episodes",
+                str(args.episodes),
+                "--batch-size",
+                str(args.batch_size),
                 *(["--smoke"] if args.smoke else []),
             ]  # fmt: skip
-    run_jobs(jobs, args.jobs, parts)
+            for name, (condition, fam) in cells.items()
+        },
+        args.jobs,
+        out,
+    )
     merged: dict = {}
-    for (condition, fam), path in files.items():
-        part = json.loads(path.read_text())
+    for name, (condition, fam) in cells.items():
         key = "results" if condition == "ideal" else f"results_{condition}"
-        merged.setdefault(condition, {})[fam] = part[key][fam]
-        print(_table_rows(fam, part[key][fam]), flush=True)
+        merged.setdefault(condition, {})[fam] = row = parts[name][key][fam]
+        print(_table_rows(fam, row), flush=True)
     return merged
 
 

@@ -29,9 +29,9 @@ types them: result files at their default place, run directories under runs/."""
 
 
 def as_typed(command: str) -> str:
-    """`command` with the machine's scratch paths taken out: `--out` / `--out-dir` of a script
-    under its default (the results folder) dropped, any other path under `SCRATCH` moved to
-    runs/ (`--runs-dir /tmp/gen` -> `--runs-dir runs/gen`)."""
+    """`command` with the machine's paths taken out: `--out` / `--out-dir` of a script under
+    its default (the results folder) dropped, a run directory's path as under runs/
+    (`_as_run_path`: `--runs-dir /tmp/gen` -> `--runs-dir runs/gen`)."""
     out: list[str] = []
     words = shlex.split(command)
     script = any(w.startswith("experiments/") for w in words)
@@ -44,12 +44,24 @@ def as_typed(command: str) -> str:
         if script and w in ("--out", "--out-dir") and nxt.startswith(SCRATCH):
             skip = True
             continue
-        for prefix in SCRATCH:
-            if w.startswith(prefix):
-                w = "runs/" + w[len(prefix) :]
-                break
-        out.append(w)
+        out.append(_as_run_path(w))
     return " ".join(shlex.quote(w) if w != ";" else w for w in out)
+
+
+def _as_run_path(word: str) -> str:
+    """An absolute path of the machine a command ran on as the user's run directory: from its
+    last `runs` component on (`/x/y/runs/general` -> `runs/general`), else under runs/ where it
+    is under `SCRATCH` (`/tmp/gen` -> `runs/gen`); any other word as it is."""
+    if not word.startswith("/"):
+        return word
+    parts = pathlib.PurePosixPath(word).parts
+    if "runs" in parts:
+        last = len(parts) - 1 - parts[::-1].index("runs")
+        return str(pathlib.PurePosixPath(*parts[last:]))
+    for prefix in SCRATCH:
+        if word.startswith(prefix):
+            return "runs/" + word[len(prefix) :]
+    return word
 
 
 def _prov(r: dict) -> str:
@@ -297,11 +309,8 @@ def _section_robustness() -> list[str]:
         return out + ["Not run yet: `python experiments/robustness.py`.", ""]
     for path, r in files:
         args = r["args"]
-        prov = dict(r["provenance"])
-        for src in r.get("relabelled", {}).get("from", {}):  # a run directory: as runs/NAME
-            prov["command"] = prov["command"].replace(src, "runs/" + pathlib.PurePath(src).name)
         out += [
-            f"From `results/{path.name}`: {_prov(prov)}.",
+            f"From `results/{path.name}`: {_prov(r['provenance'])}.",
             "",
             f"{args['episodes']:,} episodes per policy and strength on the test split of an "
             f"equal mixture of {', '.join(f'`{f}`' for f in args['families'])}, argmax; pooled "

@@ -23,7 +23,6 @@ against strength, a line per policy.
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
 import tempfile
 import time
@@ -31,7 +30,7 @@ import time
 import jax
 import numpy as np
 import tyro
-from common import RESULTS, device_slug, provenance, run_jobs, write_result
+from common import RESULTS, device_slug, provenance, run_parts, write_result
 
 from uav_rl import config as env_config
 from uav_rl import evaluation, worlds
@@ -161,29 +160,37 @@ def sweep(args: Args, save=lambda results: None) -> dict:
 
 def sweep_in_jobs(args: Args, out: pathlib.Path) -> dict:
     """`sweep`'s result, each (policy, perturbation) swept by this script in its own process
-    (`args.jobs` at once) into `<out stem>.jobs/`, then merged."""
-    parts = pathlib.Path(out).with_suffix(".jobs")
-    jobs, files = {}, {}
-    for i, source in enumerate(args.policies):
-        for name in args.perturbations:
-            job = f"{i}_{name}"
-            files[source, name] = parts / f"{job}.json"
-            jobs[job] = [
-                str(pathlib.Path(__file__).resolve()),
-                "--jobs", "1",
-                "--policies", source,
-                "--perturbations", name,
-                "--families", *args.families,
-                "--episodes", str(args.episodes),
-                "--batch-size", str(args.batch_size),
-                *(["--max-episode-steps", str(args.max_episode_steps)]
-                  if args.max_episode_steps else []),
-                "--out", str(files[source, name]),
+    (`args.jobs` at once, `common.run_parts`), then merged."""
+    cells = {
+        f"{i}_{name}": (source, name)
+        for i, source in enumerate(args.policies)
+        for name in args.perturbations
+    }
+    steps = ["--max-episode-steps", str(args.max_episode_steps)] if args.max_episode_steps else []
+    parts = run_parts(
+        __file__,
+        {
+            part: [
+                "--policies",
+                source,
+                "--perturbations",
+                name,
+                "--families",
+                *args.families,
+                "--episodes",
+                str(args.episodes),
+                "--batch-size",
+                str(args.batch_size),
+                *steps,
             ]  # fmt: skip
-    run_jobs(jobs, args.jobs, parts)
+            for part, (source, name) in cells.items()
+        },
+        args.jobs,
+        out,
+    )
     results: dict = {}
-    for (source, name), path in files.items():
-        results.setdefault(source, {})[name] = json.loads(path.read_text())["results"][source][name]
+    for part, (source, name) in cells.items():
+        results.setdefault(source, {})[name] = parts[part]["results"][source][name]
     return results
 
 
