@@ -176,17 +176,29 @@ def bench_full(
 
 def step_cost(env, n, final_obs=True):
     """XLA's cost analysis of one `AutoReset(env).step_batch` of `n` envs, per env step:
-    {"flops", "bytes"}. The substep loop is unrolled for the count (XLA counts a while loop's body
-    once; unrolled, the same operations appear `substeps` times); the terminal observation's
-    and the overflow's chunk loops are counted once, one pass each, their usual count."""
-    env = type(env)(env.config.replace(substep_unroll=env.config.substeps))
-    wrapped = uav_rl.AutoReset(env, final_obs=final_obs)
-    state = jax.eval_shape(jax.vmap(wrapped.reset), jax.random.split(jax.random.PRNGKey(0), n))
-    action = jax.ShapeDtypeStruct((n,), jp.int32)
-    cost = jax.jit(wrapped.step_batch).lower(state, action).compile().cost_analysis()
-    if isinstance(cost, list | tuple):  # older jax: one dict per program
-        cost = cost[0]
-    return {"flops": cost.get("flops", 0.0) / n, "bytes": cost.get("bytes accessed", 0.0) / n}
+    {"flops", "bytes"}. XLA counts a while loop's body once, so the substep loop is counted
+    from two compiles of the step, its loop unrolled once (C + B) and twice (C + 2B, for an even
+    substep count), as C + substeps * B; compiling the fully unrolled loop instead ran past
+    230 s on an H100. The terminal observation's and the overflow's chunk loops are counted
+    once, one pass each, their usual count."""
+    s = env.config.substeps
+    if s % 2:
+        raise ValueError(f"step_cost: an even substep count, not {s}")
+    costs = []
+    for unroll in (1, 2):
+        e = type(env)(env.config.replace(substep_unroll=unroll))
+        wrapped = uav_rl.AutoReset(e, final_obs=final_obs)
+        keys = jax.random.split(jax.random.PRNGKey(0), n)
+        state = jax.eval_shape(jax.vmap(wrapped.reset), keys)
+        action = jax.ShapeDtypeStruct((n,), jp.int32)
+        cost = jax.jit(wrapped.step_batch).lower(state, action).compile().cost_analysis()
+        if isinstance(cost, list | tuple):  # older jax: one dict per program
+            cost = cost[0]
+        costs.append(
+            {k: cost.get(v, 0.0) for k, v in (("flops", "flops"), ("bytes", "bytes accessed"))}
+        )
+    one, two = costs
+    return {k: (one[k] + (s - 1) * (two[k] - one[k])) / n for k in one}
 
 
 PEAKS = {  # device name substring -> (memory bandwidth B/s, FP32 non-tensor FLOP/s), datasheets

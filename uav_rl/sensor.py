@@ -262,16 +262,38 @@ def _cast_planes(g: Geometry, origin: jax.Array, dirs: jax.Array) -> jax.Array:
     return _nearest(t, front & inside)
 
 
-def cast(g: Geometry, origin: jax.Array, dirs: jax.Array) -> jax.Array:
+PER_PRIMITIVE_MIN_RAYS = 256
+"""Images of at least this many pixels are cast one primitive at a time (`cast`'s `each`): the
+rays' running minimum is the only array of the image's size, where the broadcast form's
+(primitives, rays) intermediates are materialised under vmap once they are large (at 64x64
+and 65,536 envs, 20 GiB each: XLA:GPU neither fuses them into the min nor fits them). Smaller
+images (the paper's 9x12) keep the broadcast form: the same function, the same programs as
+before."""
+
+_KINDS = (  # each kind's fields of `Geometry` and its caster
+    (("box_pos", "box_rot", "box_half"), _cast_boxes),
+    (("cap_pos", "cap_rot", "cap_radius", "cap_half"), _cast_capsules),
+    (("plane_pos", "plane_rot", "plane_half"), _cast_planes),
+)
+
+
+def cast(g: Geometry, origin: jax.Array, dirs: jax.Array, each: bool = False) -> jax.Array:
     """Ray parameters (R,) to the nearest surface along origin + t * dirs[r], t >= 0, in units of
-    |dirs[r]| (like `mj_ray`); `_BIG` where nothing is hit. origin: (3,), dirs: (R, 3)."""
+    |dirs[r]| (like `mj_ray`); `_BIG` where nothing is hit. origin: (3,), dirs: (R, 3).
+    With `each`, the primitives are cast one after another (an unrolled loop over the static
+    primitive count, every intermediate (1, R)) and their hits min-reduced as they come: the
+    same values (a min is exact in any order), no (K, R) array."""
     t = jp.full(dirs.shape[:1], _BIG, dirs.dtype)
-    if g.box_pos.shape[0]:
-        t = jp.minimum(t, _cast_boxes(g, origin, dirs))
-    if g.cap_pos.shape[0]:
-        t = jp.minimum(t, _cast_capsules(g, origin, dirs))
-    if g.plane_pos.shape[0]:
-        t = jp.minimum(t, _cast_planes(g, origin, dirs))
+    for fields, cast_kind in _KINDS:
+        count = getattr(g, fields[0]).shape[0]
+        if not count:
+            continue
+        if not each:
+            t = jp.minimum(t, cast_kind(g, origin, dirs))
+            continue
+        for k in range(count):
+            one = g.replace(**{f: getattr(g, f)[k : k + 1] for f in fields})
+            t = jp.minimum(t, cast_kind(one, origin, dirs))
     return t
 
 
@@ -281,7 +303,7 @@ def depth_image(g: Geometry, cam: Camera, body_pos: jax.Array, body_quat: jax.Ar
     pos, rot = camera_pose(cam, body_pos, body_quat)
     h, w, _ = cam.rays.shape
     dirs = jp.sum(rot * cam.rays.reshape(-1, 1, 3), -1)  # (H*W, 3) world, unnormalised: t = z-depth
-    t = cast(g, pos, dirs)
+    t = cast(g, pos, dirs, each=h * w >= PER_PRIMITIVE_MIN_RAYS)
     return jp.clip(jp.where(t >= _BIG, cam.max_range_m, t), 0.0, cam.max_range_m).reshape(h, w)
 
 
@@ -467,8 +489,10 @@ def depth_image_culled(
             cap_half=g.cap_half[idx],
         )
 
+    each = h * w >= PER_PRIMITIVE_MIN_RAYS
+
     def one_tile(sub, tile_dirs):  # the tile's candidates (m, ...), its rays (R, 3)
-        return cast(g.replace(**sub), pos, tile_dirs)
+        return cast(g.replace(**sub), pos, tile_dirs, each=each)
 
     # the candidates materialised before the cast: their gathers are not fused (and copied)
     # into the cast's elementwise kernels (NOTES.md, "The terminal observation and sensor
