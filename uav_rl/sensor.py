@@ -280,9 +280,11 @@ _KINDS = (  # each kind's fields of `Geometry` and its caster
 def cast(g: Geometry, origin: jax.Array, dirs: jax.Array, each: bool = False) -> jax.Array:
     """Ray parameters (R,) to the nearest surface along origin + t * dirs[r], t >= 0, in units of
     |dirs[r]| (like `mj_ray`); `_BIG` where nothing is hit. origin: (3,), dirs: (R, 3).
-    With `each`, the primitives are cast one after another (an unrolled loop over the static
-    primitive count, every intermediate (1, R)) and their hits min-reduced as they come: the
-    same values (a min is exact in any order), no (K, R) array."""
+    With `each`, the primitives of each kind are cast one after another (a scan: one
+    primitive against every ray per iteration, the running min its carry) and their hits
+    min-reduced as they come: the same values (a min is exact in any order), and no (K, R)
+    array, nor K arrays of (R,) alive at once (an unrolled loop of them was scheduled all at
+    once: 181 GiB at 64x64 and 65,536 envs on an H100)."""
     t = jp.full(dirs.shape[:1], _BIG, dirs.dtype)
     for fields, cast_kind in _KINDS:
         count = getattr(g, fields[0]).shape[0]
@@ -291,9 +293,12 @@ def cast(g: Geometry, origin: jax.Array, dirs: jax.Array, each: bool = False) ->
         if not each:
             t = jp.minimum(t, cast_kind(g, origin, dirs))
             continue
-        for k in range(count):
-            one = g.replace(**{f: getattr(g, f)[k : k + 1] for f in fields})
-            t = jp.minimum(t, cast_kind(one, origin, dirs))
+
+        def body(t, prim, fields=fields, cast_kind=cast_kind):  # one primitive's fields
+            one = g.replace(**{f: prim[f][None] for f in fields})
+            return jp.minimum(t, cast_kind(one, origin, dirs)), None
+
+        t, _ = jax.lax.scan(body, t, {f: getattr(g, f) for f in fields})
     return t
 
 
