@@ -41,6 +41,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
+import subprocess
+import sys
+import tempfile
 
 import jax
 import jax.numpy as jp
@@ -116,6 +120,37 @@ CAMERAS = [  # (label, world family, rows, cols, env overrides, batch step*, roo
 ]
 
 
+def isolated_camera_rows(n, steps, reps, cases=None, roofline=True, timeout_s=120.0, result=None):
+    """`camera_rows`, each case in a child process of this script under `timeout_s` (a case
+    whose compile or run never ends, or that takes the process down, is a row with its error,
+    and the next case starts on a clean device). The children's "roofline" entry (the copy
+    bandwidth each measured, the datasheet peaks) goes into `result`, the last one's."""
+    for label, _, rows, cols, *_ in CAMERAS:
+        case = f"{label}:{rows}x{cols}"
+        if cases and case not in cases:
+            continue
+        head = {"section": "cameras", "num_envs": n, "case": label, "image": f"{rows}x{cols}"}
+        with tempfile.TemporaryDirectory() as tmp:
+            out = os.path.join(tmp, "case.json")
+            cmd = [sys.executable, __file__, "--sections", "cameras", "--num-envs", str(n)]
+            cmd += ["--steps", str(steps), "--reps", str(reps), "--cases", case, "--out", out]
+            cmd += [] if roofline else ["--no-roofline"]
+            try:
+                proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                yield {**head, "error": f"timeout: no result in {timeout_s:.0f} s"}
+                continue
+            if proc.returncode or not os.path.exists(out):
+                tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
+                yield {**head, "error": f"exit {proc.returncode}: {tail[0][:300]}"}
+                continue
+            with open(out) as f:
+                child = json.load(f)
+            if result is not None and "roofline" in child:
+                result["roofline"] = child["roofline"]
+            yield from child["rows"]
+
+
 def camera_rows(n, steps, reps, peaks, copy_bw, cases=None, roofline=True):
     """The cameras section's rows at N (see the module docstring); only `cases` ("LABEL:RxC")
     where given; no cost analysis without `roofline`."""
@@ -129,7 +164,7 @@ def camera_rows(n, steps, reps, peaks, copy_bw, cases=None, roofline=True):
         try:
             chunk = -(-n // batch) if batch is not True and batch else None
             rate, mean_end, max_end, compile_s = bench_full(
-                env, n, steps, reps, batch=bool(batch), ended=True, chunk=chunk
+                env, n, steps, reps, batch=bool(batch), ended=True, chunk=chunk, memory=row
             )
         except Exception as e:  # e.g. out of memory: the row says so, the others still run
             yield {**row, "error": f"{type(e).__name__}: {str(e).splitlines()[0][:300]}"}
@@ -335,9 +370,18 @@ def main():
     )
     p.add_argument("--cases", nargs="+", default=None, help="cameras: only these LABEL:RxC")
     p.add_argument("--no-roofline", action="store_true", help="cameras: no cost analysis")
+    p.add_argument(
+        "--case-timeout",
+        type=float,
+        default=None,
+        help="cameras: each case in a child process, given up after this many seconds",
+    )
     p.add_argument("--culling-poses", type=int, default=4096, help="culling: poses per family")
     p.add_argument("--out", default=None)
     args = p.parse_args()
+    isolate = "cameras" in args.sections and args.case_timeout
+    if isolate:  # the children need the device's memory: this process takes none up front
+        os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"] = "false"
 
     env = uav_rl.make_env()
     prov = provenance()
@@ -370,7 +414,7 @@ def main():
             label: dataclasses.asdict(e.config.world) for label, e in world_envs.items()
         }
         result["world_sweep_sizes"] = SWEEP_SIZES
-    if "cameras" in args.sections:
+    if "cameras" in args.sections and not isolate:
         peaks = device_peaks(prov["device"])
         copy_bw = copy_bandwidth(args.reps)
         result["roofline"] = {
@@ -382,7 +426,19 @@ def main():
         for row in culling_rows(args.culling_poses):
             record(**row)
     for n in args.num_envs:
-        if "cameras" in args.sections:
+        if isolate:
+            rows = isolated_camera_rows(
+                n,
+                args.steps,
+                args.reps,
+                args.cases,
+                not args.no_roofline,
+                args.case_timeout,
+                result,
+            )
+            for row in rows:
+                record(**row)
+        elif "cameras" in args.sections:
             rows = camera_rows(
                 n, args.steps, args.reps, peaks, copy_bw, args.cases, not args.no_roofline
             )

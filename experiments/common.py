@@ -135,6 +135,7 @@ def bench_full(
     ended=False,
     chunk=None,
     warmup=None,
+    memory=None,
 ):
     """Env steps per second of `AutoReset(env, final_obs).step_batch` over `n` envs (with
     `batch=False`, `vmap(AutoReset.step)`: both observations rendered for every env), random
@@ -144,7 +145,8 @@ def bench_full(
     seconds the scan's program took to compile). `chunk`:
     AutoReset's `final_obs_chunk`. The timed scans start after `warmup` env steps (default the
     episode limit, `max_episode_steps`), so that episodes are at every phase and end on every
-    step as they do in training, not all at their first steps as after a reset."""
+    step as they do in training, not all at their first steps as after a reset. A dict
+    `memory` gets the compiled scan's temporary bytes per env ("temp_bytes_per_env")."""
     wrapped = uav_rl.AutoReset(env, final_obs=final_obs, final_obs_chunk=chunk)
     state = jax.jit(jax.vmap(wrapped.reset))(jax.random.split(jax.random.PRNGKey(0), n))
     step = wrapped.step_batch if batch else jax.vmap(wrapped.step)
@@ -162,6 +164,10 @@ def bench_full(
     start = time.perf_counter()
     run = run.lower(state, jax.random.PRNGKey(1)).compile()
     compile_s = time.perf_counter() - start
+    if memory is not None:  # XLA's buffer assignment of the timed program
+        stats = run.memory_analysis()
+        if stats is not None:
+            memory["temp_bytes_per_env"] = stats.temp_size_in_bytes / n
     warmup = env.config.max_episode_steps if warmup is None else warmup
     for i in range(-(-warmup // steps)):  # the timed program itself: no second compile
         state = run(state, jax.random.PRNGKey(100 + i))[0]
@@ -179,8 +185,11 @@ def step_cost(env, n, final_obs=True):
     {"flops", "bytes"}. XLA counts a while loop's body once, so the substep loop is counted
     from two compiles of the step, its loop unrolled once (C + B) and twice (C + 2B, for an even
     substep count), as C + substeps * B; compiling the fully unrolled loop instead ran past
-    230 s on an H100. The terminal observation's and the overflow's chunk loops are counted
-    once, one pass each, their usual count."""
+    230 s on an H100. The depth caster's scan over primitives (images of
+    `sensor.PER_PRIMITIVE_MIN_RAYS` pixels or more) is traced unrolled for the count
+    (`sensor.UNROLL_PRIMITIVE_SCAN`): the same operations, compiled but never run. The
+    terminal observation's and the overflow's chunk loops are counted once, one pass each,
+    their usual count."""
     s = env.config.substeps
     if s % 2:
         raise ValueError(f"step_cost: an even substep count, not {s}")
@@ -191,7 +200,12 @@ def step_cost(env, n, final_obs=True):
         keys = jax.random.split(jax.random.PRNGKey(0), n)
         state = jax.eval_shape(jax.vmap(wrapped.reset), keys)
         action = jax.ShapeDtypeStruct((n,), jp.int32)
-        cost = jax.jit(wrapped.step_batch).lower(state, action).compile().cost_analysis()
+        sensor.UNROLL_PRIMITIVE_SCAN = True  # the caster's primitive loop counted in full
+        try:
+            lowered = jax.jit(wrapped.step_batch).lower(state, action)
+        finally:
+            sensor.UNROLL_PRIMITIVE_SCAN = False
+        cost = lowered.compile().cost_analysis()
         if isinstance(cost, list | tuple):  # older jax: one dict per program
             cost = cost[0]
         costs.append(

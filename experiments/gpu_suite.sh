@@ -32,7 +32,7 @@
 #   robustness       robustness.py on the shipped policies, 12 processes: 238 s (H100)
 #   cameras          bench_env.py's camera cases (9x12 to 64x64, full caster) at 65,536 envs
 #   cameras-culled   the same with the culled caster
-#   cameras-roofline every camera case with XLA's cost analysis (bytes, FLOPs, the fractions)
+#   cameras-roofline six camera cases with XLA's cost analysis (bytes, FLOPs, the fractions)
 #   camera-train     `python -m uav_rl.train --preset camera`, process start to trained
 #
 # Parts run in the order PARTS names them. Results land in $OUT/results/ with the layout of
@@ -111,16 +111,18 @@ part general 590 bash -c "python experiments/generalize.py --phase train --paral
 part robustness 590 python experiments/robustness.py --jobs 12 \
   --policies pretrained:fast pretrained:random pretrained:general --episodes 1000 \
   --out "$R/robustness_$slug.json"
-# the camera cases' timings first, without the roofline's cost analysis (with it, the first
-# case's compile ran past 230 s on an H100), then the culled caster, then the roofline alone
-part cameras 300 python experiments/bench_env.py --sections cameras --num-envs 65536 \
-  --no-roofline --cases paper:9x12 random:9x12 random:32x32 random:64x64 forest:64x64 \
-  --out "$R/bench_env_cameras_$slug.json"
-part cameras-culled 300 python experiments/bench_env.py --sections cameras --num-envs 65536 \
-  --no-roofline --cases random_culled:9x12 random_culled:32x32 random_culled:64x64 \
-  forest_culled:64x64 --out "$R/bench_env_cameras_culled_$slug.json"
+# each camera case in a child process under its own timeout (a case that fails or hangs is a
+# row with its error; the next starts on a clean device): timings first, then the culled
+# caster, then the roofline (XLA's cost analysis: two more compiles a case)
+part cameras 420 python experiments/bench_env.py --sections cameras --num-envs 65536 \
+  --no-roofline --case-timeout 100 --cases paper:9x12 random:9x12 random:32x32 random:64x64 \
+  forest:64x64 --out "$R/bench_env_cameras_$slug.json"
+part cameras-culled 360 python experiments/bench_env.py --sections cameras --num-envs 65536 \
+  --no-roofline --case-timeout 100 --cases random_culled:9x12 random_culled:32x32 \
+  random_culled:64x64 forest_culled:64x64 --out "$R/bench_env_cameras_culled_$slug.json"
 part cameras-roofline 590 python experiments/bench_env.py --sections cameras --num-envs 65536 \
-  --out "$R/bench_env_cameras_roofline_$slug.json"
+  --case-timeout 240 --cases paper:9x12 random:32x32 random_culled:32x32 random:64x64 \
+  random_culled:64x64 forest_culled:64x64 --out "$R/bench_env_cameras_roofline_$slug.json"
 part camera-train 590 python -m uav_rl.train --preset camera --out "$OUT/runs/camera"
 for name in $PARTS; do  # every name checked before the first part runs
   [ -n "${CMD[$name]+x}" ] || { echo "unknown part '$name'; parts: ${!CMD[*]}" >&2; exit 2; }

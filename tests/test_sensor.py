@@ -238,6 +238,35 @@ def test_specialised_paths_compute_the_general_function(env):
     np.testing.assert_allclose(fast, slow, atol=1e-4)
 
 
+def test_cast_one_primitive_at_a_time_is_the_broadcast_cast(env, monkeypatch):
+    """`cast(each=True)` (a scan over each kind's primitives; images of
+    `PER_PRIMITIVE_MIN_RAYS` pixels or more) and its unrolled form (traced for XLA's cost
+    analysis) against the broadcast form, with general frame transforms too; and the image
+    sizes on either side of the threshold take the path they say."""
+    poses = _poses(np.random.default_rng(5), 8, env)
+    pos = jp.asarray(np.stack([p for p, _ in poses]), jp.float32)
+    quat = jp.asarray(np.stack([q for _, q in poses]), jp.float32)
+    general = env.geometry.replace(boxes_yaw_only=False, capsules_upright=False)
+
+    def cast(g, each):
+        def one(p, q):
+            origin, rot = sensor.camera_pose(env.camera, p, q)
+            dirs = jp.sum(rot * env.camera.rays.reshape(-1, 1, 3), -1)
+            return sensor.cast(g, origin, dirs, each=each)
+
+        return np.asarray(jax.jit(jax.vmap(one))(pos, quat))
+
+    for g in (env.geometry, general):
+        broadcast, scanned = cast(g, False), cast(g, True)
+        monkeypatch.setattr(sensor, "UNROLL_PRIMITIVE_SCAN", True)
+        unrolled = cast(g, True)
+        monkeypatch.setattr(sensor, "UNROLL_PRIMITIVE_SCAN", False)
+        assert (broadcast < 1e8).any() and (broadcast >= 1e8).any()  # hits and misses
+        np.testing.assert_allclose(scanned, broadcast, rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(unrolled, scanned, rtol=1e-5, atol=1e-5)
+    assert 9 * 12 < sensor.PER_PRIMITIVE_MIN_RAYS <= 32 * 32
+
+
 # A small world of every primitive the sensor casts against. Yawed boxes (all four quadrants of
 # yaw) and upright pillars come through a Layout, as scene.py builds them; boxes and capsules
 # tilted out of the vertical and spheres are world geoms that `geometry_from_model` handles but

@@ -298,8 +298,19 @@ def cast(g: Geometry, origin: jax.Array, dirs: jax.Array, each: bool = False) ->
             one = g.replace(**{f: prim[f][None] for f in fields})
             return jp.minimum(t, cast_kind(one, origin, dirs)), None
 
-        t, _ = jax.lax.scan(body, t, {f: getattr(g, f) for f in fields})
+        prims = {f: getattr(g, f) for f in fields}
+        if not UNROLL_PRIMITIVE_SCAN:
+            t, _ = jax.lax.scan(body, t, prims)
+            continue
+        for k in range(count):
+            t, _ = body(t, {f: a[k] for f, a in prims.items()})
     return t
+
+
+UNROLL_PRIMITIVE_SCAN = False
+"""Trace `cast(each=True)`'s scan as an unrolled loop instead: the same operations, for XLA's
+cost analysis, which counts a loop's body once (`experiments/common.py`'s `step_cost`). Its
+arrays are all scheduled at once, so a program traced with it is counted, not run."""
 
 
 def depth_image(g: Geometry, cam: Camera, body_pos: jax.Array, body_quat: jax.Array) -> jax.Array:
