@@ -97,8 +97,14 @@ def test_the_oracle_flies_every_world(many_worlds, many_layouts, name):
         w.goal - w.start, axis=-1
     )
     assert np.all(ratio >= 1 - 1e-5)
-    if name != "dense":
-        assert np.median(ratio) > 1.2
+    if name != "dense":  # walls of 2-3 gaps a row: median 1.12 (one gap a row zigzagged more)
+        assert np.median(ratio) > {"walls": 1.08, "maze": 1.2}[name]
+    # and it fits the episode: within 90% of the farthest the fastest action flies in the
+    # default episode limit (walls of one gap a row zigzagged past it, the oracle timing out)
+    cfg = EnvConfig()
+    reach = max(cfg.forward_speeds_m_s) * cfg.max_episode_steps * cfg.control_dt_s
+    lengths = np.array([planner.path_length(p) for p in paths])
+    assert lengths.max() <= 0.9 * reach, (name, lengths.max(), reach)
 
 
 def test_walls_block_the_straight_line_and_keep_their_gaps(many_worlds, many_layouts):

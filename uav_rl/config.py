@@ -95,10 +95,14 @@ class WorldConfig:
     walls_rows: tuple[int, int] = (2, 5)
     """Walls: range of the number of rows of walls across the arena, evenly spaced between the
     start's side and the goal's."""
-    walls_gaps: tuple[int, int] = (1, 2)
+    walls_gaps: tuple[int, int] = (2, 3)
     """Walls: range of the number of gaps in a row (one count per world). A row of g gaps is
     cut into 2g equal sections and its gaps lie in every other one, the odd sections in one row
-    and the even in the next, so no two neighbouring rows have gaps in line."""
+    and the even in the next, so no two neighbouring rows have gaps in line. At least 2 by
+    default: with one gap a row, the gaps alternate between the arena's halves and the shortest
+    paths zigzag up to 98 m (mean 47 m, 21% over 60 m; 300 test worlds of 2-5 rows), longer
+    than the 40 s episode limit lets even the oracle fly (0.88 on 1,000); with 2-3 gaps they
+    are 32 m on average and at most 42 m."""
     walls_gap_m: tuple[float, float] = (2.5, 4.0)
     """Walls: range of the width (m) of a gap, one per gap."""
     wall_thickness_m: float = 0.4

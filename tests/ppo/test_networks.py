@@ -185,3 +185,38 @@ def test_networks_for_refuses_what_the_cnn_cannot_read():
             encoder="cnn", cnn_channels=(8, 8), cnn_kernels=(4, 5), cnn_strides=(4, 1)
         ).check_image(16, 16)
     PPOConfig().check_image(1, 1)  # the mlp reads any image
+
+
+def _qr_operands(jaxpr, out):
+    """The operand shapes of every `qr` in `jaxpr` and the jaxprs inside it."""
+    for eqn in jaxpr.eqns:
+        if eqn.primitive.name == "qr":
+            out.append(eqn.invars[0].aval.shape)
+        for param in eqn.params.values():
+            for sub in param if isinstance(param, list | tuple) else [param]:
+                inner = getattr(sub, "jaxpr", sub)
+                if hasattr(inner, "eqns"):
+                    _qr_operands(inner, out)
+    return out
+
+
+@pytest.mark.parametrize("over", [dict(memory="gru"), dict(encoder="cnn")])
+def test_vmapped_seeds_draw_their_orthogonal_inits_one_at_a_time(over):
+    """Under vmap over seeds, no QR is batched (jaxlib's batched CPU QR waits on XLA's thread
+    pool from inside it: two at once hung a 2-core machine), and each seed's params are the
+    ones its key draws alone (to float32 rounding: normc's column norms fuse differently)."""
+    image = (64, 64) if over.get("encoder") == "cnn" else None
+    n = nets.networks_for(PPOConfig(**over), 15, image)
+    obs = (64 * 64 if image else 108) + 2
+    keys = jax.random.split(jax.random.PRNGKey(3), 2)
+    init = jax.vmap(lambda k: n.init(k, obs))
+    shapes = _qr_operands(jax.make_jaxpr(init)(keys).jaxpr, [])
+    assert shapes and all(len(s) == 2 for s in shapes), shapes
+    both = jax.jit(init)(keys)
+    for i in range(2):
+        alone = jax.jit(lambda k: n.init(k, obs))(keys[i])
+        jax.tree.map(
+            lambda a, b, i=i: np.testing.assert_allclose(a[i], b, rtol=1e-6, atol=1e-9),
+            both,
+            alone,
+        )

@@ -63,6 +63,33 @@ def normc(std: float):
     return init
 
 
+def unbatched(initializer):
+    """`initializer` (key, shape, dtype) -> array, drawn one key at a time under vmap: the
+    batched call of a vmap over seeds becomes `lax.map` over its keys, each draw the unbatched
+    one, the same values. For the orthogonal initializers: a vmapped QR runs as jaxlib's batched
+    LAPACK kernel, which on the CPU fans out into XLA's intra-op thread pool from one of that
+    pool's own threads and waits; two at once (the policy's and the value's recurrent kernels)
+    wait on each other on a 2-core machine and the process hangs (seen with 2 seeds of a GRU)."""
+
+    def init(key, shape, dtype=jp.float32):
+        @jax.custom_batching.custom_vmap
+        def draw(k):
+            return initializer(k, shape, dtype)
+
+        @draw.def_vmap
+        def _(axis_size, in_batched, k):
+            return jax.lax.map(draw, k), True
+
+        return draw(key)
+
+    return init
+
+
+def orthogonal(scale: float = 1.0):
+    """flax's orthogonal initializer, drawn one key at a time under vmap (`unbatched`)."""
+    return unbatched(nn.initializers.orthogonal(scale))
+
+
 def _hidden_layers(x: jax.Array, hidden_sizes: Sequence[int]) -> jax.Array:
     """tanh hidden layers (`Dense_0` .. `Dense_{len(hidden_sizes) - 1}` of the module whose
     compact method calls it)."""
@@ -140,7 +167,7 @@ def _conv_features(conv: Conv, x: jax.Array) -> jax.Array:
             (k, k),
             strides=(s, s),
             padding="VALID",
-            kernel_init=nn.initializers.orthogonal(math.sqrt(2.0)),
+            kernel_init=orthogonal(math.sqrt(2.0)),
         )(y)
         y = nn.relu(y)  # (..., (h - k) // s + 1, (w - k) // s + 1, c)
     features = y.reshape(batch + (-1,))  # (..., h_L * w_L * c_L)
@@ -153,7 +180,7 @@ class RecurrentNet(nn.Module):
     `(h (..., G), x (..., D)) -> (h' (..., G), out (..., out_size))`. Params: `Conv_*` (cnn),
     `Dense_0` .. `Dense_{L-1}`, `GRUCell_0`, `Dense_L` (the output, named as the MLP's). The GRU
     is flax's (`nn.GRUCell`: lecun-normal input kernels, orthogonal recurrent kernels, zero
-    biases)."""
+    biases), its orthogonal init drawn one seed at a time under vmap (`unbatched`)."""
 
     conv: Conv | None
     hidden_sizes: Sequence[int]
@@ -165,7 +192,8 @@ class RecurrentNet(nn.Module):
     def __call__(self, h: jax.Array, x: jax.Array) -> tuple[jax.Array, jax.Array]:
         if self.conv is not None:
             x = _conv_features(self.conv, x)
-        h, y = nn.GRUCell(self.gru_size)(h, _hidden_layers(x, self.hidden_sizes))
+        cell = nn.GRUCell(self.gru_size, recurrent_kernel_init=orthogonal())
+        h, y = cell(h, _hidden_layers(x, self.hidden_sizes))
         return h, nn.Dense(self.out_size, kernel_init=normc(self.out_std))(y)
 
 

@@ -144,12 +144,6 @@ def train_run(
     log = log if main else _silent
     warn = warn if main else _silent
     writer_class = sinks.tensorboard_writer_class() if tensorboard and main else None
-    if config.ppo.memory != "none" and config.num_seeds > 1 and jax.default_backend() == "cpu":
-        warn(  # NOTES.md, "The general policy": seen on a 2-core CPU, cause not found
-            f"warning: a {config.ppo.memory} run of {config.num_seeds} vmapped seeds has been "
-            "seen to stall in its first iteration on the CPU (sampled worlds, default network "
-            "sizes); if it does, train one seed per process (--num-seeds 1)"
-        )
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
     saved = None
