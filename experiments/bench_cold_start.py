@@ -129,6 +129,7 @@ COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
 def bench_evaluator(policy_name: str, episodes: int) -> dict:
     import jax
 
+    from uav_rl.ppo.networks import image_shape
     from uav_rl.runs import checkpoint, evaluate
     from uav_rl.runs.policies import load_config, make_env_for, networks_for, resolve_run
 
@@ -141,7 +142,7 @@ def bench_evaluator(policy_name: str, episodes: int) -> dict:
     config = load_config(run)
     params, _ = checkpoint.restore_params(run / "checkpoints")
     env = make_env_for(run, split="test")
-    networks = networks_for(config.ppo, env.num_actions)
+    networks = networks_for(config.ppo, env.num_actions, image_shape(env.config))
     calls = []
     for deterministic in (True, False, True):
         before, t0 = len(compiles), time.perf_counter()

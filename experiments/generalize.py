@@ -46,6 +46,7 @@ import uav_rl
 from uav_rl import baselines, evaluation
 from uav_rl.config import REALISTIC
 from uav_rl.evaluation import EVAL_KEY
+from uav_rl.ppo import networks as nets_lib
 from uav_rl.ppo.config import preset, preset_env
 from uav_rl.runs import checkpoint, policies
 from uav_rl.runs.files import read_jsonl
@@ -58,7 +59,9 @@ POLICIES = {  # name -> flags of `python -m uav_rl.train`, or the env of a world
     "random-prev": {"world": "random", "obs_prev_action": True},
     "general": ["--preset", "general"],
     "general-gru": ["--preset", "general", "--memory", "gru"],
+    "camera": ["--preset", "camera"],  # the conv encoder on a 64x64 image of random worlds
 }
+DEFAULT_POLICIES = ("paper-fast", "random", "random-prev", "general", "general-gru")
 FAMILIES = ("paper", "random", "forest", "city", "dense", "walls", "maze")
 CONDITIONS = {"ideal": {}, "realistic": REALISTIC}
 """How the held-out episodes are flown: every policy with its env's imperfections off
@@ -78,8 +81,9 @@ class Args:
     """Seeds per policy, vmapped in one training program."""
     episodes: int = 1000
     """Held-out episodes per family and policy."""
-    policies: tuple[str, ...] = tuple(POLICIES)
-    """Which policies to train and evaluate."""
+    policies: tuple[str, ...] = DEFAULT_POLICIES
+    """Which policies to train and evaluate: names of `POLICIES` (camera only when named),
+    `pretrained:NAME`, or run directories."""
     families: tuple[str, ...] = FAMILIES
     """Which world families to evaluate on."""
     conditions: tuple[str, ...] = ("ideal",)
@@ -309,7 +313,8 @@ def evaluate_condition(args: Args, imperfections: dict, save=lambda results: Non
             t0 = time.perf_counter()
             penv = _env(policies.load_env_config(run).ideal().replace(**held_out))
             ppo = policies.load_config(run).ppo
-            nets = policies.networks_for(ppo, penv.num_actions)
+            image = nets_lib.image_shape(penv.config)  # the cnn encoder reads its size
+            nets = policies.networks_for(ppo, penv.num_actions, image)
             params, _ = checkpoint.restore_params(run / "checkpoints")
             act = policies.act_fn(nets, ppo, True)
             seeds, pooled = [], []

@@ -33,7 +33,8 @@
 #   cameras          bench_env.py's camera cases (9x12 to 64x64, full caster) at 65,536 envs
 #   cameras-culled   the same with the culled caster
 #   cameras-roofline six camera cases with XLA's cost analysis (bytes, FLOPs, the fractions)
-#   camera-train     `python -m uav_rl.train --preset camera`, process start to trained
+#   camera-train     generalize.py's camera policy (--preset camera, 3 seeds, <= 240 s of training),
+#                    then held-out random, forest and city against pretrained:random
 #
 # Parts run in the order PARTS names them. Results land in $OUT/results/ with the layout of
 # experiments/results/ (copy them over), the logs in $OUT/logs/, and everything once more in
@@ -123,7 +124,12 @@ part cameras-culled 360 python experiments/bench_env.py --sections cameras --num
 part cameras-roofline 590 python experiments/bench_env.py --sections cameras --num-envs 65536 \
   --case-timeout 240 --cases paper:9x12 random:32x32 random_culled:32x32 random:64x64 \
   random_culled:64x64 forest_culled:64x64 --out "$R/bench_env_cameras_roofline_$slug.json"
-part camera-train 590 python -m uav_rl.train --preset camera --out "$OUT/runs/camera"
+# the camera preset's 3 seeds, training capped at 240 s (process start to trained within the
+# 5 minutes asked), then held-out random, forest and city against the 9x12 random-world policy
+part camera-train 590 bash -c "python experiments/generalize.py --phase train --policies camera \
+  --train-flags=--max-train-s=240 --runs-dir $OUT/runs/camera && \
+  python experiments/generalize.py --phase eval --jobs 3 --policies camera pretrained:random \
+  --families random forest city --runs-dir $OUT/runs/camera --out $R/generalize_camera_$slug.json"
 for name in $PARTS; do  # every name checked before the first part runs
   [ -n "${CMD[$name]+x}" ] || { echo "unknown part '$name'; parts: ${!CMD[*]}" >&2; exit 2; }
 done
