@@ -13,6 +13,8 @@ from uav_rl import rigid_body, scene
 from uav_rl.config import EnvConfig
 from uav_rl.quadrotor import rotor_thrusts
 
+from .conftest import UNOPTIMISED_OPTIONS
+
 CFG = EnvConfig()
 MODEL = scene.build_model(CFG)
 RIGID = rigid_body.Rigid.from_model(MODEL)
@@ -118,8 +120,11 @@ def test_env_paths_agree(env, jit_step):
     and `"mjx"`."""
     assert env.config.physics == "rigid"
     envs = [env, uav_rl.make_env(physics="mjx")]
-    steps = [jit_step, jax.jit(envs[1].step)]
-    states = [e.reset(jax.random.key(3)) for e in envs]
+    # the mjx path's programs with LLVM unoptimised: compared only with the rigid path, to
+    # tolerances far above any rounding (`conftest.UNOPTIMISED_OPTIONS`)
+    steps = [jit_step, jax.jit(envs[1].step, compiler_options=UNOPTIMISED_OPTIONS)]
+    resets = [jax.jit(e.reset, compiler_options=UNOPTIMISED_OPTIONS) for e in envs]
+    states = [r(jax.random.key(3)) for r in resets]
     actions = np.random.default_rng(1).integers(0, CFG.num_actions, 40)
     for a in actions:
         states = [f(s, jp.int32(a)) for f, s in zip(steps, states, strict=True)]

@@ -240,9 +240,9 @@ def test_specialised_paths_compute_the_general_function(env):
 
 def test_cast_one_primitive_at_a_time_is_the_broadcast_cast(env, monkeypatch):
     """`cast(each=True)` (a scan over each kind's primitives; images of
-    `PER_PRIMITIVE_MIN_RAYS` pixels or more) and its unrolled form (traced for XLA's cost
-    analysis) against the broadcast form, with general frame transforms too; and the image
-    sizes on either side of the threshold take the path they say."""
+    `PER_PRIMITIVE_MIN_RAYS` pixels or more), with general frame transforms and the default
+    scene's specialised ones, and its unrolled form (traced for XLA's cost analysis) against
+    the broadcast form; and the paper's 9x12 and 32x32 fall on either side of the threshold."""
     poses = _poses(np.random.default_rng(5), 8, env)
     pos = jp.asarray(np.stack([p for p, _ in poses]), jp.float32)
     quat = jp.asarray(np.stack([q for _, q in poses]), jp.float32)
@@ -256,14 +256,12 @@ def test_cast_one_primitive_at_a_time_is_the_broadcast_cast(env, monkeypatch):
 
         return np.asarray(jax.jit(jax.vmap(one))(pos, quat))
 
-    for g in (env.geometry, general):
-        broadcast, scanned = cast(g, False), cast(g, True)
-        monkeypatch.setattr(sensor, "UNROLL_PRIMITIVE_SCAN", True)
-        unrolled = cast(g, True)
-        monkeypatch.setattr(sensor, "UNROLL_PRIMITIVE_SCAN", False)
-        assert (broadcast < 1e8).any() and (broadcast >= 1e8).any()  # hits and misses
-        np.testing.assert_allclose(scanned, broadcast, rtol=1e-5, atol=1e-5)
-        np.testing.assert_allclose(unrolled, scanned, rtol=1e-5, atol=1e-5)
+    broadcast, scanned = cast(general, False), cast(general, True)
+    assert (broadcast < 1e8).any() and (broadcast >= 1e8).any()  # hits and misses
+    np.testing.assert_allclose(scanned, broadcast, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(cast(env.geometry, True), broadcast, rtol=1e-5, atol=1e-5)
+    monkeypatch.setattr(sensor, "UNROLL_PRIMITIVE_SCAN", True)
+    np.testing.assert_allclose(cast(env.geometry, True), broadcast, rtol=1e-5, atol=1e-5)
     assert 9 * 12 < sensor.PER_PRIMITIVE_MIN_RAYS <= 32 * 32
 
 

@@ -2,6 +2,8 @@
 exact image with no random draw; on, the noise has the statistics its field says, is drawn
 afresh per step and per env from the episode's key, and every observing path applies it alike."""
 
+import functools
+
 import jax
 import jax.numpy as jp
 import numpy as np
@@ -11,6 +13,8 @@ from mujoco import mjx
 import uav_rl
 from uav_rl import sensor
 from uav_rl.config import DEPTH_NOISE_FIELDS, REALISTIC_SENSOR, ConfigError, EnvConfig
+
+from .conftest import UNOPTIMISED_OPTIONS
 
 STEPS = 64  # observations of one pose, each with its own step's noise
 
@@ -127,11 +131,13 @@ def test_every_path_applies_the_same_noise():
     culled = uav_rl.make_env(env.config.replace(sensor_culling=True))
     n = 4
     wrapped = uav_rl.AutoReset(env, final_obs_chunk=2)
-    states = jax.jit(jax.vmap(wrapped.reset))(jax.random.split(jax.random.PRNGKey(2), n))
+    # every program with LLVM unoptimised: the paths are compared only with each other
+    jit = functools.partial(jax.jit, compiler_options=UNOPTIMISED_OPTIONS)
+    states = jit(jax.vmap(wrapped.reset))(jax.random.split(jax.random.PRNGKey(2), n))
     acts = jp.zeros((n,), jp.int32)  # hover: the episodes end by truncation, on step 2
-    step = jax.jit(jax.vmap(wrapped.step))
-    batch = jax.jit(wrapped.step_batch)
-    batch_culled = jax.jit(uav_rl.AutoReset(culled, final_obs_chunk=2).step_batch)
+    step = jit(jax.vmap(wrapped.step))
+    batch = jit(wrapped.step_batch)
+    batch_culled = jit(uav_rl.AutoReset(culled, final_obs_chunk=2).step_batch)
     for t in range(3):
         want, got, got_culled = step(states, acts), batch(states, acts), batch_culled(states, acts)
         for x in (got, got_culled):

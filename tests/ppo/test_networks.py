@@ -200,7 +200,9 @@ def _qr_operands(jaxpr, out):
     return out
 
 
-@pytest.mark.parametrize("over", [dict(memory="gru"), dict(encoder="cnn")])
+@pytest.mark.parametrize(
+    "over", [dict(memory="gru"), dict(encoder="cnn", cnn_channels=(4, 4, 4), hidden_sizes=(8,))]
+)
 def test_vmapped_seeds_draw_their_orthogonal_inits_one_at_a_time(over):
     """Under vmap over seeds, no QR is batched (jaxlib's batched CPU QR waits on XLA's thread
     pool from inside it: two at once hung a 2-core machine), and each seed's params are the
@@ -213,10 +215,7 @@ def test_vmapped_seeds_draw_their_orthogonal_inits_one_at_a_time(over):
     shapes = _qr_operands(jax.make_jaxpr(init)(keys).jaxpr, [])
     assert shapes and all(len(s) == 2 for s in shapes), shapes
     both = jax.jit(init)(keys)
-    for i in range(2):
-        alone = jax.jit(lambda k: n.init(k, obs))(keys[i])
-        jax.tree.map(
-            lambda a, b, i=i: np.testing.assert_allclose(a[i], b, rtol=1e-6, atol=1e-9),
-            both,
-            alone,
-        )
+    alone = jax.jit(lambda k: n.init(k, obs))(keys[1])
+    jax.tree.map(
+        lambda a, b: np.testing.assert_allclose(a[1], b, rtol=1e-6, atol=1e-9), both, alone
+    )

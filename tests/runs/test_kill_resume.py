@@ -32,7 +32,7 @@ import pytest
 
 from uav_rl.runs import checkpoint, files
 
-from ..conftest import train_in_background
+from ..conftest import train_in_background, unoptimised
 
 TINY = [
     "--num-envs", "4",
@@ -142,11 +142,18 @@ def driver_cmd(point, *args):
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory, cache_env):
+def fast_env(cache_env):
+    """`cache_env` with LLVM unoptimised: every process of this module compiles the same tiny
+    run's programs and the runs are compared only with each other (`conftest.unoptimised`)."""
+    return unoptimised(cache_env)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, fast_env):
     """The uninterrupted run, started in the background: a function that waits for it to end
     and returns its run directory."""
     out = tmp_path_factory.mktemp("ref") / "run"
-    yield from train_in_background(["--out", out, *TINY], cache_env, out)
+    yield from train_in_background(["--out", out, *TINY], fast_env, out)
 
 
 def kill_once_config_is_written(cmd, run, env):
@@ -207,16 +214,16 @@ def check_litter(point, left, ref_rows):
 
 
 @pytest.mark.slow
-def test_kill_anywhere_then_resume_is_exact(reference, cache_env, tmp_path):
+def test_kill_anywhere_then_resume_is_exact(reference, fast_env, tmp_path):
     run = tmp_path / "run"
     tried, ref_rows = [], None
     for i, point in enumerate(CHAIN):
         args = ["--out", run, *TINY] if i == 0 else ["--resume", run]
         if point == "external":
-            rc, err = kill_once_config_is_written(train_cmd(*args), run, cache_env)
+            rc, err = kill_once_config_is_written(train_cmd(*args), run, fast_env)
         else:
             proc = subprocess.run(
-                driver_cmd(point, *args), capture_output=True, text=True, env=cache_env
+                driver_cmd(point, *args), capture_output=True, text=True, env=fast_env
             )
             rc, err = proc.returncode, proc.stderr
         assert rc == -signal.SIGKILL, (point, rc, err[-3000:])
@@ -228,7 +235,7 @@ def test_kill_anywhere_then_resume_is_exact(reference, cache_env, tmp_path):
         if point.startswith("tmp:"):
             plant(run, int(point.split(":")[1]))
         tried.append(point)
-    proc = subprocess.run(train_cmd("--resume", run), capture_output=True, text=True, env=cache_env)
+    proc = subprocess.run(train_cmd("--resume", run), capture_output=True, text=True, env=fast_env)
     assert proc.returncode == 0, proc.stderr[-3000:]
 
     # The same rows, once each, whole; the same checkpoints (bitwise), nothing left over.
