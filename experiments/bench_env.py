@@ -120,15 +120,18 @@ CAMERAS = [  # (label, world family, rows, cols, env overrides, batch step*, roo
 ]
 
 
+def selected_cameras(cases=None):
+    """The entries of `CAMERAS` named in `cases` ("LABEL:RxC"), all without `cases`."""
+    return [c for c in CAMERAS if not cases or f"{c[0]}:{c[2]}x{c[3]}" in cases]
+
+
 def isolated_camera_rows(n, steps, reps, cases=None, roofline=True, timeout_s=120.0, result=None):
     """`camera_rows`, each case in a child process of this script under `timeout_s` (a case
     whose compile or run never ends, or that takes the process down, is a row with its error,
     and the next case starts on a clean device). The children's "roofline" entry (the copy
     bandwidth each measured, the datasheet peaks) goes into `result`, the last one's."""
-    for label, _, rows, cols, *_ in CAMERAS:
+    for label, _, rows, cols, *_ in selected_cameras(cases):
         case = f"{label}:{rows}x{cols}"
-        if cases and case not in cases:
-            continue
         head = {"section": "cameras", "num_envs": n, "case": label, "image": f"{rows}x{cols}"}
         with tempfile.TemporaryDirectory() as tmp:
             out = os.path.join(tmp, "case.json")
@@ -154,9 +157,7 @@ def isolated_camera_rows(n, steps, reps, cases=None, roofline=True, timeout_s=12
 def camera_rows(n, steps, reps, peaks, copy_bw, cases=None, roofline=True):
     """The cameras section's rows at N (see the module docstring); only `cases` ("LABEL:RxC")
     where given; no cost analysis without `roofline`."""
-    for label, family, rows, cols, over, batch, roof in CAMERAS:
-        if cases and f"{label}:{rows}x{cols}" not in cases:
-            continue
+    for label, family, rows, cols, over, batch, roof in selected_cameras(cases):
         roof = roof and roofline
         env = uav_rl.make_env(world=family, image_rows=rows, image_cols=cols, **over)
         row = {"section": "cameras", "num_envs": n, "case": label, "world": family}

@@ -194,12 +194,12 @@ def step_cost(env, n, final_obs=True):
     if s % 2:
         raise ValueError(f"step_cost: an even substep count, not {s}")
     costs = []
+    keys = jax.random.split(jax.random.PRNGKey(0), n)
+    action = jax.ShapeDtypeStruct((n,), jp.int32)
     for unroll in (1, 2):
         e = type(env)(env.config.replace(substep_unroll=unroll))
         wrapped = uav_rl.AutoReset(e, final_obs=final_obs)
-        keys = jax.random.split(jax.random.PRNGKey(0), n)
         state = jax.eval_shape(jax.vmap(wrapped.reset), keys)
-        action = jax.ShapeDtypeStruct((n,), jp.int32)
         sensor.UNROLL_PRIMITIVE_SCAN = True  # the caster's primitive loop counted in full
         try:
             lowered = jax.jit(wrapped.step_batch).lower(state, action)

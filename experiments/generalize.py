@@ -61,7 +61,7 @@ POLICIES = {  # name -> flags of `python -m uav_rl.train`, or the env of a world
     "general-gru": ["--preset", "general", "--memory", "gru"],
     "camera": ["--preset", "camera"],  # the conv encoder on a 64x64 image of random worlds
 }
-DEFAULT_POLICIES = ("paper-fast", "random", "random-prev", "general", "general-gru")
+DEFAULT_POLICIES = tuple(name for name in POLICIES if name != "camera")
 FAMILIES = ("paper", "random", "forest", "city", "dense", "walls", "maze")
 CONDITIONS = {"ideal": {}, "realistic": REALISTIC}
 """How the held-out episodes are flown: every policy with its env's imperfections off

@@ -287,8 +287,7 @@ def cast(g: Geometry, origin: jax.Array, dirs: jax.Array, each: bool = False) ->
     once: 181 GiB at 64x64 and 65,536 envs on an H100)."""
     t = jp.full(dirs.shape[:1], _BIG, dirs.dtype)
     for fields, cast_kind in _KINDS:
-        count = getattr(g, fields[0]).shape[0]
-        if not count:
+        if not getattr(g, fields[0]).shape[0]:
             continue
         if not each:
             t = jp.minimum(t, cast_kind(g, origin, dirs))
@@ -299,18 +298,20 @@ def cast(g: Geometry, origin: jax.Array, dirs: jax.Array, each: bool = False) ->
             return jp.minimum(t, cast_kind(one, origin, dirs)), None
 
         prims = {f: getattr(g, f) for f in fields}
-        if not UNROLL_PRIMITIVE_SCAN:
-            t, _ = jax.lax.scan(body, t, prims)
-            continue
-        for k in range(count):
-            t, _ = body(t, {f: a[k] for f, a in prims.items()})
+        t, _ = jax.lax.scan(body, t, prims, unroll=True if UNROLL_PRIMITIVE_SCAN else 1)
     return t
 
 
 UNROLL_PRIMITIVE_SCAN = False
-"""Trace `cast(each=True)`'s scan as an unrolled loop instead: the same operations, for XLA's
-cost analysis, which counts a loop's body once (`experiments/common.py`'s `step_cost`). Its
-arrays are all scheduled at once, so a program traced with it is counted, not run."""
+"""Trace `cast(each=True)`'s scan fully unrolled instead (no loop left): the same operations,
+for XLA's cost analysis, which counts a loop's body once (`experiments/common.py`'s
+`step_cost`). Its arrays are all scheduled at once, so a program traced with it is counted,
+not run."""
+
+
+def _per_primitive(cam: Camera) -> bool:
+    """Whether `cam`'s images are cast one primitive at a time (`PER_PRIMITIVE_MIN_RAYS`)."""
+    return cam.rays.shape[0] * cam.rays.shape[1] >= PER_PRIMITIVE_MIN_RAYS
 
 
 def depth_image(g: Geometry, cam: Camera, body_pos: jax.Array, body_quat: jax.Array) -> jax.Array:
@@ -319,7 +320,7 @@ def depth_image(g: Geometry, cam: Camera, body_pos: jax.Array, body_quat: jax.Ar
     pos, rot = camera_pose(cam, body_pos, body_quat)
     h, w, _ = cam.rays.shape
     dirs = jp.sum(rot * cam.rays.reshape(-1, 1, 3), -1)  # (H*W, 3) world, unnormalised: t = z-depth
-    t = cast(g, pos, dirs, each=h * w >= PER_PRIMITIVE_MIN_RAYS)
+    t = cast(g, pos, dirs, each=_per_primitive(cam))
     return jp.clip(jp.where(t >= _BIG, cam.max_range_m, t), 0.0, cam.max_range_m).reshape(h, w)
 
 
@@ -505,7 +506,7 @@ def depth_image_culled(
             cap_half=g.cap_half[idx],
         )
 
-    each = h * w >= PER_PRIMITIVE_MIN_RAYS
+    each = _per_primitive(cam)
 
     def one_tile(sub, tile_dirs):  # the tile's candidates (m, ...), its rays (R, 3)
         return cast(g.replace(**sub), pos, tile_dirs, each=each)
