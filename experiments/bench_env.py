@@ -39,6 +39,7 @@ Writes experiments/results/bench_env_<device>.json (or --out) with provenance in
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import os
@@ -117,7 +118,16 @@ CAMERAS = [  # (label, world family, rows, cols, env overrides, batch step*, roo
     ("random_culled_t8", "random", 64, 64, {**CULL, "culling_tiles": (1, 8)}, True, False),
     ("forest", "forest", 64, 64, {}, True, False),
     ("forest_culled", "forest", 64, 64, CULL, True, True),
+    # the culled tiles cast in the broadcast form (all candidates against all rays at once)
+    # instead of one candidate at a time (`sensor.PER_PRIMITIVE_MIN_RAYS`)
+    ("random_culled_bcast", "random", 32, 32, CULL, True, False),
+    ("random_culled_bcast", "random", 64, 64, CULL, True, False),
+    ("forest_culled_bcast", "forest", 64, 64, CULL, True, False),
 ]
+SENSOR_OVERRIDES = {  # label -> `uav_rl.sensor` module constants set while the case is built
+    label: {"PER_PRIMITIVE_MIN_RAYS": 1 << 30}
+    for label in ("random_culled_bcast", "forest_culled_bcast")
+}
 
 
 def selected_cameras(cases=None):
@@ -125,7 +135,9 @@ def selected_cameras(cases=None):
     return [c for c in CAMERAS if not cases or f"{c[0]}:{c[2]}x{c[3]}" in cases]
 
 
-def isolated_camera_rows(n, steps, reps, cases=None, roofline=True, timeout_s=120.0, result=None):
+def isolated_camera_rows(
+    n, steps, reps, cases=None, roofline=True, timeout_s=120.0, result=None, compile_only=False
+):
     """`camera_rows`, each case in a child process of this script under `timeout_s` (a case
     whose compile or run never ends, or that takes the process down, is a row with its error,
     and the next case starts on a clean device). The children's "roofline" entry (the copy
@@ -138,6 +150,7 @@ def isolated_camera_rows(n, steps, reps, cases=None, roofline=True, timeout_s=12
             cmd = [sys.executable, __file__, "--sections", "cameras", "--num-envs", str(n)]
             cmd += ["--steps", str(steps), "--reps", str(reps), "--cases", case, "--out", out]
             cmd += [] if roofline else ["--no-roofline"]
+            cmd += ["--compile-only"] if compile_only else []
             try:
                 proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
             except subprocess.TimeoutExpired:
@@ -154,27 +167,59 @@ def isolated_camera_rows(n, steps, reps, cases=None, roofline=True, timeout_s=12
             yield from child["rows"]
 
 
-def camera_rows(n, steps, reps, peaks, copy_bw, cases=None, roofline=True):
+@contextlib.contextmanager
+def sensor_overrides(label):
+    """`SENSOR_OVERRIDES[label]` set on `uav_rl.sensor` (traced into what is compiled inside),
+    restored after."""
+    over = SENSOR_OVERRIDES.get(label, {})
+    saved = {k: getattr(sensor, k) for k in over}
+    for k, v in over.items():
+        setattr(sensor, k, v)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            setattr(sensor, k, v)
+
+
+def camera_rows(n, steps, reps, peaks, copy_bw, cases=None, roofline=True, compile_only=False):
     """The cameras section's rows at N (see the module docstring); only `cases` ("LABEL:RxC")
-    where given; no cost analysis without `roofline`."""
+    where given; no cost analysis without `roofline`; with `compile_only`, each case's programs
+    compiled (into JAX's persistent cache where one is set) and not run: rows of compile_s."""
     for label, family, rows, cols, over, batch, roof in selected_cameras(cases):
-        roof = roof and roofline
+        roof = roof and roofline and not compile_only
         env = uav_rl.make_env(world=family, image_rows=rows, image_cols=cols, **over)
         row = {"section": "cameras", "num_envs": n, "case": label, "world": family}
         row["image"] = f"{rows}x{cols}"
+        if label in SENSOR_OVERRIDES:
+            row["sensor_overrides"] = SENSOR_OVERRIDES[label]
         try:
             chunk = -(-n // batch) if batch is not True and batch else None
-            rate, mean_end, max_end, compile_s = bench_full(
-                env, n, steps, reps, batch=bool(batch), ended=True, chunk=chunk, memory=row
-            )
+            with sensor_overrides(label):
+                got = bench_full(
+                    env,
+                    n,
+                    steps,
+                    reps,
+                    batch=bool(batch),
+                    ended=True,
+                    chunk=chunk,
+                    memory=row,
+                    compile_only=compile_only,
+                )
         except Exception as e:  # e.g. out of memory: the row says so, the others still run
             yield {**row, "error": f"{type(e).__name__}: {str(e).splitlines()[0][:300]}"}
             continue
+        if compile_only:
+            yield {**row, "compile_s": got}
+            continue
+        rate, mean_end, max_end, compile_s = got
         row.update(
             env_steps_per_s=rate, ended_mean=mean_end, ended_max=max_end, compile_s=compile_s
         )
         if roof:
-            cost = step_cost(env, n)
+            with sensor_overrides(label):
+                cost = step_cost(env, n)
             row.update(flops_per_env_step=cost["flops"], bytes_per_env_step=cost["bytes"])
             row["achieved_bytes_per_s"] = cost["bytes"] * rate
             row["achieved_flops_per_s"] = cost["flops"] * rate
@@ -377,6 +422,11 @@ def main():
         default=None,
         help="cameras: each case in a child process, given up after this many seconds",
     )
+    p.add_argument(
+        "--compile-only",
+        action="store_true",
+        help="cameras: compile each case's programs (into JAX_COMPILATION_CACHE_DIR), no timing",
+    )
     p.add_argument("--culling-poses", type=int, default=4096, help="culling: poses per family")
     p.add_argument("--out", default=None)
     args = p.parse_args()
@@ -436,12 +486,20 @@ def main():
                 not args.no_roofline,
                 args.case_timeout,
                 result,
+                args.compile_only,
             )
             for row in rows:
                 record(**row)
         elif "cameras" in args.sections:
             rows = camera_rows(
-                n, args.steps, args.reps, peaks, copy_bw, args.cases, not args.no_roofline
+                n,
+                args.steps,
+                args.reps,
+                peaks,
+                copy_bw,
+                args.cases,
+                not args.no_roofline,
+                args.compile_only,
             )
             for row in rows:
                 record(**row)
@@ -585,7 +643,13 @@ def main():
         if "error" in r:
             print(f"{r['section']:<20}{r['num_envs']:>8}  {r['case']} {r['image']}: {r['error']}")
             continue
-        key = next(k for k in r if k.endswith("_per_s"))
+        key = next((k for k in r if k.endswith("_per_s")), None)
+        if key is None:  # --compile-only
+            print(
+                f"{r['section']:<20}{r['num_envs']:>8}  {r['case']} {r['image']}: compiled in "
+                f"{r['compile_s']:.1f} s"
+            )
+            continue
         what, note = _summary_columns(r, key)
         print(f"{r['section']:<20}{r['num_envs']:>8}  {what:<40}{r[key]:>14,.0f}  {note}".rstrip())
     for key in ("full_over_physics_time_ratio", "full_no_final_obs_over_physics_time_ratio"):

@@ -136,6 +136,7 @@ def bench_full(
     chunk=None,
     warmup=None,
     memory=None,
+    compile_only=False,
 ):
     """Env steps per second of `AutoReset(env, final_obs).step_batch` over `n` envs (with
     `batch=False`, `vmap(AutoReset.step)`: both observations rendered for every env), random
@@ -146,7 +147,9 @@ def bench_full(
     AutoReset's `final_obs_chunk`. The timed scans start after `warmup` env steps (default the
     episode limit, `max_episode_steps`), so that episodes are at every phase and end on every
     step as they do in training, not all at their first steps as after a reset. A dict
-    `memory` gets the compiled scan's temporary bytes per env ("temp_bytes_per_env")."""
+    `memory` gets the compiled scan's temporary bytes per env ("temp_bytes_per_env"). With
+    `compile_only`, the programs are compiled (the reset's run, for the scan's arguments) and
+    the scan's compile seconds returned, nothing timed: what fills a persistent compile cache."""
     wrapped = uav_rl.AutoReset(env, final_obs=final_obs, final_obs_chunk=chunk)
     state = jax.jit(jax.vmap(wrapped.reset))(jax.random.split(jax.random.PRNGKey(0), n))
     step = wrapped.step_batch if batch else jax.vmap(wrapped.step)
@@ -168,6 +171,8 @@ def bench_full(
         stats = run.memory_analysis()
         if stats is not None:
             memory["temp_bytes_per_env"] = stats.temp_size_in_bytes / n
+    if compile_only:
+        return compile_s
     warmup = env.config.max_episode_steps if warmup is None else warmup
     for i in range(-(-warmup // steps)):  # the timed program itself: no second compile
         state = run(state, jax.random.PRNGKey(100 + i))[0]
