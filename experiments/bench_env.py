@@ -119,13 +119,13 @@ CAMERAS = [  # (label, world family, rows, cols, env overrides, batch step*, roo
     ("forest", "forest", 64, 64, {}, True, False),
     ("forest_culled", "forest", 64, 64, CULL, True, True),
     # the culled tiles cast in the broadcast form (all candidates against all rays at once)
-    # instead of one candidate at a time (`sensor.PER_PRIMITIVE_MIN_RAYS`)
+    # instead of one candidate at a time (`sensor.PER_PRIMITIVE_MIN_TESTS`), the full fallback too
     ("random_culled_bcast", "random", 32, 32, CULL, True, False),
     ("random_culled_bcast", "random", 64, 64, CULL, True, False),
     ("forest_culled_bcast", "forest", 64, 64, CULL, True, False),
 ]
 SENSOR_OVERRIDES = {  # label -> `uav_rl.sensor` module constants set while the case is built
-    label: {"PER_PRIMITIVE_MIN_RAYS": 1 << 30}
+    label: {"PER_PRIMITIVE_MIN_TESTS": 1 << 40}
     for label in ("random_culled_bcast", "forest_culled_bcast")
 }
 

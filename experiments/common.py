@@ -190,8 +190,8 @@ def step_cost(env, n, final_obs=True):
     {"flops", "bytes"}. XLA counts a while loop's body once, so the substep loop is counted
     from two compiles of the step, its loop unrolled once (C + B) and twice (C + 2B, for an even
     substep count), as C + substeps * B; compiling the fully unrolled loop instead ran past
-    230 s on an H100. The depth caster's scan over primitives (images of
-    `sensor.PER_PRIMITIVE_MIN_RAYS` pixels or more) is traced unrolled for the count
+    230 s on an H100. The depth caster's scan over primitives (casts of
+    `sensor.PER_PRIMITIVE_MIN_TESTS` ray-primitive tests or more) is traced unrolled for the count
     (`sensor.UNROLL_PRIMITIVE_SCAN`): the same operations, compiled but never run. The
     terminal observation's and the overflow's chunk loops are counted once, one pass each,
     their usual count."""

@@ -2,9 +2,12 @@
 the code is reorganised: every metrics.jsonl row (less its wall-clock fields) and every
 evaluation outcome of eval.json (less its timings and provenance).
 
-`python -m tests.behaviour` records the runs of `RUNS` into `tests/data/behaviour.json`, with the
-machine and versions they ran on; `tests/test_behaviour.py` runs them again and compares, bit for
-bit where the machine and versions are the same.
+`python -m tests.behaviour` records the runs of `RUNS` into `tests/data/behaviour.json`, one
+record per machine and versions they ran on (a record of the same machine is replaced, others are
+kept); `tests/test_behaviour.py` runs them again and compares, bit for bit with the record of this
+machine where there is one. XLA compiles for the host CPU's instruction set, so two CPUs that both
+read "AMD EPYC" (Zen 4 and Zen 5) round differently: the CPU's family, model and vector
+extensions are part of the machine.
 """
 
 from __future__ import annotations
@@ -53,18 +56,35 @@ OLD_RUN_FLAGS = [
 TIME_FIELDS = ("wall_s", "sps", "eval_wall_s", "provenance")
 
 
+NUMERIC_PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy", "flax", "optax")
+_ISA_PREFIXES = ("avx", "fma", "sse", "amx", "f16c", "bmi")  # what XLA's CPU codegen may use
+
+
 def machine() -> dict[str, str]:
-    """What a bitwise comparison needs to be the same: the CPU and the numeric packages."""
-    cpu = "unknown"
+    """What a bitwise comparison needs to be the same: the CPU (model name, family, model and
+    vector extensions from /proc/cpuinfo) and the numeric packages."""
+    cpu = {"cpu": "unknown", "cpu_family": "unknown", "cpu_model": "unknown", "isa": "unknown"}
+    keys = {"model name": "cpu", "cpu family": "cpu_family", "model": "cpu_model"}
     try:
         for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
+            name, _, value = (s.strip() for s in line.partition(":"))
+            if name in keys and cpu[keys[name]] == "unknown":
+                cpu[keys[name]] = value
+            elif name == "flags" and cpu["isa"] == "unknown":
+                flags = sorted(f for f in value.split() if f.startswith(_ISA_PREFIXES))
+                cpu["isa"] = " ".join(flags)
+            elif not line.strip() and cpu["isa"] != "unknown":
+                break  # the first processor's block is enough
     except OSError:
         pass
-    versions = {p: importlib.metadata.version(p) for p in ("jax", "jaxlib", "mujoco", "numpy")}
-    return {"cpu": cpu, "machine": platform.machine(), **versions}
+    versions = {p: importlib.metadata.version(p) for p in NUMERIC_PACKAGES}
+    return {**cpu, "machine": platform.machine(), **versions}
+
+
+def this_machines_record(golden: dict) -> dict | None:
+    """The record of `golden` (behaviour.json's contents) made on this machine, or None."""
+    here = machine()
+    return next((r for r in golden["records"] if r["machine"] == here), None)
 
 
 def _strip(x):
@@ -91,22 +111,37 @@ def train(flags: list[str], out: pathlib.Path) -> None:
     train_cli.main([*flags, "--out", str(out), "--no-compile-cache"])
 
 
+def resume_old_run(run_dir: pathlib.Path) -> list[dict]:
+    """A copy of `OLD_RUN` at `run_dir` resumed to its third iteration by the train command in
+    this process; its metrics.jsonl rows after."""
+    from uav_rl import train as train_cli
+
+    train_cli.main(["--resume", str(run_dir), "--max-iterations", "3", "--no-compile-cache"])
+    return record(run_dir)["metrics"]
+
+
 def main() -> None:
     import shutil
     import tempfile
 
-    golden = {"machine": machine(), "runs": {}}
+    record_ = {"machine": machine(), "runs": {}}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = pathlib.Path(tmp)
         for name, flags in RUNS.items():
             train(flags, tmp / name)
-            golden["runs"][name] = record(tmp / name)
-        train([*OLD_RUN_FLAGS, "--max-iterations", "3"], tmp / "old3")
-        golden["old_run_resumed"] = record(tmp / "old3")["metrics"]
-        if "--write-old-run" in sys.argv:
+            record_["runs"][name] = record(tmp / name)
+        if "--write-old-run" in sys.argv:  # resumed, it must be the uninterrupted 3 iterations
             shutil.rmtree(OLD_RUN, ignore_errors=True)
             train([*OLD_RUN_FLAGS, "--max-iterations", "2"], tmp / "old")
             shutil.copytree(tmp / "old", OLD_RUN)
+            train([*OLD_RUN_FLAGS, "--max-iterations", "3"], tmp / "old3")
+            record_["old_run_resumed"] = record(tmp / "old3")["metrics"]
+        else:  # its first two iterations came from the machine that wrote it: its resume here
+            shutil.copytree(OLD_RUN, tmp / "resumed")
+            record_["old_run_resumed"] = resume_old_run(tmp / "resumed")
+    golden = json.loads(GOLDEN.read_text()) if GOLDEN.exists() else {"records": []}
+    others = [r for r in golden["records"] if r["machine"] != record_["machine"]]
+    golden["records"] = [*others, record_]
     GOLDEN.write_text(json.dumps(golden, indent=1) + "\n")
     print(f"wrote {GOLDEN}")
 

@@ -4,9 +4,11 @@ metrics.jsonl rows and evaluation outcomes recorded in `tests/data/behaviour.jso
 on the machine and versions that recorded them; a run directory written before the renovation
 (`tests/data/old_run`) still evaluates and resumes to the recorded third iteration.
 
-Elsewhere (another CPU, other jax/jaxlib/mujoco/numpy versions) float rounding may differ, so
-the bitwise comparison is skipped with the reason; the old run's load/evaluate/resume is checked
-everywhere. `python -m tests.behaviour` records the figures anew. They were recorded with the
+Elsewhere (another CPU, even another generation under the same model name, or other numeric
+package versions) float rounding may differ, so the bitwise comparison is skipped with the reason
+where `behaviour.json` holds no record of this machine; the old run's load/evaluate/resume is
+checked everywhere. The figures were recorded again on a Zen 5 CPU (same code, same package
+versions but optax's): every run's first iteration differed there in the last digits. `python -m tests.behaviour` records the figures anew. They were recorded with the
 code of 940784a for the renovation, and again when the trainer's batch step began to render
 terminal observations only where an episode ends: the same function, rounded differently
 (NOTES.md, "The terminal observation and sensor culling").
@@ -21,9 +23,9 @@ from tests import behaviour
 
 pytestmark = pytest.mark.slow
 
-GOLDEN = json.loads(behaviour.GOLDEN.read_text())
-SAME_MACHINE = GOLDEN["machine"] == behaviour.machine()
-WHY = f"recorded on {GOLDEN['machine']}; this is {behaviour.machine()}"
+GOLDEN = behaviour.this_machines_record(json.loads(behaviour.GOLDEN.read_text()))
+SAME_MACHINE = GOLDEN is not None
+WHY = f"no record of this machine in {behaviour.GOLDEN.name}: {behaviour.machine()}"
 
 
 @pytest.mark.parametrize("name", list(behaviour.RUNS))
@@ -41,7 +43,6 @@ def test_train_command_writes_the_recorded_metrics_and_outcomes(tmp_path, name):
 
 def test_old_run_directory_evaluates_and_resumes(tmp_path):
     from uav_rl import evaluate
-    from uav_rl import train as train_cli
 
     run = tmp_path / "old_run"
     shutil.copytree(behaviour.OLD_RUN, run)
@@ -50,9 +51,8 @@ def test_old_run_directory_evaluates_and_resumes(tmp_path):
     result = json.loads(out.read_text())
     assert result["num_episodes"] == 4 and result["world"] == "random"
     before = behaviour.record(run)["metrics"]
-    train_cli.main(["--resume", str(run), "--max-iterations", "3", "--no-compile-cache"])
-    rows = behaviour.record(run)["metrics"]
+    rows = behaviour.resume_old_run(run)
     assert [r["iteration"] for r in rows] == [1, 2, 3]
     assert rows[:2] == before  # the old rows are kept as they were
-    if SAME_MACHINE:  # the third is the uninterrupted 3-iteration run's
-        assert rows[2] == GOLDEN["old_run_resumed"][2]
+    if SAME_MACHINE:  # the third as recorded here (on the machine that wrote the old run: the
+        assert rows[2] == GOLDEN["old_run_resumed"][2]  # uninterrupted 3-iteration run's)

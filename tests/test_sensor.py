@@ -239,10 +239,11 @@ def test_specialised_paths_compute_the_general_function(env):
 
 
 def test_cast_one_primitive_at_a_time_is_the_broadcast_cast(env, monkeypatch):
-    """`cast(each=True)` (a scan over each kind's primitives; images of
-    `PER_PRIMITIVE_MIN_RAYS` pixels or more), with general frame transforms and the default
-    scene's specialised ones, and its unrolled form (traced for XLA's cost analysis) against
-    the broadcast form; and the paper's 9x12 and 32x32 fall on either side of the threshold."""
+    """`cast(each=True)` (a scan over each kind's primitives; casts of
+    `PER_PRIMITIVE_MIN_TESTS` ray-primitive tests or more), with general frame transforms and the
+    default scene's specialised ones, and its unrolled form (traced for XLA's cost analysis)
+    against the broadcast form; and the casts measured on either side of the threshold fall on
+    the sides they were measured on."""
     poses = _poses(np.random.default_rng(5), 8, env)
     pos = jp.asarray(np.stack([p for p, _ in poses]), jp.float32)
     quat = jp.asarray(np.stack([q for _, q in poses]), jp.float32)
@@ -262,7 +263,11 @@ def test_cast_one_primitive_at_a_time_is_the_broadcast_cast(env, monkeypatch):
     np.testing.assert_allclose(cast(env.geometry, True), broadcast, rtol=1e-5, atol=1e-5)
     monkeypatch.setattr(sensor, "UNROLL_PRIMITIVE_SCAN", True)
     np.testing.assert_allclose(cast(env.geometry, True), broadcast, rtol=1e-5, atol=1e-5)
-    assert 9 * 12 < sensor.PER_PRIMITIVE_MIN_RAYS <= 32 * 32
+    per = sensor._per_primitive
+    g = env.geometry
+    assert not per(9 * 12, g.box_pos.shape[0], g.cap_pos.shape[0])  # the paper's 9x12
+    assert not per(9 * 12, 80) and not per(32 * 32, 4)  # forest's 9x12; culled 32x32 (4 a kind)
+    assert per(32 * 32, 20, 20) and per(64 * 64, 4)  # random worlds' 32x32; culled 64x64
 
 
 # A small world of every primitive the sensor casts against. Yawed boxes (all four quadrants of

@@ -262,13 +262,25 @@ def _cast_planes(g: Geometry, origin: jax.Array, dirs: jax.Array) -> jax.Array:
     return _nearest(t, front & inside)
 
 
-PER_PRIMITIVE_MIN_RAYS = 256
-"""Images of at least this many pixels are cast one primitive at a time (`cast`'s `each`): the
-rays' running minimum is the only array of the image's size, where the broadcast form's
-(primitives, rays) intermediates are materialised under vmap once they are large (at 64x64
-and 65,536 envs, 20 GiB each: XLA:GPU neither fuses them into the min nor fits them). Smaller
-images (the paper's 9x12) keep the broadcast form: the same function, the same programs as
-before."""
+PER_PRIMITIVE_MIN_TESTS = 12288
+"""A cast of an image whose rays times the primitives of its largest kind reach this many
+ray-primitive tests is cast one primitive at a time (`cast`'s `each`): the rays' running minimum
+is then the only array of the image's size, where the broadcast form's (primitives, rays)
+intermediates are materialised under vmap once they are large (at 64x64 and 65,536 envs, 20 GiB
+each: XLA:GPU neither fuses them into the min nor fits them). Measured at 65,536 envs on random
+worlds (`experiments/results/bench_env_cameras_scan_h200.json`, one H200): the culled 32x32
+image (4 candidates a kind x 1,024 rays = 4,096 tests) ran 6.65 M env steps/s in the broadcast
+form against 5.73 M as a scan; the culled 64x64 one (16,384) asked for 109 GiB in the broadcast
+form. Below the threshold stay the paper's 9x12 and every family's 9x12 image (forest: 80
+pillars x 108 rays = 8,640), as before; the full caster at 32x32 (20 boxes x 1,024) and
+everything at 64x64 are cast one primitive at a time."""
+
+
+def _per_primitive(num_rays: int, *counts: int) -> bool:
+    """Whether a cast of `num_rays` rays against kinds of `counts` primitives each is made one
+    primitive at a time (`PER_PRIMITIVE_MIN_TESTS`)."""
+    return num_rays * max(counts, default=0) >= PER_PRIMITIVE_MIN_TESTS
+
 
 _KINDS = (  # each kind's fields of `Geometry` and its caster
     (("box_pos", "box_rot", "box_half"), _cast_boxes),
@@ -309,18 +321,13 @@ for XLA's cost analysis, which counts a loop's body once (`experiments/common.py
 not run."""
 
 
-def _per_primitive(cam: Camera) -> bool:
-    """Whether `cam`'s images are cast one primitive at a time (`PER_PRIMITIVE_MIN_RAYS`)."""
-    return cam.rays.shape[0] * cam.rays.shape[1] >= PER_PRIMITIVE_MIN_RAYS
-
-
 def depth_image(g: Geometry, cam: Camera, body_pos: jax.Array, body_quat: jax.Array) -> jax.Array:
     """(H, W) z-depth in metres for a camera on a body at (body_pos (3,), body_quat (4,));
     no hit reads as the max range; values clipped to [0, max range]."""
     pos, rot = camera_pose(cam, body_pos, body_quat)
     h, w, _ = cam.rays.shape
     dirs = jp.sum(rot * cam.rays.reshape(-1, 1, 3), -1)  # (H*W, 3) world, unnormalised: t = z-depth
-    t = cast(g, pos, dirs, each=_per_primitive(cam))
+    t = cast(g, pos, dirs, each=_per_primitive(h * w, g.box_pos.shape[0], g.cap_pos.shape[0]))
     return jp.clip(jp.where(t >= _BIG, cam.max_range_m, t), 0.0, cam.max_range_m).reshape(h, w)
 
 
@@ -492,13 +499,16 @@ def depth_image_culled(
     dirs = jp.sum(rot * rays[..., None, :], -1)  # (T, R, 3) world, as depth_image's
     box_mask, cap_mask = _candidate_masks(g, cam, pos, rot, grid)
     gathered, overflow = {}, jp.bool_(False)  # per tile (T, m, ...): the candidates
+    most = 0  # the most candidates of a kind a tile is cast against
     if box_mask is not None:
         idx, count = _pick(box_mask, min(candidates, g.box_pos.shape[0]))
         overflow |= jp.any(count > idx.shape[1])
+        most = max(most, idx.shape[1])
         gathered.update(box_pos=g.box_pos[idx], box_rot=g.box_rot[idx], box_half=g.box_half[idx])
     if cap_mask is not None:
         idx, count = _pick(cap_mask, min(candidates, g.cap_pos.shape[0]))
         overflow |= jp.any(count > idx.shape[1])
+        most = max(most, idx.shape[1])
         gathered.update(
             cap_pos=g.cap_pos[idx],
             cap_rot=g.cap_rot[idx],
@@ -506,7 +516,7 @@ def depth_image_culled(
             cap_half=g.cap_half[idx],
         )
 
-    each = _per_primitive(cam)
+    each = _per_primitive(h * w, most)  # the tiles' casts are vmapped: the image's rays count
 
     def one_tile(sub, tile_dirs):  # the tile's candidates (m, ...), its rays (R, 3)
         return cast(g.replace(**sub), pos, tile_dirs, each=each)
