@@ -24,7 +24,8 @@ compile-and-warm-up run):
             roofline: XLA's flops and bytes per env step (`step_cost`), what the measured rate
             implies of them per second, and its fraction of the card's datasheet memory bandwidth
             and FP32 peak (`device_peaks`) and of the measured copy bandwidth.
-  culling:  no timing: per world family, 64x64, 1x4 and 1x16 tiles, the primitives that reach
+  culling:  no timing: per world family, 32x32 and 64x64, 1x4 to 1x64 and 2x16 tiles
+            (`CULLING_TILES`, as `tile_grid` fits them), the primitives that reach
             into each tile's frustum (`sensor.candidate_counts`) at `--culling-poses` poses
             anywhere over the arena (any yaw, level), and the fraction of images that overflow
             at 1-6 candidates: what `culling_tiles` and `culling_candidates` are chosen from.
@@ -230,38 +231,43 @@ def camera_rows(n, steps, reps, peaks, copy_bw, cases=None, roofline=True, compi
         yield row
 
 
+CULLING_IMAGES = (32, 64)  # square images the culling section counts at
+CULLING_TILES = ((1, 4), (1, 16), (1, 32), (1, 64), (2, 16))
+
+
 def culling_rows(poses: int, seed: int = 0):
     """The culling section's rows (see the module docstring)."""
     for family in ("random", "forest", "city", "paper"):
-        env = uav_rl.make_env(world=family, image_rows=64, image_cols=64)
-        k_world, k_xy, k_yaw = jax.random.split(jax.random.PRNGKey(seed), 3)
-        world = jax.vmap(env.worlds.sample)(jax.random.split(k_world, poses))
-        half = env.config.world.arena_half_extent_m - 2.0
-        xy = jax.random.uniform(k_xy, (poses, 2), minval=-half, maxval=half)
-        yaw = jax.random.uniform(k_yaw, (poses,), minval=-jp.pi, maxval=jp.pi)
-        pos = jp.concatenate([xy, jp.full((poses, 1), env.config.flight_altitude_m)], -1)
-        zero = jp.zeros_like(yaw)
-        quat = jp.stack([jp.cos(yaw / 2), zero, zero, jp.sin(yaw / 2)], -1)
-        for tiles in ((1, 4), (1, 16)):
+        for size in CULLING_IMAGES:
+            env = uav_rl.make_env(world=family, image_rows=size, image_cols=size)
+            k_world, k_xy, k_yaw = jax.random.split(jax.random.PRNGKey(seed), 3)
+            world = jax.vmap(env.worlds.sample)(jax.random.split(k_world, poses))
+            half = env.config.world.arena_half_extent_m - 2.0
+            xy = jax.random.uniform(k_xy, (poses, 2), minval=-half, maxval=half)
+            yaw = jax.random.uniform(k_yaw, (poses,), minval=-jp.pi, maxval=jp.pi)
+            pos = jp.concatenate([xy, jp.full((poses, 1), env.config.flight_altitude_m)], -1)
+            zero = jp.zeros_like(yaw)
+            quat = jp.stack([jp.cos(yaw / 2), zero, zero, jp.sin(yaw / 2)], -1)
+            for tiles in dict.fromkeys(sensor.tile_grid(size, size, t) for t in CULLING_TILES):
 
-            def counts(w, p, q, tiles=tiles, env=env):
-                geom = env.worlds.geometry(w)
-                return sensor.candidate_counts(geom, env.camera, p, q, tiles)
+                def counts(w, p, q, tiles=tiles, env=env):
+                    geom = env.worlds.geometry(w)
+                    return sensor.candidate_counts(geom, env.camera, p, q, tiles)
 
-            boxes, caps = (np.asarray(x) for x in jax.jit(jax.vmap(counts))(world, pos, quat))
-            worst = np.maximum(boxes, caps).max(-1)  # (poses,) the fullest tile of each image
-            yield {
-                "section": "culling",
-                "world": family,
-                "image": "64x64",
-                "tiles": list(sensor.tile_grid(64, 64, tiles)),
-                "poses": poses,
-                "mean_boxes_per_tile": float(boxes.mean()),
-                "mean_capsules_per_tile": float(caps.mean()),
-                "overflow_fraction_by_candidates": {
-                    str(m): float(np.mean(worst > m)) for m in range(1, 7)
-                },
-            }
+                boxes, caps = (np.asarray(x) for x in jax.jit(jax.vmap(counts))(world, pos, quat))
+                worst = np.maximum(boxes, caps).max(-1)  # (poses,) the fullest tile of each image
+                yield {
+                    "section": "culling",
+                    "world": family,
+                    "image": f"{size}x{size}",
+                    "tiles": list(tiles),
+                    "poses": poses,
+                    "mean_boxes_per_tile": float(boxes.mean()),
+                    "mean_capsules_per_tile": float(caps.mean()),
+                    "overflow_fraction_by_candidates": {
+                        str(m): float(np.mean(worst > m)) for m in range(1, 7)
+                    },
+                }
 
 
 def bench_physics(env, n, steps, reps):
@@ -635,7 +641,7 @@ def main():
         if r["section"] == "culling":
             over = " ".join(f"{v:.3f}" for v in r["overflow_fraction_by_candidates"].values())
             print(
-                f"culling {r['world']:<7} tiles {r['tiles']}: candidates per tile "
+                f"culling {r['world']:<7} {r['image']} tiles {r['tiles']}: candidates per tile "
                 f"{r['mean_boxes_per_tile']:.2f} boxes, {r['mean_capsules_per_tile']:.2f} "
                 f"capsules; images overflowing at 1-6: {over}"
             )

@@ -8,7 +8,7 @@ Elsewhere (another CPU, even another generation under the same model name, or ot
 package versions) float rounding may differ, so the bitwise comparison is skipped with the reason
 where `behaviour.json` holds no record of this machine; the old run's load/evaluate/resume is
 checked everywhere. The figures were recorded again on a Zen 5 CPU (same code, same package
-versions but optax's): every run's first iteration differed there in the last digits. `python -m tests.behaviour` records the figures anew. They were recorded with the
+versions as recorded): every run's first iteration differed there in the last digits. `python -m tests.behaviour` records the figures anew. They were recorded with the
 code of 940784a for the renovation, and again when the trainer's batch step began to render
 terminal observations only where an episode ends: the same function, rounded differently
 (NOTES.md, "The terminal observation and sensor culling").
