@@ -7,11 +7,12 @@ on the machine and versions that recorded them; a run directory written before t
 Elsewhere (another CPU, even another generation under the same model name, or other numeric
 package versions) float rounding may differ, so the bitwise comparison is skipped with the reason
 where `behaviour.json` holds no record of this machine; the old run's load/evaluate/resume is
-checked everywhere. The figures were recorded again on a Zen 5 CPU (same code, same package
-versions as recorded): every run's first iteration differed there in the last digits. `python -m tests.behaviour` records the figures anew. They were recorded with the
-code of 940784a for the renovation, and again when the trainer's batch step began to render
-terminal observations only where an episode ends: the same function, rounded differently
-(NOTES.md, "The terminal observation and sensor culling").
+checked everywhere. `python -m tests.behaviour` records this machine's figures (a record per
+machine). They were recorded with the code of 940784a for the renovation; again when the
+trainer's batch step began to render terminal observations only where an episode ends (the same
+function, rounded differently: NOTES.md, "The terminal observation and sensor culling"); and
+for a Zen 5 CPU (same code and recorded versions), where every run's first iteration differed
+from the earlier record in the last digits.
 """
 
 import json
