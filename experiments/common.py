@@ -194,7 +194,9 @@ def step_cost(env, n, final_obs=True):
     `sensor.PER_PRIMITIVE_MIN_TESTS` ray-primitive tests or more) is traced unrolled for the count
     (`sensor.UNROLL_PRIMITIVE_SCAN`): the same operations, compiled but never run. The
     terminal observation's and the overflow's chunk loops are counted once, one pass each,
-    their usual count."""
+    their usual count. On a GPU the counted programs compile without autotuning (the count
+    does not depend on the kernels' tiling, and the unrolled cast's buffers are the ones whose
+    profiling made 64x64 compiles slow)."""
     s = env.config.substeps
     if s % 2:
         raise ValueError(f"step_cost: an even substep count, not {s}")
@@ -210,7 +212,12 @@ def step_cost(env, n, final_obs=True):
             lowered = jax.jit(wrapped.step_batch).lower(state, action)
         finally:
             sensor.UNROLL_PRIMITIVE_SCAN = False
-        cost = lowered.compile().cost_analysis()
+        try:  # an XLA without the option compiles as usual
+            gpu = jax.default_backend() == "gpu"
+            compiled = lowered.compile({"xla_gpu_autotune_level": 0} if gpu else None)
+        except Exception:
+            compiled = lowered.compile()
+        cost = compiled.cost_analysis()
         if isinstance(cost, list | tuple):  # older jax: one dict per program
             cost = cost[0]
         costs.append(

@@ -33,6 +33,11 @@
 #   cameras          bench_env.py's camera cases (9x12 to 64x64, full caster) at 65,536 envs
 #   cameras-culled   the same with the culled caster
 #   cameras-roofline six camera cases with XLA's cost analysis (bytes, FLOPs, the fractions)
+#   cameras-cached   every camera case's programs compiled first, 4 processes at once, into a
+#                    compile cache (`--compile-only`), then each case timed from it, then the
+#                    roofline of the 32x32 and 64x64 cases (their own compiles, no autotuning)
+#   camera-speed     the camera preset's seconds per iteration with 1 and 3 seeds (6 iterations
+#                    each): whether vmapping the conv learner over seeds is its cost
 #   camera-train     generalize.py's camera policy (--preset camera, 3 seeds, <= 240 s of training),
 #                    then held-out random, forest and city against pretrained:random
 #
@@ -41,7 +46,7 @@
 # $OUT/results.tgz.
 set -u
 OUT=${OUT:?set OUT to a directory}
-PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed env-full cold-start-pair general robustness cameras cameras-culled cameras-roofline camera-train}
+PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed env-full cold-start-pair general robustness cameras cameras-culled cameras-roofline cameras-cached camera-speed camera-train}
 R=$OUT/results
 mkdir -p "$R/figures" "$OUT/logs"
 export PYTHONUNBUFFERED=1
@@ -124,6 +129,21 @@ part cameras-culled 360 python experiments/bench_env.py --sections cameras --num
 part cameras-roofline 590 python experiments/bench_env.py --sections cameras --num-envs 65536 \
   --case-timeout 240 --cases paper:9x12 random:32x32 random_culled:32x32 random:64x64 \
   random_culled:64x64 forest_culled:64x64 --out "$R/bench_env_cameras_roofline_$slug.json"
+CAMERA_CASES="paper:9x12 random:9x12 random_culled:9x12 random:32x32 random_culled:32x32 \
+random:64x64 random_culled:64x64 forest:64x64 forest_culled:64x64"
+part cameras-cached 590 bash -c "export JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_camera_cache \
+  XLA_PYTHON_CLIENT_PREALLOCATE=false; \
+  printf '%s\n' $CAMERA_CASES | timeout 200 xargs -P 4 -I{} python experiments/bench_env.py \
+  --sections cameras --num-envs 65536 --no-roofline --compile-only --cases {} \
+  --out $OUT/logs/compile_{}.json; \
+  python experiments/bench_env.py --sections cameras --num-envs 65536 --no-roofline \
+  --case-timeout 90 --cases $CAMERA_CASES --out $R/bench_env_cameras_$slug.json && \
+  python experiments/bench_env.py --sections cameras --num-envs 65536 --case-timeout 150 \
+  --cases random:32x32 random_culled:32x32 random_culled:64x64 \
+  --out $R/bench_env_cameras_roofline_$slug.json"
+part camera-speed 300 bash -c "for k in 1 3; do python -m uav_rl.train --preset camera \
+  --num-seeds \$k --max-iterations 6 --eval-episodes 0 --extra-eval-episodes 0 \
+  --out $R/camera_speed_$slug/seeds_\$k || exit; rm -rf $R/camera_speed_$slug/seeds_\$k/checkpoints; done"
 # the camera preset's 3 seeds, training capped at 240 s (process start to trained within the
 # 5 minutes asked), then held-out random, forest and city against the 9x12 random-world policy
 part camera-train 590 bash -c "python experiments/generalize.py --phase train --policies camera \
