@@ -32,10 +32,11 @@
 #   robustness       robustness.py on the shipped policies, 12 processes: 238 s (H100)
 #   cameras          bench_env.py's camera cases (9x12 to 64x64, full caster) at 65,536 envs
 #   cameras-culled   the same with the culled caster
-#   cameras-roofline six camera cases with XLA's cost analysis (bytes, FLOPs, the fractions)
+#   cameras-roofline the 32x32 and 64x64 camera cases with XLA's cost analysis (bytes, FLOPs,
+#                    the fractions; the counted programs compiled without autotuning; the timed
+#                    ones from cameras-cached's compile cache where it ran before)
 #   cameras-cached   every camera case's programs compiled first, 4 processes at once, into a
-#                    compile cache (`--compile-only`), then each case timed from it, then the
-#                    roofline of the 32x32 and 64x64 cases (their own compiles, no autotuning)
+#                    compile cache (`--compile-only`), then each case timed from it
 #   camera-speed     the camera preset's seconds per iteration with 1 and 3 seeds (6 iterations
 #                    each): whether vmapping the conv learner over seeds is its cost
 #   camera-train     generalize.py's camera policy (--preset camera, 3 seeds, <= 240 s of training),
@@ -126,21 +127,18 @@ part cameras 420 python experiments/bench_env.py --sections cameras --num-envs 6
 part cameras-culled 360 python experiments/bench_env.py --sections cameras --num-envs 65536 \
   --no-roofline --case-timeout 100 --cases random_culled:9x12 random_culled:32x32 \
   random_culled:64x64 forest_culled:64x64 --out "$R/bench_env_cameras_culled_$slug.json"
-part cameras-roofline 590 python experiments/bench_env.py --sections cameras --num-envs 65536 \
-  --case-timeout 240 --cases paper:9x12 random:32x32 random_culled:32x32 random:64x64 \
+part cameras-roofline 590 env JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_camera_cache \
+  python experiments/bench_env.py --sections cameras --num-envs 65536 --case-timeout 200 --cases random:32x32 random_culled:32x32 random:64x64 \
   random_culled:64x64 forest_culled:64x64 --out "$R/bench_env_cameras_roofline_$slug.json"
 CAMERA_CASES="paper:9x12 random:9x12 random_culled:9x12 random:32x32 random_culled:32x32 \
-random:64x64 random_culled:64x64 forest:64x64 forest_culled:64x64"
+random_culled_bcast:32x32 random:64x64 random_culled:64x64 forest_culled:64x64"
 part cameras-cached 590 bash -c "export JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_camera_cache \
   XLA_PYTHON_CLIENT_PREALLOCATE=false; \
   printf '%s\n' $CAMERA_CASES | timeout 200 xargs -P 4 -I{} python experiments/bench_env.py \
   --sections cameras --num-envs 65536 --no-roofline --compile-only --cases {} \
   --out $OUT/logs/compile_{}.json; \
   python experiments/bench_env.py --sections cameras --num-envs 65536 --no-roofline \
-  --case-timeout 90 --cases $CAMERA_CASES --out $R/bench_env_cameras_$slug.json && \
-  python experiments/bench_env.py --sections cameras --num-envs 65536 --case-timeout 150 \
-  --cases random:32x32 random_culled:32x32 random_culled:64x64 \
-  --out $R/bench_env_cameras_roofline_$slug.json"
+  --case-timeout 90 --cases $CAMERA_CASES --out $R/bench_env_cameras_$slug.json"
 part camera-speed 300 bash -c "for k in 1 3; do python -m uav_rl.train --preset camera \
   --num-seeds \$k --max-iterations 6 --eval-episodes 0 --extra-eval-episodes 0 \
   --out $R/camera_speed_$slug/seeds_\$k || exit; rm -rf $R/camera_speed_$slug/seeds_\$k/checkpoints; done"
