@@ -114,6 +114,7 @@ CAMERAS = [  # (label, world family, rows, cols, env overrides, batch step*, roo
     ("random_culled", "random", 32, 32, CULL, True, True),
     ("random", "random", 64, 64, {}, True, True),
     ("random_culled", "random", 64, 64, CULL, True, True),
+    ("random_culled_m3", "random", 32, 32, {**CULL, "culling_candidates": 3}, True, False),
     ("random_culled_m3", "random", 64, 64, {**CULL, "culling_candidates": 3}, True, False),
     ("random_culled_chunk64", "random", 64, 64, CULL, 64, False),
     ("random_culled_t8", "random", 64, 64, {**CULL, "culling_tiles": (1, 8)}, True, False),
