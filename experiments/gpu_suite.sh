@@ -35,7 +35,7 @@
 #   cameras-roofline the 32x32 and 64x64 camera cases with XLA's cost analysis (bytes, FLOPs,
 #                    the fractions; the counted programs compiled without autotuning; the timed
 #                    ones from cameras-cached's compile cache where it ran before)
-#   cameras-cached   every camera case's programs compiled first, 4 processes at once, into a
+#   cameras-cached   the 32x32 and 64x64 camera cases' programs compiled first, 4 processes at once, into a
 #                    compile cache (`--compile-only`), then each case timed from it
 #   camera-speed     the camera preset's seconds per iteration with 1 and 3 seeds (6 iterations
 #                    each): whether vmapping the conv learner over seeds is its cost
@@ -130,8 +130,7 @@ part cameras-culled 360 python experiments/bench_env.py --sections cameras --num
 part cameras-roofline 590 env JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_camera_cache \
   python experiments/bench_env.py --sections cameras --num-envs 65536 --case-timeout 200 \
   --cases random:32x32 random_culled:32x32 random:64x64 random_culled:64x64 forest_culled:64x64 --out "$R/bench_env_cameras_roofline_$slug.json"
-CAMERA_CASES="paper:9x12 random:9x12 random_culled:9x12 random:32x32 random_culled:32x32 \
-random_culled_bcast:32x32 random_culled_m3:32x32 random:64x64 random_culled:64x64 \
+CAMERA_CASES="random:32x32 random_culled:32x32 random_culled_bcast:32x32 random_culled_m3:32x32 random:64x64 random_culled:64x64 \
 random_culled_m3:64x64 forest_culled:64x64"
 part cameras-cached 590 bash -c "export JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_camera_cache \
   XLA_PYTHON_CLIENT_PREALLOCATE=false; \
