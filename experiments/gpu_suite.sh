@@ -130,8 +130,8 @@ part cameras-culled 360 python experiments/bench_env.py --sections cameras --num
 part cameras-roofline 590 env JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_camera_cache \
   python experiments/bench_env.py --sections cameras --num-envs 65536 --case-timeout 200 \
   --cases random:32x32 random_culled:32x32 random:64x64 random_culled:64x64 forest_culled:64x64 --out "$R/bench_env_cameras_roofline_$slug.json"
-CAMERA_CASES="random:32x32 random_culled:32x32 random_culled_bcast:32x32 random_culled_m3:32x32 random:64x64 random_culled:64x64 \
-random_culled_m3:64x64 forest_culled:64x64"
+CAMERA_CASES="random:32x32 random_culled:32x32 random_culled_bcast:32x32 random_culled_m3:32x32 \
+random:64x64 random_culled:64x64 random_culled_m3:64x64 forest_culled:64x64"
 part cameras-cached 590 bash -c "export JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_camera_cache \
   XLA_PYTHON_CLIENT_PREALLOCATE=false; \
   printf '%s\n' $CAMERA_CASES | timeout 200 xargs -P 4 -I{} python experiments/bench_env.py \
