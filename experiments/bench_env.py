@@ -47,6 +47,7 @@ import os
 import subprocess
 import sys
 import tempfile
+from unittest import mock
 
 import jax
 import jax.numpy as jp
@@ -169,19 +170,11 @@ def isolated_camera_rows(
             yield from child["rows"]
 
 
-@contextlib.contextmanager
 def sensor_overrides(label):
-    """`SENSOR_OVERRIDES[label]` set on `uav_rl.sensor` (traced into what is compiled inside),
-    restored after."""
-    over = SENSOR_OVERRIDES.get(label, {})
-    saved = {k: getattr(sensor, k) for k in over}
-    for k, v in over.items():
-        setattr(sensor, k, v)
-    try:
-        yield
-    finally:
-        for k, v in saved.items():
-            setattr(sensor, k, v)
+    """`SENSOR_OVERRIDES[label]` set on `uav_rl.sensor` (traced into what is compiled inside)
+    for the `with` block, restored after."""
+    over = SENSOR_OVERRIDES.get(label)
+    return mock.patch.multiple(sensor, **over) if over else contextlib.nullcontext()
 
 
 def camera_rows(n, steps, reps, peaks, copy_bw, cases=None, roofline=True, compile_only=False):
@@ -195,9 +188,9 @@ def camera_rows(n, steps, reps, peaks, copy_bw, cases=None, roofline=True, compi
         row["image"] = f"{rows}x{cols}"
         if label in SENSOR_OVERRIDES:
             row["sensor_overrides"] = SENSOR_OVERRIDES[label]
-        try:
-            chunk = -(-n // batch) if batch is not True and batch else None
-            with sensor_overrides(label):
+        chunk = -(-n // batch) if batch is not True and batch else None
+        with sensor_overrides(label):
+            try:
                 got = bench_full(
                     env,
                     n,
@@ -209,9 +202,10 @@ def camera_rows(n, steps, reps, peaks, copy_bw, cases=None, roofline=True, compi
                     memory=row,
                     compile_only=compile_only,
                 )
-        except Exception as e:  # e.g. out of memory: the row says so, the others still run
-            yield {**row, "error": f"{type(e).__name__}: {str(e).splitlines()[0][:300]}"}
-            continue
+            except Exception as e:  # e.g. out of memory: the row says so, the others still run
+                yield {**row, "error": f"{type(e).__name__}: {str(e).splitlines()[0][:300]}"}
+                continue
+            cost = step_cost(env, n) if roof else None
         if compile_only:
             yield {**row, "compile_s": got}
             continue
@@ -219,9 +213,7 @@ def camera_rows(n, steps, reps, peaks, copy_bw, cases=None, roofline=True, compi
         row.update(
             env_steps_per_s=rate, ended_mean=mean_end, ended_max=max_end, compile_s=compile_s
         )
-        if roof:
-            with sensor_overrides(label):
-                cost = step_cost(env, n)
+        if cost is not None:
             row.update(flops_per_env_step=cost["flops"], bytes_per_env_step=cost["bytes"])
             row["achieved_bytes_per_s"] = cost["bytes"] * rate
             row["achieved_flops_per_s"] = cost["flops"] * rate
@@ -239,16 +231,18 @@ CULLING_TILES = ((1, 4), (1, 16), (1, 32), (1, 64), (2, 16))
 def culling_rows(poses: int, seed: int = 0):
     """The culling section's rows (see the module docstring)."""
     for family in ("random", "forest", "city", "paper"):
+        # the worlds and poses, the same for every image size (they do not depend on it)
+        env = uav_rl.make_env(world=family)
+        k_world, k_xy, k_yaw = jax.random.split(jax.random.PRNGKey(seed), 3)
+        world = jax.vmap(env.worlds.sample)(jax.random.split(k_world, poses))
+        half = env.config.world.arena_half_extent_m - 2.0
+        xy = jax.random.uniform(k_xy, (poses, 2), minval=-half, maxval=half)
+        yaw = jax.random.uniform(k_yaw, (poses,), minval=-jp.pi, maxval=jp.pi)
+        pos = jp.concatenate([xy, jp.full((poses, 1), env.config.flight_altitude_m)], -1)
+        zero = jp.zeros_like(yaw)
+        quat = jp.stack([jp.cos(yaw / 2), zero, zero, jp.sin(yaw / 2)], -1)
         for size in CULLING_IMAGES:
             env = uav_rl.make_env(world=family, image_rows=size, image_cols=size)
-            k_world, k_xy, k_yaw = jax.random.split(jax.random.PRNGKey(seed), 3)
-            world = jax.vmap(env.worlds.sample)(jax.random.split(k_world, poses))
-            half = env.config.world.arena_half_extent_m - 2.0
-            xy = jax.random.uniform(k_xy, (poses, 2), minval=-half, maxval=half)
-            yaw = jax.random.uniform(k_yaw, (poses,), minval=-jp.pi, maxval=jp.pi)
-            pos = jp.concatenate([xy, jp.full((poses, 1), env.config.flight_altitude_m)], -1)
-            zero = jp.zeros_like(yaw)
-            quat = jp.stack([jp.cos(yaw / 2), zero, zero, jp.sin(yaw / 2)], -1)
             for tiles in dict.fromkeys(sensor.tile_grid(size, size, t) for t in CULLING_TILES):
 
                 def counts(w, p, q, tiles=tiles, env=env):

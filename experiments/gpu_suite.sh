@@ -35,8 +35,8 @@
 #   cameras-roofline the 32x32 and 64x64 camera cases with XLA's cost analysis (bytes, FLOPs,
 #                    the fractions; the counted programs compiled without autotuning; the timed
 #                    ones from cameras-cached's compile cache where it ran before)
-#   cameras-cached   the 32x32 and 64x64 camera cases' programs compiled first, 4 processes at once, into a
-#                    compile cache (`--compile-only`), then each case timed from it
+#   cameras-cached   the 32x32 and 64x64 camera cases' programs compiled first, 4 processes at
+#                    once, into a compile cache (`--compile-only`), then each case timed from it
 #   camera-speed     the camera preset's seconds per iteration with 1 and 3 seeds (6 iterations
 #                    each): whether vmapping the conv learner over seeds is its cost
 #   camera-train     generalize.py's camera policy (--preset camera, 3 seeds, <= 240 s of training),
@@ -129,7 +129,8 @@ part cameras-culled 360 python experiments/bench_env.py --sections cameras --num
   random_culled:64x64 forest_culled:64x64 --out "$R/bench_env_cameras_culled_$slug.json"
 part cameras-roofline 590 env JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_camera_cache \
   python experiments/bench_env.py --sections cameras --num-envs 65536 --case-timeout 200 \
-  --cases random:32x32 random_culled:32x32 random:64x64 random_culled:64x64 forest_culled:64x64 --out "$R/bench_env_cameras_roofline_$slug.json"
+  --cases random:32x32 random_culled:32x32 random:64x64 random_culled:64x64 forest_culled:64x64 \
+  --out "$R/bench_env_cameras_roofline_$slug.json"
 CAMERA_CASES="random:32x32 random_culled:32x32 random_culled_bcast:32x32 random_culled_m3:32x32 \
 random:64x64 random_culled:64x64 random_culled_m3:64x64 forest_culled:64x64"
 part cameras-cached 590 bash -c "export JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_camera_cache \
@@ -141,7 +142,8 @@ part cameras-cached 590 bash -c "export JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_ca
   --case-timeout 90 --cases $CAMERA_CASES --out $R/bench_env_cameras_$slug.json"
 part camera-speed 300 bash -c "for k in 1 3; do python -m uav_rl.train --preset camera \
   --num-seeds \$k --max-iterations 6 --eval-episodes 0 --extra-eval-episodes 0 \
-  --out $R/camera_speed_$slug/seeds_\$k || exit; rm -rf $R/camera_speed_$slug/seeds_\$k/checkpoints; done"
+  --out $R/camera_speed_$slug/seeds_\$k || exit; \
+  rm -rf $R/camera_speed_$slug/seeds_\$k/checkpoints; done"
 # the camera preset's 3 seeds, training capped at 240 s (process start to trained within the
 # 5 minutes asked), then held-out random, forest and city against the 9x12 random-world policy
 part camera-train 590 bash -c "python experiments/generalize.py --phase train --policies camera \

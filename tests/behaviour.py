@@ -124,24 +124,24 @@ def main() -> None:
     import shutil
     import tempfile
 
-    record_ = {"machine": machine(), "runs": {}}
+    entry = {"machine": machine(), "runs": {}}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = pathlib.Path(tmp)
         for name, flags in RUNS.items():
             train(flags, tmp / name)
-            record_["runs"][name] = record(tmp / name)
+            entry["runs"][name] = record(tmp / name)
         if "--write-old-run" in sys.argv:  # resumed, it must be the uninterrupted 3 iterations
             shutil.rmtree(OLD_RUN, ignore_errors=True)
             train([*OLD_RUN_FLAGS, "--max-iterations", "2"], tmp / "old")
             shutil.copytree(tmp / "old", OLD_RUN)
             train([*OLD_RUN_FLAGS, "--max-iterations", "3"], tmp / "old3")
-            record_["old_run_resumed"] = record(tmp / "old3")["metrics"]
+            entry["old_run_resumed"] = record(tmp / "old3")["metrics"]
         else:  # its first two iterations came from the machine that wrote it: its resume here
             shutil.copytree(OLD_RUN, tmp / "resumed")
-            record_["old_run_resumed"] = resume_old_run(tmp / "resumed")
+            entry["old_run_resumed"] = resume_old_run(tmp / "resumed")
     golden = json.loads(GOLDEN.read_text()) if GOLDEN.exists() else {"records": []}
-    others = [r for r in golden["records"] if r["machine"] != record_["machine"]]
-    golden["records"] = [*others, record_]
+    others = [r for r in golden["records"] if r["machine"] != entry["machine"]]
+    golden["records"] = [*others, entry]
     GOLDEN.write_text(json.dumps(golden, indent=1) + "\n")
     print(f"wrote {GOLDEN}")
 
