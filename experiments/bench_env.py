@@ -103,6 +103,7 @@ SWEEP_SIZES = {"box_half_m": (0.2, 0.6), "pillar_radius_m": (0.15, 0.4)}
 
 
 CULL = {"sensor_culling": True}  # the defaults: tiles (1, 16), 4 candidates of each kind
+KERNEL = {"sensor_kernel": "pallas"}
 CAMERAS = [  # (label, world family, rows, cols, env overrides, batch step*, roofline)
     # *False: vmap(AutoReset.step); True: step_batch; an int k: step_batch, chunks of N/k
     ("paper_vmap", "paper", 9, 12, {}, False, False),
@@ -126,6 +127,15 @@ CAMERAS = [  # (label, world family, rows, cols, env overrides, batch step*, roo
     ("random_culled_bcast", "random", 32, 32, CULL, True, False),
     ("random_culled_bcast", "random", 64, 64, CULL, True, False),
     ("forest_culled_bcast", "forest", 64, 64, CULL, True, False),
+    # every image cast by the fused kernel (`EnvConfig.sensor_kernel`, `uav_rl/sensor_kernel.py`)
+    ("paper_kernel", "paper", 9, 12, KERNEL, True, False),
+    ("random_kernel", "random", 9, 12, KERNEL, True, False),
+    ("random_kernel", "random", 32, 32, KERNEL, True, False),
+    ("random_culled_kernel", "random", 32, 32, {**CULL, **KERNEL}, True, False),
+    ("random_kernel", "random", 64, 64, KERNEL, True, False),
+    ("random_culled_kernel", "random", 64, 64, {**CULL, **KERNEL}, True, False),
+    ("forest_kernel", "forest", 64, 64, KERNEL, True, False),
+    ("forest_culled_kernel", "forest", 64, 64, {**CULL, **KERNEL}, True, False),
 ]
 SENSOR_OVERRIDES = {  # label -> `uav_rl.sensor` module constants set while the case is built
     label: {"PER_PRIMITIVE_MIN_TESTS": 1 << 40}

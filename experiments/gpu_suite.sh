@@ -37,6 +37,9 @@
 #                    ones from cameras-cached's compile cache where it ran before)
 #   cameras-cached   the 32x32 and 64x64 camera cases' programs compiled first, 4 processes at
 #                    once, into a compile cache (`--compile-only`), then each case timed from it
+#   cameras-kernel   the camera cases with the XLA caster and with the fused Pallas kernel
+#                    (sensor_kernel="pallas"), paired, at 65,536 envs: compiled 4 at a time into a
+#                    cache first, then each timed from it
 #   camera-speed     the camera preset's seconds per iteration with 1 and 3 seeds (6 iterations
 #                    each): whether vmapping the conv learner over seeds is its cost
 #   camera-train     generalize.py's camera policy (--preset camera, 3 seeds, <= 240 s of training),
@@ -47,7 +50,7 @@
 # $OUT/results.tgz.
 set -u
 OUT=${OUT:?set OUT to a directory}
-PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed env-full cold-start-pair general robustness cameras cameras-culled cameras-roofline cameras-cached camera-speed camera-train}
+PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed env-full cold-start-pair general robustness cameras cameras-culled cameras-roofline cameras-cached cameras-kernel camera-speed camera-train}
 R=$OUT/results
 mkdir -p "$R/figures" "$OUT/logs"
 export PYTHONUNBUFFERED=1
@@ -140,6 +143,16 @@ part cameras-cached 590 bash -c "export JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_ca
   --out $OUT/logs/compile_{}.json; \
   python experiments/bench_env.py --sections cameras --num-envs 65536 --no-roofline \
   --case-timeout 90 --cases $CAMERA_CASES --out $R/bench_env_cameras_$slug.json"
+KERNEL_CASES="paper:9x12 paper_kernel:9x12 random:32x32 random_kernel:32x32 random_culled:32x32 \
+random_culled_kernel:32x32 random:64x64 random_kernel:64x64 random_culled:64x64 \
+random_culled_kernel:64x64 forest_culled:64x64 forest_culled_kernel:64x64 forest_kernel:64x64"
+part cameras-kernel 590 bash -c "export JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_kernel_cache \
+  XLA_PYTHON_CLIENT_PREALLOCATE=false; \
+  printf '%s\n' $KERNEL_CASES | timeout 240 xargs -P 4 -I{} python experiments/bench_env.py \
+  --sections cameras --num-envs 65536 --no-roofline --compile-only --cases {} \
+  --out $OUT/logs/compile_{}.json; \
+  python experiments/bench_env.py --sections cameras --num-envs 65536 --no-roofline \
+  --case-timeout 90 --cases $KERNEL_CASES --out $R/bench_env_cameras_kernel_$slug.json"
 part camera-speed 300 bash -c "for k in 1 3; do python -m uav_rl.train --preset camera \
   --num-seeds \$k --max-iterations 6 --eval-episodes 0 --extra-eval-episodes 0 \
   --out $R/camera_speed_$slug/seeds_\$k || exit; \

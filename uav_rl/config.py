@@ -436,6 +436,8 @@ HELD_OUT = ("forest", "city", "maze")
 
 PHYSICS = ("rigid", "mjx")
 """The `physics` choices (`uav_rl/physics.py`)."""
+SENSOR_KERNELS = ("xla", "pallas")
+"""The `sensor_kernel` choices: XLA programs, or the fused Pallas kernel (`sensor_kernel.py`)."""
 DEPTH_NOISE_FIELDS = (
     "depth_noise_std",
     "depth_dropout",
@@ -635,6 +637,12 @@ class EnvConfig:
     image's size (`sensor.tile_grid`)."""
     culling_candidates: int = 4
     """Boxes and capsules (each) a tile is cast against with `sensor_culling`."""
+    sensor_kernel: str = "xla"
+    """A compile option: how the depth images are cast, one of `SENSOR_KERNELS`. "xla": XLA
+    programs of the caster's formulas (`sensor.cast`); "pallas": the fused kernel
+    (`uav_rl.sensor_kernel`; Triton on a GPU, interpreted elsewhere, which is exact and slow),
+    each ray's tests in registers, its depth written once. The same images (to float32
+    rounding; tested against `mj_ray`), culled or not."""
     camera_offset_m: tuple[float, float, float] = (0.1, 0.0, 0.0)
     """Camera position in the body frame (m), looking along body +x."""
     camera_roll_deg: tuple[float, float] = (0.0, 0.0)
@@ -748,6 +756,12 @@ class EnvConfig:
             "culling_candidates",
             "an int >= 1",
             self.culling_candidates,
+        )
+        _check(
+            self.sensor_kernel in SENSOR_KERNELS,
+            "sensor_kernel",
+            f"one of {SENSOR_KERNELS}",
+            self.sensor_kernel,
         )
         for name in (
             "physics_dt_s",

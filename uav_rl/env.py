@@ -64,6 +64,7 @@ COMPILE_DEFAULTS = {
     "sensor_culling": False,
     "culling_tiles": (1, 16),
     "culling_candidates": 4,
+    "sensor_kernel": "xla",
 }
 """`EnvConfig`'s compile options (how a step is compiled, not what it computes), each at one
 value: configs that differ only in these share one scene."""
@@ -287,7 +288,8 @@ class Env:
     def _depth(self, qpos: jax.Array, info: dict[str, Any]) -> jax.Array:
         """(H, W) z-depth in metres, every ray against every primitive."""
         geom = self.worlds.geometry(info["world"])
-        return sensor.depth_image(geom, self.episode_camera(info), *self._pose(qpos))
+        kernel = self.config.sensor_kernel == "pallas"
+        return sensor.depth_image(geom, self.episode_camera(info), *self._pose(qpos), kernel)
 
     def _observation(self, qpos, info, depth: jax.Array) -> dict[str, jax.Array]:
         """`observe`'s dict with the exact depth image (H, W) in metres already cast; the
@@ -349,7 +351,12 @@ class Env:
         def culled(q, i):
             geom, cam = self.worlds.geometry(i["world"]), self.episode_camera(i)
             return sensor.depth_image_culled(
-                geom, cam, *self._pose(q), cfg.culling_tiles, cfg.culling_candidates
+                geom,
+                cam,
+                *self._pose(q),
+                cfg.culling_tiles,
+                cfg.culling_candidates,
+                kernel=cfg.sensor_kernel == "pallas",
             )
 
         depth, overflow = jax.vmap(culled)(qpos, seen)  # (N, H, W), (N,)

@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 from flax import struct
 
+from uav_rl import sensor_kernel
 from uav_rl.quadrotor import quat_to_mat
 
 _BIG = 1e9  # "no hit" inside the caster; replaced by the max range at the end
@@ -321,11 +322,17 @@ for XLA's cost analysis, which counts a loop's body once (`experiments/common.py
 not run."""
 
 
-def depth_image(g: Geometry, cam: Camera, body_pos: jax.Array, body_quat: jax.Array) -> jax.Array:
+def depth_image(
+    g: Geometry, cam: Camera, body_pos: jax.Array, body_quat: jax.Array, kernel: bool = False
+) -> jax.Array:
     """(H, W) z-depth in metres for a camera on a body at (body_pos (3,), body_quat (4,));
-    no hit reads as the max range; values clipped to [0, max range]."""
+    no hit reads as the max range; values clipped to [0, max range]. With `kernel`, cast by
+    the fused kernel (`sensor_kernel.depth_tiles`, the image one tile): the same function."""
     pos, rot = camera_pose(cam, body_pos, body_quat)
     h, w, _ = cam.rays.shape
+    if kernel:
+        rays = cam.rays.reshape(1, h * w, 3)
+        return sensor_kernel.depth_tiles(g, pos, rot, rays, cam.max_range_m).reshape(h, w)
     dirs = jp.sum(rot * cam.rays.reshape(-1, 1, 3), -1)  # (H*W, 3) world, unnormalised: t = z-depth
     t = cast(g, pos, dirs, each=_per_primitive(h * w, g.box_pos.shape[0], g.cap_pos.shape[0]))
     return jp.clip(jp.where(t >= _BIG, cam.max_range_m, t), 0.0, cam.max_range_m).reshape(h, w)
@@ -483,6 +490,7 @@ def depth_image_culled(
     body_quat: jax.Array,
     tiles: tuple[int, int],
     candidates: int,
+    kernel: bool = False,
 ) -> tuple[jax.Array, jax.Array]:
     """`depth_image`, each tile of the image (`tile_grid(H, W, tiles)`) cast against at most
     `candidates` boxes and `candidates` capsules: those whose box (an oriented box, a capsule's
@@ -491,12 +499,12 @@ def depth_image_culled(
     image misses some and `overflow` is True; the caller renders those with `depth_image`
     (`Env.observe_batch`). Elsewhere it is `depth_image`: a primitive outside every frustum plane
     cannot be hit by a ray of the tile at a z-depth in [0, max range], and the min over the
-    rest is the same min."""
+    rest is the same min. With `kernel` the tiles are cast by the fused kernel
+    (`sensor_kernel.depth_tiles`): the same function."""
     h, w, _ = cam.rays.shape
     grid = tile_grid(h, w, tiles)
     pos, rot = camera_pose(cam, body_pos, body_quat)
     rays = _tiles(cam.rays, grid)  # (T, R, 3) camera frame
-    dirs = jp.sum(rot * rays[..., None, :], -1)  # (T, R, 3) world, as depth_image's
     box_mask, cap_mask = _candidate_masks(g, cam, pos, rot, grid)
     gathered, overflow = {}, jp.bool_(False)  # per tile (T, m, ...): the candidates
     most = 0  # the most candidates of a kind a tile is cast against
@@ -516,15 +524,19 @@ def depth_image_culled(
             cap_half=g.cap_half[idx],
         )
 
+    # the candidates materialised before the cast: their gathers are not fused (and copied)
+    # into the cast's elementwise kernels (NOTES.md, "The terminal observation and sensor
+    # culling": the culled step's GPU compile)
+    gathered = jax.lax.optimization_barrier(gathered)
+    if kernel:
+        depth = sensor_kernel.depth_tiles(g.replace(**gathered), pos, rot, rays, cam.max_range_m)
+        return _untile(depth, grid, h, w), overflow
     each = _per_primitive(h * w, most)  # the tiles' casts are vmapped: the image's rays count
 
     def one_tile(sub, tile_dirs):  # the tile's candidates (m, ...), its rays (R, 3)
         return cast(g.replace(**sub), pos, tile_dirs, each=each)
 
-    # the candidates materialised before the cast: their gathers are not fused (and copied)
-    # into the cast's elementwise kernels (NOTES.md, "The terminal observation and sensor
-    # culling": the culled step's GPU compile)
-    gathered = jax.lax.optimization_barrier(gathered)
+    dirs = jp.sum(rot * rays[..., None, :], -1)  # (T, R, 3) world, as depth_image's
     t = jax.vmap(one_tile)(gathered, dirs)  # (T, R)
     t = _untile(t, grid, h, w)
     return jp.clip(jp.where(t >= _BIG, cam.max_range_m, t), 0.0, cam.max_range_m), overflow
