@@ -39,7 +39,8 @@
 #                    once, into a compile cache (`--compile-only`), then each case timed from it
 #   cameras-kernel   the camera cases with the XLA caster and with the fused Pallas kernel
 #                    (sensor_kernel="pallas"), paired, at 65,536 envs: compiled 4 at a time into a
-#                    cache first, then each timed from it
+#                    cache first, then each timed from it (KERNEL_CASES, a space-separated
+#                    list of bench_env.py's case:size, overrides the cases)
 #   camera-speed     the camera preset's seconds per iteration with 1 and 3 seeds (6 iterations
 #                    each): whether vmapping the conv learner over seeds is its cost
 #   camera-train     generalize.py's camera policy (--preset camera, 3 seeds, <= 240 s of training),
@@ -143,9 +144,9 @@ part cameras-cached 590 bash -c "export JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_ca
   --out $OUT/logs/compile_{}.json; \
   python experiments/bench_env.py --sections cameras --num-envs 65536 --no-roofline \
   --case-timeout 90 --cases $CAMERA_CASES --out $R/bench_env_cameras_$slug.json"
-KERNEL_CASES="paper:9x12 paper_kernel:9x12 random:32x32 random_kernel:32x32 random_culled:32x32 \
+KERNEL_CASES=${KERNEL_CASES:-"paper:9x12 paper_kernel:9x12 random:32x32 random_kernel:32x32 random_culled:32x32 \
 random_culled_kernel:32x32 random:64x64 random_kernel:64x64 random_culled:64x64 \
-random_culled_kernel:64x64 forest_culled:64x64 forest_culled_kernel:64x64 forest_kernel:64x64"
+random_culled_kernel:64x64 forest_culled:64x64 forest_culled_kernel:64x64 forest_kernel:64x64"}
 part cameras-kernel 590 bash -c "export JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_kernel_cache \
   XLA_PYTHON_CLIENT_PREALLOCATE=false; \
   printf '%s\n' $KERNEL_CASES | timeout 240 xargs -P 4 -I{} python experiments/bench_env.py \
