@@ -11,7 +11,7 @@ import pytest
 import uav_rl
 from tests.test_sensor import CAMERAS, _aimed_poses, _primitive_model, _worst_error
 from tests.test_sensor_culling import _random_poses
-from uav_rl import scene, sensor
+from uav_rl import scene, sensor, sensor_kernel
 from uav_rl.config import REALISTIC_CAMERA, ConfigError, EnvConfig
 
 CASES = [(f, (9, 12)) for f in ("paper", "random", "forest", "city", "maze")] + [
@@ -98,6 +98,15 @@ def test_env_with_the_kernel_steps_as_with_xla():
 def test_bad_sensor_kernel_names_the_field():
     with pytest.raises(ConfigError, match="sensor_kernel"):
         EnvConfig(sensor_kernel="triton")
+
+
+def test_auto_casts_with_the_kernel_on_a_gpu_only(monkeypatch):
+    """Choice "auto": the kernel where the default backend is a GPU, XLA elsewhere (where the
+    kernel is only interpreted); "pallas" and "xla" whatever the backend."""
+    for backend, auto in (("cpu", False), ("gpu", True)):
+        monkeypatch.setattr(sensor_kernel.jax, "default_backend", lambda b=backend: b)
+        assert sensor_kernel.chosen("auto") is auto
+        assert sensor_kernel.chosen("pallas") and not sensor_kernel.chosen("xla")
 
 
 def test_kernel_is_a_compile_option_of_one_scene():

@@ -436,8 +436,9 @@ HELD_OUT = ("forest", "city", "maze")
 
 PHYSICS = ("rigid", "mjx")
 """The `physics` choices (`uav_rl/physics.py`)."""
-SENSOR_KERNELS = ("xla", "pallas")
-"""The `sensor_kernel` choices: XLA programs, or the fused Pallas kernel (`sensor_kernel.py`)."""
+SENSOR_KERNELS = ("xla", "pallas", "auto")
+"""The `sensor_kernel` choices: XLA programs, the fused Pallas kernel (`sensor_kernel.py`), or
+the kernel on a GPU and XLA elsewhere (`sensor_kernel.chosen`)."""
 DEPTH_NOISE_FIELDS = (
     "depth_noise_std",
     "depth_dropout",
@@ -641,8 +642,9 @@ class EnvConfig:
     """A compile option: how the depth images are cast, one of `SENSOR_KERNELS`. "xla": XLA
     programs of the caster's formulas (`sensor.cast`); "pallas": the fused kernel
     (`uav_rl.sensor_kernel`; Triton on a GPU, interpreted elsewhere, which is exact and slow),
-    each ray's tests in registers, its depth written once. The same images (to float32
-    rounding; tested against `mj_ray`), culled or not."""
+    each ray's tests in registers, its depth written once; "auto": the kernel where the default
+    backend is a GPU, XLA elsewhere. The same images (to float32 rounding; tested against
+    `mj_ray`), culled or not."""
     camera_offset_m: tuple[float, float, float] = (0.1, 0.0, 0.0)
     """Camera position in the body frame (m), looking along body +x."""
     camera_roll_deg: tuple[float, float] = (0.0, 0.0)

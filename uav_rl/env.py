@@ -25,7 +25,7 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
-from uav_rl import compaction, physics, scene, sensor, task, worlds
+from uav_rl import compaction, physics, scene, sensor, sensor_kernel, task, worlds
 from uav_rl.config import CAMERA_RANGE_FIELDS, ConfigError, EnvConfig
 from uav_rl.quadrotor import GRAVITY_M_S2, MASS_KG, quat_to_mat, yaw_of
 
@@ -288,7 +288,7 @@ class Env:
     def _depth(self, qpos: jax.Array, info: dict[str, Any]) -> jax.Array:
         """(H, W) z-depth in metres, every ray against every primitive."""
         geom = self.worlds.geometry(info["world"])
-        kernel = self.config.sensor_kernel == "pallas"
+        kernel = sensor_kernel.chosen(self.config.sensor_kernel)
         return sensor.depth_image(geom, self.episode_camera(info), *self._pose(qpos), kernel)
 
     def _observation(self, qpos, info, depth: jax.Array) -> dict[str, jax.Array]:
@@ -356,7 +356,7 @@ class Env:
                 *self._pose(q),
                 cfg.culling_tiles,
                 cfg.culling_candidates,
-                kernel=cfg.sensor_kernel == "pallas",
+                kernel=sensor_kernel.chosen(cfg.sensor_kernel),
             )
 
         depth, overflow = jax.vmap(culled)(qpos, seen)  # (N, H, W), (N,)

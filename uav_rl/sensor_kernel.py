@@ -27,6 +27,15 @@ from jax.experimental.pallas import triton as pltriton
 BIG = 1e9  # "no hit" inside the kernel, as `sensor`'s
 MAX_BLOCK_RAYS = 256
 """Rays one program casts at most: a tile's rays are split into blocks of this many."""
+
+
+def chosen(choice: str) -> bool:
+    """Whether `EnvConfig.sensor_kernel` `choice` casts with this kernel: "pallas" always,
+    "auto" where JAX's default backend is a GPU (elsewhere the kernel is only interpreted),
+    "xla" never."""
+    return choice == "pallas" or (choice == "auto" and jax.default_backend() == "gpu")
+
+
 PLANE_WIDTH = 14  # pos (3), rotation (9), half-extents (2)
 
 
