@@ -15,6 +15,11 @@ compile-and-warm-up run):
             over a 2 GiB array) and the bound it puts on env steps/s (state read and written once
             per step), with the full step's ratio to each.
   sensor:   our analytic 9x12 depth caster alone; and `mjx.ray` (108 rays) for reference.
+  observe:  the observation alone (`Env.observe_batch`: images, culled or not, with their
+            fallback) per `OBSERVE_CASES` case (paper 9x12, random 32x32 and 64x64, forest
+            64x64), full and culled, XLA's programs and the fused kernel
+            (`EnvConfig.sensor_kernel`): images/s, the kernel's ratio to XLA, the largest
+            difference of their images at the same poses, the fraction of overflowing images.
   scaling:  the full step at a fixed N with 10 / 50 / 200 obstacles and 9x12 / 32x32 / 64x64 images.
   cameras:  the full step (terminal observation kept) per camera case (`CAMERAS`): the paper
             map at 9x12 through `vmap(AutoReset.step)` (every env's terminal observation
@@ -47,6 +52,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 from unittest import mock
 
 import jax
@@ -137,6 +143,79 @@ CAMERAS = [  # (label, world family, rows, cols, env overrides, batch step*, roo
     ("forest_kernel", "forest", 64, 64, KERNEL, True, False),
     ("forest_culled_kernel", "forest", 64, 64, {**CULL, **KERNEL}, True, False),
 ]
+# the observe section: (family, rows, cols), each observed by the full and the culled caster,
+# with XLA's programs and with the fused kernel
+OBSERVE_CASES = [("paper", 9, 12), ("random", 32, 32), ("random", 64, 64), ("forest", 64, 64)]
+
+
+def observe_rows(n: int, steps: int, reps: int) -> list[dict]:
+    """The observation alone (`Env.observe_batch`: the depth images, culled or not, with the
+    fallback of the overflowing images, and the heading and distance) at `n` envs' start poses
+    shifted every step, per `OBSERVE_CASES` case, full and culled, XLA and the fused kernel:
+    images/s, the kernel's images against XLA's at the same poses (max abs difference, m)
+    and the fraction of images that overflow their tiles' candidates."""
+    rows = []
+    for family, h, w in OBSERVE_CASES:
+        world = None if family == "paper" else worlds.FAMILIES[family]
+        for culled in (False, True):
+            depth = {}
+            for kernel in (False, True):
+                env = uav_rl.make_env(
+                    world=world,
+                    image_rows=h,
+                    image_cols=w,
+                    sensor_culling=culled,
+                    sensor_kernel="pallas" if kernel else "xla",
+                )
+                states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), n))
+                qpos, info = states.data.qpos, states.info
+
+                @jax.jit
+                def run(qpos, info, env=env):
+                    def body(c, i):  # poses shifted each step: nothing hoisted out of the loop
+                        obs = env.observe_batch(qpos.at[:, 0].add(0.01 * i), info)
+                        return c + obs["depth"].sum(), None
+
+                    return jax.lax.scan(body, 0.0, jp.arange(steps))[0]
+
+                t0 = time.perf_counter()
+                jax.block_until_ready(run(qpos, info))
+                compile_s = time.perf_counter() - t0
+                rate = n * steps / timeit(run, qpos, info, reps=reps)
+                observe = jax.jit(env.observe_batch)
+                depth[kernel] = np.asarray(observe(qpos, info)["depth"]) * env.config.max_range_m
+                row = {
+                    "section": "observe",
+                    "num_envs": n,
+                    "world": family,
+                    "image": f"{h}x{w}",
+                    "culled": culled,
+                    "kernel": kernel,
+                    "images_per_s": rate,
+                    "compile_s": compile_s,
+                }
+                if culled:
+                    pos = jax.vmap(env._pose)(qpos)
+                    overflow = jax.jit(
+                        jax.vmap(
+                            lambda p, r, i, env=env: sensor.depth_image_culled(
+                                env.worlds.geometry(i["world"]),
+                                env.camera,
+                                p,
+                                r,
+                                env.config.culling_tiles,
+                                env.config.culling_candidates,
+                            )[1]
+                        )
+                    )(*pos, info)
+                    row["overflow_fraction"] = float(np.mean(overflow))
+                if kernel:
+                    row["max_abs_diff_m"] = float(np.max(np.abs(depth[True] - depth[False])))
+                    row["over_xla"] = rate / rows[-1]["images_per_s"]
+                rows.append(row)
+    return rows
+
+
 SENSOR_OVERRIDES = {  # label -> `uav_rl.sensor` module constants set while the case is built
     label: {"PER_PRIMITIVE_MIN_TESTS": 1 << 40}
     for label in ("random_culled_bcast", "forest_culled_bcast")
@@ -408,6 +487,15 @@ def _summary_columns(r, key):
                 f"{r['of_peak_fp32']:.1%} of FP32 peak"
             )
         return f"{r['case']} {r['image']}", note
+    if r["section"] == "observe":
+        what = f"{r['world']} {r['image']} {'culled' if r['culled'] else 'full'}"
+        what += " kernel" if r["kernel"] else " xla"
+        note = f"compiled in {r['compile_s']:.1f} s"
+        if r["kernel"]:
+            note += f"; {r['over_xla']:.2f}x xla, max diff {r['max_abs_diff_m']:.1e} m"
+        if r["culled"]:
+            note += f"; overflow {r['overflow_fraction']:.4f}"
+        return what, note
     obstacles = f"{r['num_obstacles']:.4g} obstacles" if "num_obstacles" in r else key
     if "world" in r:
         return f"{r['world']} ({obstacles})", f"{r['over_fixed']:.2f} x fixed"
@@ -529,6 +617,9 @@ def main():
                 physics_steps_per_s=sub,
                 physics_env_steps_per_s=sub / env.config.substeps,
             )
+        if "observe" in args.sections:
+            for row in observe_rows(n, args.steps, args.reps):
+                record(**row)
         if "sensor" in args.sections:
             record(
                 section="sensor",

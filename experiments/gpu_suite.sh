@@ -41,6 +41,8 @@
 #                    (sensor_kernel="pallas"), paired, at 65,536 envs: compiled 4 at a time into a
 #                    cache first, then each timed from it (KERNEL_CASES, a space-separated
 #                    list of bench_env.py's case:size, overrides the cases)
+#   observe-kernel   the observation alone (bench_env.py --sections observe) at 65,536 envs:
+#                    full and culled, XLA and the fused kernel, paper 9x12 to forest 64x64
 #   camera-speed     the camera preset's seconds per iteration with 1 and 3 seeds (6 iterations
 #                    each): whether vmapping the conv learner over seeds is its cost
 #   camera-train     generalize.py's camera policy (--preset camera, 3 seeds, <= 240 s of training),
@@ -51,7 +53,7 @@
 # $OUT/results.tgz.
 set -u
 OUT=${OUT:?set OUT to a directory}
-PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed env-full cold-start-pair general robustness cameras cameras-culled cameras-roofline cameras-cached cameras-kernel camera-speed camera-train}
+PARTS=${PARTS:?set PARTS to some of: reproduce-paper reproduce-fast trainers simulators scale determinism determinism-fresh generalize worlds-bench env-bench cold-start paper-speed env-full cold-start-pair general robustness cameras cameras-culled cameras-roofline cameras-cached cameras-kernel observe-kernel camera-speed camera-train}
 R=$OUT/results
 mkdir -p "$R/figures" "$OUT/logs"
 export PYTHONUNBUFFERED=1
@@ -154,6 +156,8 @@ part cameras-kernel 590 bash -c "export JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_ke
   --out $OUT/logs/compile_{}.json; \
   python experiments/bench_env.py --sections cameras --num-envs 65536 --no-roofline \
   --case-timeout 90 --cases $KERNEL_CASES --out $R/bench_env_cameras_kernel_$slug.json"
+part observe-kernel 300 python experiments/bench_env.py --sections observe --num-envs 65536 \
+  --out "$R/bench_env_observe_$slug.json"
 part camera-speed 300 bash -c "for k in 1 3; do python -m uav_rl.train --preset camera \
   --num-seeds \$k --max-iterations 6 --eval-episodes 0 --extra-eval-episodes 0 \
   --out $R/camera_speed_$slug/seeds_\$k || exit; \
