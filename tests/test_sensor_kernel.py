@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import uav_rl
+from tests.conftest import UNOPTIMISED_OPTIONS
 from tests.test_sensor import CAMERAS, _aimed_poses, _primitive_model, _worst_error
 from tests.test_sensor_culling import _random_poses
 from uav_rl import scene, sensor, sensor_kernel
@@ -22,16 +23,16 @@ CASES = [(f, (9, 12)) for f in ("paper", "random", "forest", "city", "maze")] + 
 def _images(env, n, seed, tiles=(1, 16), candidates=4):
     """Per pose (one world each): the full image by XLA and by the kernel, the culled image and
     its overflow flag by XLA and by the kernel."""
-    world = jax.vmap(env.worlds.sample)(jax.random.split(jax.random.PRNGKey(seed), n))
+    keys = jax.random.split(jax.random.PRNGKey(seed), n)
     pos, quat = _random_poses(n, seed)
 
-    def each(w, p, q):
-        g, cam = env.worlds.geometry(w), env.camera
+    def each(key, p, q):  # the world drawn in the same program as its images
+        g, cam = env.worlds.geometry(env.worlds.sample(key)), env.camera
         culled = [sensor.depth_image_culled(g, cam, p, q, tiles, candidates, k) for k in (0, 1)]
         full = [sensor.depth_image(g, cam, p, q, k) for k in (False, True)]
         return full, culled
 
-    return jax.jit(jax.vmap(each))(world, pos, quat)
+    return jax.jit(jax.vmap(each), compiler_options=UNOPTIMISED_OPTIONS)(keys, pos, quat)
 
 
 @pytest.mark.parametrize(("family", "size"), CASES, ids=[f"{f}-{s[0]}x{s[1]}" for f, s in CASES])
@@ -75,7 +76,17 @@ def test_kernel_matches_mj_ray_every_primitive(world, camera):
     poses = _aimed_poses(np.random.default_rng(6), m, targets, 3)
     for fn in (full, culled):
         seen = set()
-        assert _worst_error(m, jax.jit(jax.vmap(fn)), cam, cfg.max_range_m, poses, seen) < 1e-3
+        assert (
+            _worst_error(
+                m,
+                jax.jit(jax.vmap(fn), compiler_options=UNOPTIMISED_OPTIONS),
+                cam,
+                cfg.max_range_m,
+                poses,
+                seen,
+            )
+            < 1e-3
+        )
         assert set(targets) <= seen
 
 
@@ -87,9 +98,11 @@ def test_env_with_the_kernel_steps_as_with_xla():
     envs = [uav_rl.make_env(sensor_kernel=k, **over) for k in ("xla", "pallas")]
     autos = [uav_rl.AutoReset(e, final_obs=True) for e in envs]
     keys = jax.random.split(jax.random.PRNGKey(4), 8)
-    state = jax.jit(jax.vmap(autos[0].reset))(keys)
+    state = jax.jit(jax.vmap(autos[0].reset), compiler_options=UNOPTIMISED_OPTIONS)(keys)
     action = jp.arange(8) % envs[0].num_actions
-    ref, got = (jax.jit(a.step_batch)(state, action) for a in autos)
+    ref, got = (
+        jax.jit(a.step_batch, compiler_options=UNOPTIMISED_OPTIONS)(state, action) for a in autos
+    )
     for x, y in zip(jax.tree.leaves(got), jax.tree.leaves(ref), strict=True):
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-4)
     assert (np.asarray(ref.obs["depth"]) < 1).mean() > 0.2
