@@ -139,23 +139,23 @@ part cameras-roofline 590 env JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_camera_cache
   --out "$R/bench_env_cameras_roofline_$slug.json"
 CAMERA_CASES="random:32x32 random_culled:32x32 random_culled_bcast:32x32 random_culled_m3:32x32 \
 random:64x64 random_culled:64x64 random_culled_m3:64x64 forest_culled:64x64"
-part cameras-cached 590 bash -c "export JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_camera_cache \
-  XLA_PYTHON_CLIENT_PREALLOCATE=false; \
-  printf '%s\n' $CAMERA_CASES | timeout 200 xargs -P 4 -I{} python experiments/bench_env.py \
+cached_cases() {  # cached_cases PART CACHE COMPILE_S "CASES" RESULT: a part that compiles the
+  # camera cases 4 processes at once into compile cache CACHE (for at most COMPILE_S), then
+  # times each from it at 65,536 envs into $R/RESULT
+  part "$1" 590 bash -c "export JAX_COMPILATION_CACHE_DIR=$2 XLA_PYTHON_CLIENT_PREALLOCATE=false; \
+  printf '%s\n' $4 | timeout $3 xargs -P 4 -I{} python experiments/bench_env.py \
   --sections cameras --num-envs 65536 --no-roofline --compile-only --cases {} \
   --out $OUT/logs/compile_{}.json; \
   python experiments/bench_env.py --sections cameras --num-envs 65536 --no-roofline \
-  --case-timeout 90 --cases $CAMERA_CASES --out $R/bench_env_cameras_$slug.json"
+  --case-timeout 90 --cases $4 --out $R/$5"
+}
+cached_cases cameras-cached /tmp/uav_rl_camera_cache 200 "$CAMERA_CASES" \
+  "bench_env_cameras_$slug.json"
 KERNEL_CASES=${KERNEL_CASES:-"paper:9x12 paper_kernel:9x12 random:32x32 random_kernel:32x32 random_culled:32x32 \
 random_culled_kernel:32x32 random:64x64 random_kernel:64x64 random_culled:64x64 \
 random_culled_kernel:64x64 forest_culled:64x64 forest_culled_kernel:64x64 forest_kernel:64x64"}
-part cameras-kernel 590 bash -c "export JAX_COMPILATION_CACHE_DIR=/tmp/uav_rl_kernel_cache \
-  XLA_PYTHON_CLIENT_PREALLOCATE=false; \
-  printf '%s\n' $KERNEL_CASES | timeout 240 xargs -P 4 -I{} python experiments/bench_env.py \
-  --sections cameras --num-envs 65536 --no-roofline --compile-only --cases {} \
-  --out $OUT/logs/compile_{}.json; \
-  python experiments/bench_env.py --sections cameras --num-envs 65536 --no-roofline \
-  --case-timeout 90 --cases $KERNEL_CASES --out $R/bench_env_cameras_kernel_$slug.json"
+cached_cases cameras-kernel /tmp/uav_rl_kernel_cache 240 "$KERNEL_CASES" \
+  "bench_env_cameras_kernel_$slug.json"
 part observe-kernel 300 python experiments/bench_env.py --sections observe --num-envs 65536 \
   --out "$R/bench_env_observe_$slug.json"
 part camera-speed 300 bash -c "for k in 1 3; do python -m uav_rl.train --preset camera \

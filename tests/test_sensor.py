@@ -313,6 +313,20 @@ def _primitive_model(world, cfg):
     return spec.compile()
 
 
+def _primitive_scene(world, camera):
+    """`_primitive_model` of `world` through `CAMERAS[camera]`: the model, its sensor geometry
+    and camera, and its obstacle geoms (every world-body geom but the floor)."""
+    cfg = CAMERAS[camera]
+    m = _primitive_model(world, cfg)
+    geo = sensor.geometry_from_model(m)
+    cam = sensor.camera_from_model(
+        m, scene.DEPTH_CAMERA, cfg.image_rows, cfg.image_cols, cfg.max_range_m
+    )
+    plane = mujoco.mjtGeom.mjGEOM_PLANE
+    targets = [g for g in range(m.ngeom) if m.geom_bodyid[g] == 0 and m.geom_type[g] != plane]
+    return m, geo, cam, targets
+
+
 def _aimed_poses(rng, m, targets, per_target):
     """Poses 0.4-3 m from each target geom's bounding sphere, clear of every geom's, with the
     camera (body +x) turned and pitched towards the target give or take 0.4 rad, and rolled."""
@@ -345,15 +359,9 @@ def test_depth_matches_mj_ray_every_primitive(world, camera):
     way and spheres (its general paths), through default and non-default cameras: within 1e-3 m
     of mj_ray on every pixel of 4 poses aimed at each obstacle, and every obstacle is seen."""
     cfg = CAMERAS[camera]
-    m = _primitive_model(world, cfg)
-    geo = sensor.geometry_from_model(m)
-    cam = sensor.camera_from_model(
-        m, scene.DEPTH_CAMERA, cfg.image_rows, cfg.image_cols, cfg.max_range_m
-    )
+    m, geo, cam, targets = _primitive_scene(world, camera)
     fast = world == "yawed"
     assert geo.boxes_yaw_only == fast and geo.capsules_upright == fast
-    plane = mujoco.mjtGeom.mjGEOM_PLANE
-    targets = [g for g in range(m.ngeom) if m.geom_bodyid[g] == 0 and m.geom_type[g] != plane]
     assert len(targets) == _LAYOUT.num_obstacles + (len(_TILTED) if world == "tilted" else 0)
     depth_fn = jax.jit(jax.vmap(lambda p, q: sensor.depth_image(geo, cam, p, q)))
     poses = _aimed_poses(np.random.default_rng(4), m, targets, 4)

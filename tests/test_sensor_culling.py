@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import uav_rl
-from tests.test_sensor import CAMERAS, _aimed_poses, _primitive_model, _worst_error
-from uav_rl import scene, sensor
+from tests.test_sensor import CAMERAS, _aimed_poses, _primitive_scene, _worst_error
+from uav_rl import sensor
 from uav_rl.config import ConfigError, EnvConfig
 
 FAMILIES = ("paper", "random", "forest", "city")
@@ -80,18 +80,12 @@ def test_culled_matches_mj_ray_every_primitive(world, camera):
     any way, spheres) through each camera: the culled image (overflowing ones cast in full, as
     `Env.observe_batch` does) is within 1e-3 m of mj_ray on every pixel, every obstacle seen."""
     cfg = CAMERAS[camera]
-    m = _primitive_model(world, cfg)
-    geo = sensor.geometry_from_model(m)
-    cam = sensor.camera_from_model(
-        m, scene.DEPTH_CAMERA, cfg.image_rows, cfg.image_cols, cfg.max_range_m
-    )
+    m, geo, cam, targets = _primitive_scene(world, camera)
 
     def culled(p, q):
         img, over = sensor.depth_image_culled(geo, cam, p, q, (2, 4), 2)
         return jp.where(over, sensor.depth_image(geo, cam, p, q), img)
 
-    plane = mujoco.mjtGeom.mjGEOM_PLANE
-    targets = [g for g in range(m.ngeom) if m.geom_bodyid[g] == 0 and m.geom_type[g] != plane]
     poses = _aimed_poses(np.random.default_rng(5), m, targets, 4)
     seen = set()
     assert _worst_error(m, jax.jit(jax.vmap(culled)), cam, cfg.max_range_m, poses, seen) < 1e-3

@@ -4,15 +4,14 @@ MuJoCo's `mj_ray`."""
 
 import jax
 import jax.numpy as jp
-import mujoco
 import numpy as np
 import pytest
 
 import uav_rl
 from tests.conftest import UNOPTIMISED_OPTIONS
-from tests.test_sensor import CAMERAS, _aimed_poses, _primitive_model, _worst_error
+from tests.test_sensor import CAMERAS, _aimed_poses, _primitive_scene, _worst_error
 from tests.test_sensor_culling import _random_poses
-from uav_rl import scene, sensor, sensor_kernel
+from uav_rl import sensor, sensor_kernel
 from uav_rl.config import REALISTIC_CAMERA, ConfigError, EnvConfig
 
 CASES = [(f, (9, 12)) for f in ("paper", "random", "forest", "city", "maze")] + [
@@ -58,11 +57,7 @@ def test_kernel_matches_mj_ray_every_primitive(world, camera):
     kernel's full image and its culled one (overflows cast in full) are within 1e-3 m of
     mj_ray on every pixel, every obstacle seen."""
     cfg = CAMERAS[camera]
-    m = _primitive_model(world, cfg)
-    geo = sensor.geometry_from_model(m)
-    cam = sensor.camera_from_model(
-        m, scene.DEPTH_CAMERA, cfg.image_rows, cfg.image_cols, cfg.max_range_m
-    )
+    m, geo, cam, targets = _primitive_scene(world, camera)
 
     def full(p, q):
         return sensor.depth_image(geo, cam, p, q, kernel=True)
@@ -71,8 +66,6 @@ def test_kernel_matches_mj_ray_every_primitive(world, camera):
         img, over = sensor.depth_image_culled(geo, cam, p, q, (2, 4), 2, kernel=True)
         return jp.where(over, full(p, q), img)
 
-    plane = mujoco.mjtGeom.mjGEOM_PLANE
-    targets = [g for g in range(m.ngeom) if m.geom_bodyid[g] == 0 and m.geom_type[g] != plane]
     poses = _aimed_poses(np.random.default_rng(6), m, targets, 3)
     for fn in (full, culled):
         seen = set()
