@@ -194,7 +194,7 @@ def observe_rows(n: int, steps: int, reps: int) -> list[dict]:
                     "images_per_s": rate,
                     "compile_s": compile_s,
                 }
-                if culled:
+                if culled and not kernel:  # the same flags for both casts (tested)
                     pos = jax.vmap(env._pose)(qpos)
                     overflow = jax.jit(
                         jax.vmap(
@@ -208,7 +208,9 @@ def observe_rows(n: int, steps: int, reps: int) -> list[dict]:
                             )[1]
                         )
                     )(*pos, info)
-                    row["overflow_fraction"] = float(np.mean(overflow))
+                    overflow_fraction = float(np.mean(overflow))
+                if culled:
+                    row["overflow_fraction"] = overflow_fraction
                 if kernel:
                     row["max_abs_diff_m"] = float(np.max(np.abs(depth[True] - depth[False])))
                     row["over_xla"] = rate / rows[-1]["images_per_s"]

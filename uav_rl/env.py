@@ -285,11 +285,15 @@ class Env:
         scale = jp.tan(info["camera_hfov_rad"] / 2) / nominal
         return sensor.mounted(self.camera, info["camera_mount_rad"], scale)
 
+    @property
+    def _kernel(self) -> bool:
+        """Whether the images are cast by the fused kernel (`EnvConfig.sensor_kernel`)."""
+        return sensor_kernel.chosen(self.config.sensor_kernel)
+
     def _depth(self, qpos: jax.Array, info: dict[str, Any]) -> jax.Array:
         """(H, W) z-depth in metres, every ray against every primitive."""
         geom = self.worlds.geometry(info["world"])
-        kernel = sensor_kernel.chosen(self.config.sensor_kernel)
-        return sensor.depth_image(geom, self.episode_camera(info), *self._pose(qpos), kernel)
+        return sensor.depth_image(geom, self.episode_camera(info), *self._pose(qpos), self._kernel)
 
     def _observation(self, qpos, info, depth: jax.Array) -> dict[str, jax.Array]:
         """`observe`'s dict with the exact depth image (H, W) in metres already cast; the
@@ -356,7 +360,7 @@ class Env:
                 *self._pose(q),
                 cfg.culling_tiles,
                 cfg.culling_candidates,
-                kernel=sensor_kernel.chosen(cfg.sensor_kernel),
+                kernel=self._kernel,
             )
 
         depth, overflow = jax.vmap(culled)(qpos, seen)  # (N, H, W), (N,)
